@@ -1,0 +1,52 @@
+cmake_minimum_required(VERSION 3.25)
+project(glacier_sph VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(GLACIER_WERROR "Treat compiler warnings as errors (CI turns this on)" OFF)
+option(GLACIER_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(GLACIER_BUILD_TESTS "Build the test suite" ${PROJECT_IS_TOP_LEVEL})
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(CLI11 2.1 REQUIRED)
+
+# Warnings and sanitizers travel through one interface target that every
+# project target links privately.
+add_library(glacier_warnings INTERFACE)
+target_compile_options(glacier_warnings INTERFACE -Wall -Wextra -Wpedantic
+                       $<$<BOOL:${GLACIER_WERROR}>:-Werror>)
+if(GLACIER_SANITIZE)
+  target_compile_options(glacier_warnings INTERFACE -fsanitize=address,undefined
+                         -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  target_link_options(glacier_warnings INTERFACE -fsanitize=address,undefined)
+endif()
+
+# The header-heavy numerical core.
+add_library(glacier_core INTERFACE)
+add_library(glacier::core ALIAS glacier_core)
+target_include_directories(glacier_core INTERFACE ${PROJECT_SOURCE_DIR}/include)
+target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
+target_compile_features(glacier_core INTERFACE cxx_std_17)
+
+# Compiled support: scenes, the run loop, I/O.
+add_library(glacier_app STATIC src/scenes.cpp src/run.cpp)
+add_library(glacier::app ALIAS glacier_app)
+target_include_directories(glacier_app PUBLIC ${PROJECT_SOURCE_DIR}/include)
+target_link_libraries(glacier_app PUBLIC glacier::core PRIVATE glacier_warnings)
+target_compile_definitions(glacier_app PRIVATE GLACIER_VERSION="${PROJECT_VERSION}")
+
+add_executable(glacier_sph apps/glacier_sph.cpp)
+target_link_libraries(glacier_sph PRIVATE glacier::app CLI11::CLI11 glacier_warnings)
+target_compile_definitions(glacier_sph PRIVATE GLACIER_VERSION="${PROJECT_VERSION}")
+
+if(GLACIER_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,242 @@
+// Density uniformization (REFERENCE §1, paper §2.2): an iteration at fixed time
+// that moves fluid particles until the density is uniform; it stands in for the
+// pressure gradient. Boundary particles add to the density and never move.
+//
+// Two methods:
+//  * PositionBased -- the density constraint of Macklin & Müller (2013, "Position
+//    Based Fluids", eqs. 1-12): C_i = rho_i/rho0 - 1,
+//    lambda_i = -C_i / (sum_k |grad_k C_i|^2 + eps_r),
+//    dx_i = (1/rho0) sum_j m_j (lambda_i + lambda_j) grad W_ij; a boundary j has
+//    no constraint and takes lambda extrapolated from the fluid around it.
+//    The update is Jacobi (all lambda, then all dx); because neighbours move
+//    together it overshoots, so lambda is under-relaxed by omega < 1.
+//  * GradientShift -- the paper's shift (§2.2), which moves each particle down
+//    the local density gradient with a fixed step. Two weights:
+//    - Kernel (default): dx_i = -alpha h^2 sum_j V_j (C_i + C_j) grad W_ij, which
+//      is exactly -alpha h^2 dE/dx_i for E = 1/2 sum C^2: gradient descent on the
+//      density error, convergent for a small enough alpha.
+//    - Paper: the paper's literal term -(rho_j - rho_m)(x_j - x_m)/sqrt|x_j - x_m|,
+//      normalised into a gradient estimate
+//      G_m = 3 sum_j w (rho_j - rho_m)/rho0 (x_j - x_m) / sum_j w |x_j - x_m|^2 with
+//      w = (h/r)^(1/2), and dx_m = -alpha h^2 G_m. Not a descent direction: a
+//      density pattern alternating particle by particle has G = 0, so it stalls
+//      on disordered particles (docs/validation.md gives the measurement).
+//
+// With `clamp` on (the default) only compression is corrected and only
+// compression counts as error, which keeps a free surface from clumping.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <vector>
+
+#include "glacier/density.hpp"
+#include "glacier/kernel.hpp"
+#include "glacier/neighbor_grid.hpp"
+#include "glacier/parallel.hpp"
+#include "glacier/particles.hpp"
+
+namespace glacier {
+
+enum class CorrectionMethod { PositionBased, GradientShift };
+/// Weight of the gradient shift: the kernel gradient (a descent direction of
+/// the density error, the default) or the paper's literal sqrt(r) weight.
+enum class ShiftWeight { Kernel, Paper };
+enum class ErrorNorm { Max, Mean };
+
+struct CorrectionParams {
+  CorrectionMethod method = CorrectionMethod::PositionBased;
+  real tolerance = 1e-3;           ///< stop when the error norm is below this
+  ErrorNorm norm = ErrorNorm::Max; ///< which error the tolerance applies to
+  int min_iterations = 0;
+  int max_iterations = 100;
+  bool clamp = true;               ///< correct compression only
+  real relaxation = 1e-3;          ///< eps_r h^2 of the position-based method (dimensionless)
+  real omega = 0.6;                ///< under-relaxation of the position-based Jacobi update
+  real shift_step = 1.0;           ///< alpha of the gradient shift (dimensionless)
+  ShiftWeight shift_weight = ShiftWeight::Kernel;
+};
+
+struct CorrectionStats {
+  int iterations = 0;    ///< position updates made
+  real max_error = 0;    ///< max over fluid of |rho/rho0 - 1| (compression only when clamped)
+  real mean_error = 0;   ///< mean of the same
+  bool converged = false;
+};
+
+/// Scratch buffers of the iteration, kept between steps to avoid reallocation.
+struct CorrectionScratch {
+  std::vector<real> lambda;
+  std::vector<Vec3> dx;
+};
+
+class DensityCorrector {
+ public:
+  /// Corrects p.x in place. `refresh(x)` is called before each density
+  /// evaluation and may rebuild the neighbour list when particles moved far.
+  CorrectionStats apply(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                        const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                        Exec exec, const std::function<void()>& refresh = {}) {
+    const Index n = p.size();
+    scratch_.lambda.assign(static_cast<std::size_t>(n), 0);
+    scratch_.dx.assign(static_cast<std::size_t>(n), Vec3::Zero());
+    const Index nfluid = p.count(Kind::Fluid);
+    CorrectionStats st;
+    for (int it = 0;; ++it) {
+      if (refresh) refresh();
+      const bool paper_shift = prm.method == CorrectionMethod::GradientShift &&
+                               prm.shift_weight == ShiftWeight::Paper;
+      if (paper_shift)
+        evaluate_density_all(p, nl, grid, kernel, rho0, prm, exec);
+      else
+        evaluate_lambda(p, nl, grid, kernel, rho0, prm, exec);
+      measure(p, rho0, prm, nfluid, exec, st);
+      const real err = (prm.norm == ErrorNorm::Max) ? st.max_error : st.mean_error;
+      st.converged = err < prm.tolerance;
+      if ((st.converged && it >= prm.min_iterations) || it >= prm.max_iterations) break;
+      if (paper_shift)
+        displace_paper_shift(p, nl, grid, kernel, rho0, prm, exec);
+      else
+        displace_lambda(p, nl, grid, kernel, rho0, exec);
+      parallel_for(exec, n, [&](Index i) {
+        if (p.kind[i] == Kind::Fluid) p.x[i] += scratch_.dx[i];
+      });
+      st.iterations = it + 1;
+    }
+    return st;
+  }
+
+  const CorrectionScratch& scratch() const { return scratch_; }
+
+ private:
+  static real constraint(real rho, real rho0, bool clamp) {
+    const real c = rho / rho0 - 1;
+    return clamp ? std::max(c, real(0)) : c;
+  }
+
+  // Fused pass: density, constraint and lambda of every fluid particle. The
+  // position-based method scales lambda by the constraint's curvature (a Jacobi
+  // Newton step); the gradient shift takes a fixed step alpha h^2 down the
+  // gradient of E = 1/2 sum_i C_i^2, whose gradient at x_i is
+  // sum_j V_j (C_i + C_j) grad W_ij -- the same displacement pass serves both.
+  void evaluate_lambda(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                    const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                    Exec exec) {
+    const real eps_r = prm.relaxation / (kernel.h * kernel.h);
+    const bool newton = prm.method == CorrectionMethod::PositionBased;
+    const real shift = prm.shift_step * kernel.h * kernel.h;
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      real rho = p.mass[i] * kernel.W(0);
+      Vec3 grad_i = Vec3::Zero();
+      real sum_grad2 = 0;
+      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3& rij, real r2) {
+        const real r = std::sqrt(r2);
+        rho += p.mass[j] * kernel.W(r);
+        const Vec3 g = (p.mass[j] / rho0) * kernel.gradW(rij, r);
+        grad_i += g;
+        if (p.kind[j] == Kind::Fluid) sum_grad2 += g.squaredNorm();
+      });
+      p.rho[i] = rho;
+      const real c = constraint(rho, rho0, prm.clamp);
+      scratch_.lambda[i] = newton ? -prm.omega * c / (sum_grad2 + grad_i.squaredNorm() + eps_r)
+                                  : -shift * c;
+    });
+    extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
+  }
+
+  // A boundary particle has no constraint of its own; it takes the Shepard
+  // average of the lambda of the fluid around it, as Adami, Hu & Adams (2012,
+  // eq. 27) extrapolate wall pressure. Mirroring lambda_i instead (lambda_j :=
+  // lambda_i) gives a wall no hydrostatic gradient: particles along side walls
+  // lose their support and sink while the interior rises. Using lambda_i alone
+  // (lambda_j := 0) lets the fluid terms, which carry lambda_i + lambda_j,
+  // outweigh the wall and squeeze particles into it.
+  void extrapolate_boundary_lambda(const Particles& p, const NeighborList& nl,
+                                   const NeighborGrid& grid, const CubicSpline& kernel,
+                                   Exec exec) {
+    parallel_for(exec, p.size(), [&](Index b) {
+      if (p.kind[b] != Kind::Boundary) return;
+      real sum = 0, wsum = 0;
+      for_each_listed_neighbor(nl, grid, p.x, b, [&](Index j, const Vec3&, real r2) {
+        if (p.kind[j] != Kind::Fluid) return;
+        const real w = kernel.W(std::sqrt(r2));
+        sum += w * scratch_.lambda[j];
+        wsum += w;
+      });
+      scratch_.lambda[b] = wsum > 0 ? sum / wsum : 0;
+    });
+  }
+
+  void displace_lambda(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                    const CubicSpline& kernel, real rho0, Exec exec) {
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      const real li = scratch_.lambda[i];
+      Vec3 d = Vec3::Zero();
+      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3& rij, real r2) {
+        // A boundary neighbour's lambda is extrapolated from the fluid; it never
+        // pushes harder than particle i's own, so a wall does not shove the
+        // (unconstrained) free-surface particles beside it.
+        const real lj =
+            p.kind[j] == Kind::Fluid ? scratch_.lambda[j] : std::max(scratch_.lambda[j], li);
+        d += (p.mass[j] * (li + lj)) * kernel.gradW(rij, std::sqrt(r2));
+      });
+      scratch_.dx[i] = d / rho0;
+    });
+  }
+
+  // Density of every particle, boundary included (the shift compares densities
+  // of neighbours). A boundary particle never counts as less than rest density,
+  // so fluid is not drawn into thin walls.
+  void evaluate_density_all(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                            const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                            Exec exec) {
+    parallel_for(exec, p.size(), [&](Index i) {
+      const real rho = density_at(p, nl, grid, kernel, i);
+      if (p.kind[i] == Kind::Fluid) {
+        p.rho[i] = rho;
+        scratch_.lambda[i] = prm.clamp ? std::max(rho, rho0) : rho;  // the density compared
+      } else {
+        scratch_.lambda[i] = std::max(rho, rho0);
+      }
+    });
+  }
+
+  void displace_paper_shift(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                      const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                      Exec exec) {
+    const real support = kernel.support();
+    const real step = prm.shift_step * kernel.h * kernel.h;
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      const real rho_i = scratch_.lambda[i];
+      Vec3 num = Vec3::Zero();
+      real den = 0;
+      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3& rij, real r2) {
+        const real r = std::sqrt(r2);
+        if (r >= support || r <= 0) return;
+        const real w = std::sqrt(kernel.h / r);
+        num += (w * (scratch_.lambda[j] - rho_i) / rho0) * (-rij);  // (x_j - x_i)
+        den += w * r2;
+      });
+      scratch_.dx[i] = den > 0 ? Vec3((-step * 3 / den) * num) : Vec3(Vec3::Zero());
+    });
+  }
+
+  static void measure(const Particles& p, real rho0, const CorrectionParams& prm, Index nfluid,
+                      Exec exec, CorrectionStats& st) {
+    auto err = [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return real(0);
+      const real c = constraint(p.rho[i], rho0, prm.clamp);
+      return std::abs(c);
+    };
+    st.max_error = parallel_max(exec, p.size(), 0, err);
+    st.mean_error = nfluid > 0 ? parallel_sum(exec, p.size(), err) / nfluid : 0;
+  }
+
+  CorrectionScratch scratch_;
+};
+
+}  // namespace glacier

@@ -1,0 +1,47 @@
+// Typed errors. Each family maps to one documented process exit code.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace glacier {
+
+/// Process exit codes of glacier_sph (documented in README.md).
+enum ExitCode : int {
+  kExitOk = 0,
+  kExitUsage = 1,          ///< bad command line
+  kExitConfig = 2,         ///< bad scene or parameter
+  kExitIo = 3,             ///< a file could not be read or written
+  kExitNumerical = 4,      ///< a non-finite value, blow-up or collapsed time step
+  kExitInterrupted = 5,    ///< stopped by a signal after writing its state
+  kExitInternal = 70,      ///< a bug: an invariant of the code itself failed
+};
+
+class Error : public std::runtime_error {
+ public:
+  Error(const std::string& what, int exit_code) : std::runtime_error(what), code_(exit_code) {}
+  int exit_code() const noexcept { return code_; }
+
+ private:
+  int code_;
+};
+
+/// A parameter or scene that cannot be run as given.
+class ConfigError : public Error {
+ public:
+  explicit ConfigError(const std::string& what) : Error(what, kExitConfig) {}
+};
+
+/// A file that cannot be read or written.
+class IoError : public Error {
+ public:
+  explicit IoError(const std::string& what) : Error(what, kExitIo) {}
+};
+
+/// The state of the simulation stopped being meaningful (NaN, blow-up, ...).
+class NumericalError : public Error {
+ public:
+  explicit NumericalError(const std::string& what) : Error(what, kExitNumerical) {}
+};
+
+}  // namespace glacier

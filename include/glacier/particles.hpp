@@ -1,0 +1,76 @@
+// Flat structure-of-arrays particle storage. Every per-particle field is listed
+// once in for_each_field, so resizing, permuting (the cell sort) and output can
+// never forget one.
+#pragma once
+
+#include <cassert>
+#include <cstdint>
+#include <vector>
+
+#include "glacier/types.hpp"
+
+namespace glacier {
+
+/// Cluster id of a particle that belongs to no cluster (a fluid particle).
+inline constexpr std::int32_t kNoCluster = -1;
+
+struct Particles {
+  std::vector<Vec3> x;                    ///< position [length]
+  std::vector<Vec3> v;                    ///< velocity [length/time]
+  std::vector<Vec3> v_prev;               ///< velocity at the end of the previous step
+  std::vector<real> mass;                 ///< mass [mass]
+  std::vector<real> rho;                  ///< density [mass/length^3]
+  std::vector<Kind> kind;                 ///< fluid (ice) or boundary (solid)
+  std::vector<std::int32_t> cluster;      ///< compact cluster id, kNoCluster for fluid
+  std::vector<std::int32_t> cluster_size; ///< size of the particle's cluster (1 for fluid)
+  std::vector<std::uint64_t> id;          ///< persistent identity, follows the particle
+
+  template <class F>
+  void for_each_field(F&& f) {
+    f(x);
+    f(v);
+    f(v_prev);
+    f(mass);
+    f(rho);
+    f(kind);
+    f(cluster);
+    f(cluster_size);
+    f(id);
+  }
+
+  Index size() const { return static_cast<Index>(x.size()); }
+
+  /// Appends one particle at rest.
+  void add(Kind k, const Vec3& pos, real m, real density, std::uint64_t pid) {
+    x.push_back(pos);
+    v.push_back(Vec3::Zero());
+    v_prev.push_back(Vec3::Zero());
+    mass.push_back(m);
+    rho.push_back(density);
+    kind.push_back(k);
+    cluster.push_back(kNoCluster);
+    cluster_size.push_back(1);
+    id.push_back(pid);
+  }
+
+  Index count(Kind k) const {
+    Index n = 0;
+    for (Kind q : kind) n += (q == k);
+    return n;
+  }
+
+  /// Reorders every field so that new index n holds what old index order[n] held.
+  void permute(const std::vector<Index>& order) {
+    assert(static_cast<Index>(order.size()) == size());
+    for_each_field([&](auto& field) { permute_field(field, order); });
+  }
+
+  template <class T>
+  static void permute_field(std::vector<T>& field, const std::vector<Index>& order) {
+    std::vector<T> tmp(field.size());
+    for (std::size_t n = 0; n < order.size(); ++n) tmp[n] = field[static_cast<std::size_t>(order[n])];
+    field.swap(tmp);
+  }
+};
+
+}  // namespace glacier

@@ -1,0 +1,227 @@
+// One time step of the model, in the order of REFERENCE §1:
+//   grid -> viscosity and gravity -> provisional positions -> density
+//   uniformization -> velocity from displacement -> clusters -> fluidization.
+// Every stage is switched by SolverParams and costs nothing when off.
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <sstream>
+#include <vector>
+
+#include "glacier/clusters.hpp"
+#include "glacier/density.hpp"
+#include "glacier/density_correction.hpp"
+#include "glacier/error.hpp"
+#include "glacier/kernel.hpp"
+#include "glacier/neighbor_grid.hpp"
+#include "glacier/parallel.hpp"
+#include "glacier/particles.hpp"
+#include "glacier/viscosity.hpp"
+
+namespace glacier {
+
+enum class ViscosityMethod { Off, Explicit };
+
+struct SolverParams {
+  real h = 1;                 ///< smoothing length [length]; kernel support 2h
+  real rho0 = 1;              ///< rest density [mass/length^3]
+  real dt = 0.01;             ///< time step [time]
+  Vec3 gravity = Vec3(0, 0, -1);
+  ViscosityMethod viscosity = ViscosityMethod::Explicit;
+  real nu = 0;                ///< kinematic viscosity [length^2/time]
+  WallVelocity wall_velocity = WallVelocity::Mirrored;
+  bool correction = true;     ///< density uniformization on/off
+  CorrectionParams correction_params;
+  bool clusters = false;      ///< group formation and fluidization on/off
+  real cluster_epsilon = 0;   ///< velocity tolerance of group formation [length/time]
+  FluidizationRule fluidization = FluidizationRule::Any;
+  std::array<bool, 3> periodic{false, false, false};
+  Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)
+  Vec3 domain_hi = Vec3::Zero();
+  real skin = 0.1;            ///< neighbour-list skin as a fraction of the support
+  Exec exec = Exec::Parallel;
+};
+
+struct StepStats {
+  int iterations = 0;          ///< density-correction iterations
+  real max_density_error = 0;
+  real mean_density_error = 0;
+  bool converged = true;
+  Index clusters = 0;
+  Index largest_cluster = 0;
+  Index cluster_particles = 0;
+  Index fluidized = 0;         ///< cluster particles returned to fluid this step
+  real kinetic_energy = 0;
+  real max_speed = 0;
+  int list_builds = 0;
+};
+
+class Solver {
+ public:
+  explicit Solver(const SolverParams& prm)
+      : prm_(prm), kernel_(prm.h), grid_(grid_spec(prm)) {}
+
+  const SolverParams& params() const { return prm_; }
+  const CubicSpline& kernel() const { return kernel_; }
+  const NeighborGrid& grid() const { return grid_; }
+  const NeighborList& neighbor_list() const { return list_; }
+  real time() const { return time_; }
+  long step_count() const { return steps_; }
+
+  StepStats step(Particles& p) {
+    StepStats st;
+    const Index n = p.size();
+    const real dt = prm_.dt;
+    builds_ = 0;
+
+    // Grid: wrap into the periodic box, bin, reorder every field by cell.
+    if (prm_.periodic[0] || prm_.periodic[1] || prm_.periodic[2])
+      parallel_for(prm_.exec, n, [&](Index i) { p.x[i] = grid_.wrap(p.x[i]); });
+    grid_.build(p.x, prm_.exec);
+    p.permute(grid_.cell_order());
+    grid_.renumber_to_cell_order();
+    grid_.build_list(p.x, list_, prm_.exec);
+    x_list_ = p.x;
+    ++builds_;
+
+    // Viscosity and gravity give the provisional velocity and position.
+    acc_.assign(static_cast<std::size_t>(n), prm_.gravity);
+    if (prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0) {
+      compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
+      wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec);
+      add_viscous_acceleration(p, u_visc_, list_, grid_, kernel_, prm_.nu, acc_, prm_.exec);
+    }
+    x_old_ = p.x;
+    parallel_for(prm_.exec, n, [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      p.v[i] += dt * acc_[i];
+      p.x[i] += dt * p.v[i];
+    });
+    check_finite(p, "viscosity and gravity");
+
+    // Density uniformization at fixed time.
+    if (prm_.correction) {
+      auto refresh = [&] { refresh_list(p); };
+      const CorrectionStats cs = corrector_.apply(p, list_, grid_, kernel_, prm_.rho0,
+                                                  prm_.correction_params, prm_.exec, refresh);
+      st.iterations = cs.iterations;
+      st.max_density_error = cs.max_error;
+      st.mean_density_error = cs.mean_error;
+      st.converged = cs.converged;
+      check_finite(p, "density correction");
+    }
+
+    // The corrected position is the true one; the velocity follows from it.
+    const real inv_dt = 1 / dt;
+    parallel_for(prm_.exec, n, [&](Index i) {
+      if (p.kind[i] == Kind::Fluid) p.v[i] = (p.x[i] - x_old_[i]) * inv_dt;
+    });
+
+    if (prm_.clusters) {
+      form_clusters(p, st);
+      check_finite(p, "clusters");
+    } else {
+      // Off: nothing is allocated; every particle is fluid.
+    }
+
+    st.kinetic_energy = parallel_sum(prm_.exec, n, [&](Index i) {
+      return p.kind[i] == Kind::Fluid ? real(0.5) * p.mass[i] * p.v[i].squaredNorm() : real(0);
+    });
+    st.max_speed = parallel_max(prm_.exec, n, 0, [&](Index i) {
+      return p.kind[i] == Kind::Fluid ? p.v[i].norm() : real(0);
+    });
+    p.v_prev = p.v;
+    time_ += dt;
+    ++steps_;
+    st.list_builds = builds_;
+    return st;
+  }
+
+ private:
+  static GridSpec grid_spec(const SolverParams& prm) {
+    GridSpec g;
+    g.radius = 2 * prm.h * (1 + prm.skin);
+    g.periodic = prm.periodic;
+    g.lo = prm.domain_lo;
+    g.hi = prm.domain_hi;
+    return g;
+  }
+
+  // Verlet-list reuse: the list holds every pair within support + skin when
+  // built, so it still holds every pair within the support while no particle
+  // has moved more than half the skin since.
+  void refresh_list(Particles& p) {
+    const real half_skin = 0.5 * (grid_.radius() - kernel_.support());
+    const real limit2 = half_skin * half_skin;
+    const real moved2 = parallel_max(prm_.exec, p.size(), 0, [&](Index i) {
+      return (p.x[i] - x_list_[i]).squaredNorm();
+    });
+    if (moved2 <= limit2) return;
+    grid_.build(p.x, prm_.exec);
+    grid_.build_list(p.x, list_, prm_.exec);
+    x_list_ = p.x;
+    ++builds_;
+  }
+
+  // Group formation among ice particles that did not just fluidize, then every
+  // cluster particle takes its cluster's mean velocity and moves with it.
+  void form_clusters(Particles& p, StepStats& st) {
+    const Index n = p.size();
+    const real eps = prm_.cluster_epsilon;
+    refresh_list(p);
+    eligible_.assign(static_cast<std::size_t>(n), 0);
+    Index fluidized = 0;
+    for (Index i = 0; i < n; ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      const bool was_in_cluster = p.cluster[i] != kNoCluster;
+      if (was_in_cluster && fluidizes(p.v[i], p.v_prev[i], eps, prm_.fluidization)) {
+        ++fluidized;
+        continue;
+      }
+      eligible_[i] = 1;
+    }
+    build_clusters(p, p.v, eligible_, list_, grid_, kernel_.support(), eps, uf_, clusters_);
+    const real dt = prm_.dt;
+    for (Index i = 0; i < n; ++i) {
+      const std::int32_t c = clusters_.id[i];
+      p.cluster[i] = c;
+      p.cluster_size[i] = c == kNoCluster ? 1 : clusters_.size[c];
+      if (c == kNoCluster) continue;
+      p.v[i] = clusters_.mean_velocity[c];
+      p.x[i] = x_old_[i] + dt * p.v[i];
+    }
+    st.clusters = clusters_.count();
+    st.largest_cluster = clusters_.largest();
+    st.cluster_particles = clusters_.members();
+    st.fluidized = fluidized;
+  }
+
+  void check_finite(const Particles& p, const char* stage) const {
+    const Index n = p.size();
+    for (Index i = 0; i < n; ++i) {
+      if (p.x[i].allFinite() && p.v[i].allFinite()) continue;
+      std::ostringstream os;
+      os << "non-finite state after the " << stage << " stage at step " << steps_ << " (t = "
+         << time_ << ", dt = " << prm_.dt << "): particle id " << p.id[i] << " at (" << p.x[i].x()
+         << ", " << p.x[i].y() << ", " << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", "
+         << p.v[i].y() << ", " << p.v[i].z() << "); reduce dt or check the scene";
+      throw NumericalError(os.str());
+    }
+  }
+
+  SolverParams prm_;
+  CubicSpline kernel_;
+  NeighborGrid grid_;
+  NeighborList list_;
+  DensityCorrector corrector_;
+  UnionFind uf_;
+  ClusterSet clusters_;
+  std::vector<Vec3> acc_, x_old_, x_list_, u_visc_;
+  std::vector<std::uint8_t> eligible_;
+  real time_ = 0;
+  long steps_ = 0;
+  int builds_ = 0;
+};
+
+}  // namespace glacier

@@ -1,0 +1,88 @@
+// Explicit viscosity: the SPH Laplacian of Morris, Fox & Zhu (1997, J. Comput.
+// Phys. 136, eq. 8), which replaces the paper's eq. 3 (not dimensionally a
+// Laplacian; see REFERENCE §1):
+//   (nu lap v)_i = nu sum_j m_j (rho_i + rho_j)/(rho_i rho_j)
+//                  * (r_ij . grad_i W_ij) / (|r_ij|^2 + 0.01 h^2) * (v_i - v_j).
+// Boundary neighbours take part with a velocity that enforces no-slip (see
+// WallVelocity).
+// The pair terms are antisymmetric, so momentum is conserved among fluid pairs.
+#pragma once
+
+#include <limits>
+#include <vector>
+
+#include "glacier/kernel.hpp"
+#include "glacier/neighbor_grid.hpp"
+#include "glacier/particles.hpp"
+
+namespace glacier {
+
+/// Morris SPH Laplacian of a vector field `u` at particle i (units of u / length^2).
+inline Vec3 laplacian_morris(const Particles& p, const std::vector<Vec3>& u,
+                             const NeighborList& nl, const NeighborGrid& grid,
+                             const CubicSpline& kernel, Index i) {
+  const real eta2 = real(0.01) * kernel.h * kernel.h;
+  const real rho_i = p.rho[i];
+  Vec3 lap = Vec3::Zero();
+  for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
+    // r_ij . grad W_ij = (dW/dr / r) r^2
+    const real rdotgrad = kernel.dWdr_over_r(std::sqrt(r2)) * r2;
+    if (rdotgrad == 0) return;
+    const real rho_j = p.rho[j];
+    const real w = p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * rdotgrad / (r2 + eta2);
+    lap += w * (u[i] - u[j]);
+  });
+  return lap;
+}
+
+/// How boundary particles enter the viscous term.
+enum class WallVelocity {
+  /// Each boundary particle takes 2 v_wall - (Shepard average of the fluid
+  /// velocity around it) (Adami, Hu & Adams 2012, J. Comput. Phys. 231, eq. 23):
+  /// the velocity then vanishes at the fluid-solid interface, half a spacing
+  /// outside the last fluid layer.
+  Mirrored,
+  /// Boundary particles take their own velocity: the no-slip plane then lies on
+  /// the first boundary layer, half a spacing too deep.
+  Own,
+};
+
+/// Velocity field seen by the viscous term: fluid particles their own velocity,
+/// boundary particles per `mode`.
+inline void wall_velocity_field(const Particles& p, const NeighborList& nl,
+                                const NeighborGrid& grid, const CubicSpline& kernel,
+                                WallVelocity mode, std::vector<Vec3>& u, Exec exec) {
+  u.resize(p.v.size());
+  parallel_for(exec, p.size(), [&](Index i) {
+    if (p.kind[i] == Kind::Fluid || mode == WallVelocity::Own) {
+      u[i] = p.v[i];
+      return;
+    }
+    Vec3 sum = Vec3::Zero();
+    real wsum = 0;
+    for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
+      if (p.kind[j] != Kind::Fluid) return;
+      const real w = kernel.W(std::sqrt(r2));
+      sum += w * p.v[j];
+      wsum += w;
+    });
+    u[i] = wsum > 0 ? Vec3(2 * p.v[i] - sum / wsum) : p.v[i];
+  });
+}
+
+/// acc_i += nu * lap(u)_i for every fluid particle, with u from wall_velocity_field.
+inline void add_viscous_acceleration(const Particles& p, const std::vector<Vec3>& u,
+                                     const NeighborList& nl, const NeighborGrid& grid,
+                                     const CubicSpline& kernel, real nu, std::vector<Vec3>& acc,
+                                     Exec exec) {
+  parallel_for(exec, p.size(), [&](Index i) {
+    if (p.kind[i] == Kind::Fluid) acc[i] += nu * laplacian_morris(p, u, nl, grid, kernel, i);
+  });
+}
+
+/// Largest stable explicit time step for kinematic viscosity nu (REFERENCE §3).
+inline real explicit_viscous_dt_limit(real h, real nu) {
+  return nu > 0 ? real(0.125) * h * h / nu : std::numeric_limits<real>::infinity();
+}
+
+}  // namespace glacier

@@ -1,0 +1,165 @@
+// Union-find clusters against a BFS reference; fluidization rules.
+#include <catch2/catch.hpp>
+#include <map>
+#include <queue>
+#include <random>
+
+#include "glacier/clusters.hpp"
+
+using namespace glacier;
+
+namespace {
+struct RandomScene {
+  Particles p;
+  NeighborGrid grid{[] {
+    GridSpec g;
+    g.radius = 1.0;
+    return g;
+  }()};
+  NeighborList nl;
+  std::vector<std::uint8_t> eligible;
+
+  RandomScene(int n, unsigned seed, real vspread) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<real> X(0, 6), V(-vspread, vspread), M(0.5, 2);
+    for (int i = 0; i < n; ++i) {
+      p.add(i % 7 == 0 ? Kind::Boundary : Kind::Fluid, Vec3(X(rng), X(rng), X(rng)), M(rng), 1, i);
+      p.v.back() = Vec3(V(rng), V(rng), V(rng));
+    }
+    grid.build(p.x, Exec::Serial);
+    grid.build_list(p.x, nl, Exec::Serial);
+    eligible.resize(n);
+    for (int i = 0; i < n; ++i) eligible[i] = p.kind[i] == Kind::Fluid;
+  }
+
+  // Components of the relation by breadth-first search; -1 for singletons.
+  std::vector<int> bfs(real reach, real eps) const {
+    const Index n = p.size();
+    std::vector<int> comp(n, -2);
+    int next = 0;
+    for (Index s = 0; s < n; ++s) {
+      if (!eligible[s] || comp[s] != -2) continue;
+      std::vector<Index> members{s};
+      comp[s] = next;
+      std::queue<Index> q;
+      q.push(s);
+      while (!q.empty()) {
+        const Index i = q.front();
+        q.pop();
+        for (Index j = 0; j < n; ++j) {
+          if (!eligible[j] || comp[j] != -2) continue;
+          if ((p.x[i] - p.x[j]).norm() < reach && velocities_match(p.v[i], p.v[j], eps)) {
+            comp[j] = next;
+            members.push_back(j);
+            q.push(j);
+          }
+        }
+      }
+      if (members.size() == 1) comp[s] = -1;
+      else ++next;
+    }
+    return comp;
+  }
+};
+
+// Two labelings describe the same partition.
+bool same_partition(const std::vector<std::int32_t>& a, const std::vector<int>& b) {
+  std::map<int, int> ab, ba;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    if ((a[i] < 0) != (b[i] < 0)) return false;
+    if (a[i] < 0) continue;
+    if (ab.emplace(a[i], b[i]).first->second != b[i]) return false;
+    if (ba.emplace(b[i], a[i]).first->second != a[i]) return false;
+  }
+  return true;
+}
+}  // namespace
+
+TEST_CASE("clusters equal BFS components on random graphs", "[clusters]") {
+  for (unsigned seed : {1u, 2u, 3u}) {
+    for (real eps : {0.2, 0.5, 1.0}) {
+      RandomScene sc(400, seed, 1.0);
+      UnionFind uf;
+      ClusterSet cs;
+      build_clusters(sc.p, sc.p.v, sc.eligible, sc.nl, sc.grid, 0.8, eps, uf, cs);
+      const auto ref = sc.bfs(0.8, eps);
+      INFO("seed " << seed << " eps " << eps << " clusters " << cs.count());
+      CHECK(same_partition(cs.id, ref));
+      CHECK(cs.count() > 0);
+      // Sizes add up and ids are compact.
+      Index members = 0;
+      for (std::size_t i = 0; i < cs.id.size(); ++i)
+        if (cs.id[i] >= 0) {
+          CHECK(cs.id[i] < cs.count());
+          ++members;
+        }
+      CHECK(members == cs.members());
+    }
+  }
+}
+
+TEST_CASE("epsilon 0 forms no cluster, a huge epsilon one per neighbour component", "[clusters]") {
+  RandomScene sc(300, 9, 5.0);
+  UnionFind uf;
+  ClusterSet cs;
+  build_clusters(sc.p, sc.p.v, sc.eligible, sc.nl, sc.grid, 1.0, 0.0, uf, cs);
+  CHECK(cs.count() == 0);
+  for (auto id : cs.id) CHECK(id == kNoCluster);
+  build_clusters(sc.p, sc.p.v, sc.eligible, sc.nl, sc.grid, 1.0, 1e30, uf, cs);
+  CHECK(same_partition(cs.id, sc.bfs(1.0, 1e30)));
+  // With every velocity matching, the clusters are the connected components of
+  // the neighbour graph among eligible particles; there are several here.
+  CHECK(cs.count() > 1);
+}
+
+TEST_CASE("cluster mean velocity is the exact mass-weighted mean", "[clusters]") {
+  RandomScene sc(300, 4, 0.3);
+  UnionFind uf;
+  ClusterSet cs;
+  build_clusters(sc.p, sc.p.v, sc.eligible, sc.nl, sc.grid, 1.0, 0.25, uf, cs);
+  REQUIRE(cs.count() > 0);
+  std::vector<Vec3> mv(cs.count(), Vec3::Zero());
+  std::vector<real> m(cs.count(), 0);
+  for (Index i = 0; i < sc.p.size(); ++i) {
+    if (cs.id[i] < 0) continue;
+    mv[cs.id[i]] += sc.p.mass[i] * sc.p.v[i];
+    m[cs.id[i]] += sc.p.mass[i];
+  }
+  for (Index c = 0; c < cs.count(); ++c) {
+    CHECK((cs.mean_velocity[c] - mv[c] / m[c]).norm() < 1e-14);
+    CHECK(cs.mass[c] == Approx(m[c]));
+  }
+  CHECK(cs.largest() >= 2);
+}
+
+TEST_CASE("union-find joins by size with path halving", "[clusters]") {
+  UnionFind uf;
+  uf.reset(10);
+  CHECK(uf.unite(0, 1));
+  CHECK(uf.unite(2, 3));
+  CHECK(uf.unite(1, 3));
+  CHECK_FALSE(uf.unite(0, 2));
+  CHECK(uf.set_size(3) == 4);
+  CHECK(uf.find(0) == uf.find(2));
+  CHECK(uf.set_size(9) == 1);
+  // A long chain stays shallow enough for linear work.
+  uf.reset(100000);
+  for (Index i = 1; i < 100000; ++i) uf.unite(i - 1, i);
+  CHECK(uf.set_size(0) == 100000);
+}
+
+TEST_CASE("velocity matching and both fluidization rules", "[clusters]") {
+  const real eps = 0.1;
+  CHECK(velocities_match(Vec3(0, 0, 0), Vec3(0.09, -0.09, 0.05), eps));
+  CHECK_FALSE(velocities_match(Vec3(0, 0, 0), Vec3(0.1, 0, 0), eps));  // strict <
+  const Vec3 prev(1, 1, 1);
+  // One component changed by eps: Any fluidizes, All does not.
+  CHECK(fluidizes(Vec3(1.1, 1, 1), prev, eps, FluidizationRule::Any));
+  CHECK_FALSE(fluidizes(Vec3(1.1, 1, 1), prev, eps, FluidizationRule::All));
+  // All three changed: both fluidize.
+  CHECK(fluidizes(Vec3(0.8, 1.2, 0.85), prev, eps, FluidizationRule::All));
+  CHECK(fluidizes(Vec3(0.8, 1.2, 0.85), prev, eps, FluidizationRule::Any));
+  // Below eps on every component: neither.
+  CHECK_FALSE(fluidizes(Vec3(1.05, 0.95, 1.0), prev, eps, FluidizationRule::Any));
+  CHECK_FALSE(fluidizes(Vec3(1.05, 0.95, 1.0), prev, eps, FluidizationRule::All));
+}

@@ -1,0 +1,186 @@
+// Cell-list neighbour grid against an O(N^2) brute-force search.
+#include <algorithm>
+#include <catch2/catch.hpp>
+#include <random>
+#include <set>
+#include <utility>
+
+#include "glacier/neighbor_grid.hpp"
+
+using namespace glacier;
+
+namespace {
+using PairSet = std::set<std::pair<Index, Index>>;
+
+PairSet brute_force(const std::vector<Vec3>& x, const NeighborGrid& g) {
+  PairSet s;
+  const real r2 = g.radius() * g.radius();
+  for (Index i = 0; i < static_cast<Index>(x.size()); ++i)
+    for (Index j = 0; j < static_cast<Index>(x.size()); ++j)
+      if (i != j && g.displacement(x[i], x[j]).squaredNorm() < r2) s.insert({i, j});
+  return s;
+}
+
+PairSet from_query(const std::vector<Vec3>& x, const NeighborGrid& g) {
+  PairSet s;
+  for (Index i = 0; i < static_cast<Index>(x.size()); ++i)
+    g.for_each_neighbor(x, i, [&](Index j, const Vec3& d, real r2) {
+      CHECK(r2 == Approx(d.squaredNorm()));
+      CHECK(s.insert({i, j}).second);  // each neighbour reported once
+    });
+  return s;
+}
+
+PairSet from_list(const NeighborList& nl) {
+  PairSet s;
+  for (Index i = 0; i < nl.size(); ++i)
+    for (Index k = nl.start[i]; k < nl.start[i + 1]; ++k) CHECK(s.insert({i, nl.j[k]}).second);
+  return s;
+}
+
+void check_against_brute_force(const std::vector<Vec3>& x, const GridSpec& spec) {
+  for (Exec exec : {Exec::Serial, Exec::Parallel}) {
+    NeighborGrid g(spec);
+    g.build(x, exec);
+    const PairSet expect = brute_force(x, g);
+    CHECK(from_query(x, g) == expect);
+    NeighborList nl;
+    g.build_list(x, nl, exec);
+    CHECK(from_list(nl) == expect);
+  }
+}
+
+std::vector<Vec3> random_points(int n, const Vec3& lo, const Vec3& hi, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::vector<Vec3> x(n);
+  for (auto& p : x)
+    for (int k = 0; k < 3; ++k) p[k] = std::uniform_real_distribution<real>(lo[k], hi[k])(rng);
+  return x;
+}
+}  // namespace
+
+TEST_CASE("random sets match brute force, negative coordinates included", "[grid]") {
+  GridSpec spec;
+  spec.radius = 0.7;
+  check_against_brute_force(random_points(600, Vec3(-3, -2, -5), Vec3(2, 1, -1), 1), spec);
+  check_against_brute_force(random_points(300, Vec3(-0.2, -0.2, -0.2), Vec3(0.2, 0.2, 0.2), 2),
+                            spec);  // everything in one cell
+}
+
+TEST_CASE("pairs exactly at the radius and points on cell faces", "[grid]") {
+  // Integer lattice with radius 1: the face neighbours sit exactly at the
+  // radius and are excluded (neighbours are strictly closer than the radius);
+  // every point lies on a cell face.
+  std::vector<Vec3> x;
+  for (int a = -2; a <= 2; ++a)
+    for (int b = -2; b <= 2; ++b)
+      for (int c = -2; c <= 2; ++c) x.emplace_back(a, b, c);
+  GridSpec spec;
+  spec.radius = 1;
+  NeighborGrid g(spec);
+  g.build(x, Exec::Serial);
+  CHECK(brute_force(x, g).empty());
+  check_against_brute_force(x, spec);
+  spec.radius = 1.0000001;  // now the six face neighbours are in
+  NeighborGrid g2(spec);
+  g2.build(x, Exec::Serial);
+  const Index centre = 62;  // (0, 0, 0)
+  REQUIRE(x[centre] == Vec3(0, 0, 0));
+  int count = 0;
+  g2.for_each_neighbor(x, centre, [&](Index, const Vec3&, real) { ++count; });
+  CHECK(count == 6);
+  check_against_brute_force(x, spec);
+}
+
+TEST_CASE("periodic axes wrap with minimum-image displacements", "[grid]") {
+  GridSpec spec;
+  spec.radius = 0.9;
+  spec.periodic = {true, false, true};
+  spec.lo = Vec3(-1, 0, 0);
+  spec.hi = Vec3(4, 0, 3);
+  // Random points, some outside the periodic box (they wrap).
+  check_against_brute_force(random_points(500, Vec3(-1.5, -2, -0.5), Vec3(4.5, 2, 3.5), 3), spec);
+  // A pair across the seam of x: distance 0.2 through the seam.
+  std::vector<Vec3> x{Vec3(-0.9, 0, 1), Vec3(3.9, 0, 1)};
+  NeighborGrid g(spec);
+  g.build(x, Exec::Serial);
+  int seen = 0;
+  g.for_each_neighbor(x, 0, [&](Index j, const Vec3& d, real) {
+    CHECK(j == 1);
+    CHECK(d.x() == Approx(0.2));
+    ++seen;
+  });
+  CHECK(seen == 1);
+  // Only 2 cells on x (length 5, radius 2.4): the stencil must not visit a cell twice.
+  spec.radius = 2.4;
+  spec.periodic = {true, false, false};
+  check_against_brute_force(random_points(200, Vec3(-1, -2, 0), Vec3(4, 2, 3), 4), spec);
+}
+
+TEST_CASE("empty set and single particle", "[grid]") {
+  GridSpec spec;
+  spec.radius = 1;
+  NeighborGrid g(spec);
+  std::vector<Vec3> none;
+  g.build(none, Exec::Parallel);
+  NeighborList nl;
+  g.build_list(none, nl, Exec::Parallel);
+  CHECK(nl.size() == 0);
+  CHECK(nl.j.empty());
+  std::vector<Vec3> one{Vec3(5, -5, 0.5)};
+  g.build(one, Exec::Parallel);
+  g.build_list(one, nl, Exec::Parallel);
+  CHECK(nl.size() == 1);
+  CHECK(nl.count(0) == 0);
+}
+
+TEST_CASE("cell order is a stable permutation, the same serial and parallel", "[grid]") {
+  GridSpec spec;
+  spec.radius = 0.5;
+  const auto x = random_points(20000, Vec3(0, 0, 0), Vec3(6, 5, 4), 5);  // parallel path
+  NeighborGrid gs(spec), gp(spec);
+  gs.build(x, Exec::Serial);
+  gp.build(x, Exec::Parallel);
+  CHECK(gs.cell_order() == gp.cell_order());
+  std::vector<Index> sorted = gs.cell_order();
+  std::sort(sorted.begin(), sorted.end());
+  for (Index i = 0; i < static_cast<Index>(sorted.size()); ++i) REQUIRE(sorted[i] == i);
+  // Counts add up, starts are their prefix sums.
+  Index total = 0;
+  for (Index c = 0; c < gs.cell_count(); ++c) {
+    CHECK(gs.cell_start()[c] == total);
+    total += gs.cell_counts()[c];
+  }
+  CHECK(total == 20000);
+  // After permuting the positions by cell order the grid answers for the new indices.
+  std::vector<Vec3> y(x.size());
+  for (std::size_t m = 0; m < x.size(); ++m) y[m] = x[gs.cell_order()[m]];
+  gs.renumber_to_cell_order();
+  NeighborList a, b;
+  gs.build_list(y, a, Exec::Parallel);
+  NeighborGrid fresh(spec);
+  fresh.build(y, Exec::Serial);
+  fresh.build_list(y, b, Exec::Serial);
+  CHECK(from_list(a) == from_list(b));
+}
+
+TEST_CASE("a non-finite position is an error naming the particle", "[grid]") {
+  GridSpec spec;
+  spec.radius = 1;
+  NeighborGrid g(spec);
+  std::vector<Vec3> x{Vec3(0, 0, 0), Vec3(1, 1, 1), Vec3(2, 2, 2), Vec3(0, std::nan(""), 0)};
+  for (Exec exec : {Exec::Serial, Exec::Parallel})
+    CHECK_THROWS_WITH(g.build(x, exec), Catch::Contains("particle 3 has a non-finite position"));
+  x[3] = Vec3(0, 0, INFINITY);
+  CHECK_THROWS_AS(g.build(x, Exec::Serial), NumericalError);
+}
+
+TEST_CASE("a periodic box shorter than two radii is refused", "[grid]") {
+  GridSpec spec;
+  spec.radius = 1;
+  spec.periodic = {false, true, false};
+  spec.hi = Vec3(0, 1.5, 0);
+  CHECK_THROWS_WITH(NeighborGrid(spec), Catch::Contains("axis y") && Catch::Contains("at least twice"));
+  spec.radius = -1;
+  CHECK_THROWS_AS(NeighborGrid(spec), ConfigError);
+}

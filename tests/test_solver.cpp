@@ -1,0 +1,184 @@
+// One time step and the two physics checks of REFERENCE §2: a hydrostatic
+// column and a Newtonian film on an incline.
+#include <catch2/catch.hpp>
+#include <cmath>
+
+#include "glacier/lattice.hpp"
+#include "glacier/run.hpp"
+#include "glacier/scenes.hpp"
+#include "glacier/solver.hpp"
+
+using namespace glacier;
+
+TEST_CASE("one particle falls exactly as the integrator says", "[solver]") {
+  // No neighbours: the density correction finds nothing to do, viscosity has no
+  // pairs, so the step is symplectic Euler: v_n = n g dt, x_n = x_0 + g dt^2 n(n+1)/2.
+  Particles p;
+  p.add(Kind::Fluid, Vec3(1, 2, 3), 1, 1, 0);
+  SolverParams sp;
+  sp.dt = 0.01;
+  sp.gravity = Vec3(0.5, 0, -9.81);
+  sp.nu = 1e-3;
+  Solver s(sp);
+  const int n = 100;
+  for (int k = 0; k < n; ++k) s.step(p);
+  const Vec3 x = Vec3(1, 2, 3) + sp.gravity * sp.dt * sp.dt * n * (n + 1) / 2;
+  // The velocity is (x_new - x_old)/dt: rounding of order eps |x| / dt.
+  CHECK((p.x[0] - x).norm() < 1e-12);
+  CHECK((p.v[0] - sp.gravity * sp.dt * n).norm() < 1e-10);
+  CHECK(s.time() == Approx(1.0));
+}
+
+TEST_CASE("an empty scene steps", "[solver]") {
+  Particles p;
+  SolverParams sp;
+  sp.clusters = true;
+  Solver s(sp);
+  const StepStats st = s.step(p);
+  CHECK(st.kinetic_energy == 0);
+  CHECK(st.clusters == 0);
+  CHECK(p.size() == 0);
+}
+
+TEST_CASE("a non-finite velocity stops the step, naming particle and stage", "[solver]") {
+  Particles p;
+  p.add(Kind::Fluid, Vec3(0, 0, 0), 1, 1, 42);
+  p.v[0] = Vec3(NAN, 0, 0);
+  SolverParams sp;
+  Solver s(sp);
+  CHECK_THROWS_WITH(s.step(p), Catch::Contains("particle id 42") &&
+                                   Catch::Contains("viscosity and gravity"));
+}
+
+TEST_CASE("stages that are off leave their state untouched", "[solver]") {
+  ColumnSetup c;
+  c.nx = c.ny = 4;
+  c.nz = 4;
+  Scene sc = make_column(c);
+  sc.solver.correction = false;
+  sc.solver.viscosity = ViscosityMethod::Off;
+  Solver s(sc.solver);
+  const StepStats st = s.step(sc.particles);
+  CHECK(st.iterations == 0);
+  CHECK(st.clusters == 0);
+  for (Index i = 0; i < sc.particles.size(); ++i) {
+    CHECK(sc.particles.cluster[i] == kNoCluster);
+    if (sc.particles.kind[i] == Kind::Fluid)  // free fall, no correction
+      CHECK(sc.particles.v[i].z() == Approx(-c.g * c.dt));
+  }
+}
+
+TEST_CASE("a block moving as one forms one cluster that keeps its velocity", "[solver]") {
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3::Zero(), 5, 5, 5, 1, 1, id);
+  for (auto& v : p.v) v = Vec3(0.3, -0.1, 0.05);
+  p.v_prev = p.v;
+  SolverParams sp;
+  sp.dt = 0.1;
+  sp.gravity = Vec3::Zero();
+  sp.nu = 0.1;
+  sp.clusters = true;
+  sp.cluster_epsilon = 1e-3;
+  Solver s(sp);
+  StepStats st;
+  for (int k = 0; k < 5; ++k) st = s.step(p);
+  CHECK(st.clusters == 1);
+  CHECK(st.largest_cluster == 125);
+  CHECK(st.fluidized == 0);
+  for (Index i = 0; i < p.size(); ++i) {
+    CHECK(p.cluster[i] == 0);
+    CHECK(p.cluster_size[i] == 125);
+    CHECK((p.v[i] - Vec3(0.3, -0.1, 0.05)).norm() < 1e-12);
+  }
+  // A jolt on one particle larger than epsilon returns it to fluid.
+  p.v[0] += Vec3(0.01, 0, 0);
+  const std::uint64_t jolted = p.id[0];
+  st = s.step(p);
+  CHECK(st.fluidized >= 1);
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.id[i] == jolted) CHECK(p.cluster[i] == kNoCluster);
+}
+
+namespace {
+struct ColumnResult {
+  real max_speed = 0;
+  real worst_error = 0;
+  bool inside_wall = false;
+};
+
+ColumnResult run_column(Scene& sc, const ColumnSetup& c, bool side_walls) {
+  ColumnResult r;
+  const real s = c.spacing;
+  run_scene(sc, nullptr, 0, [&](const Solver&, const Particles& p, const StepStats& st) {
+    r.max_speed = st.max_speed;
+    r.worst_error = std::max(r.worst_error, st.max_density_error);
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      const Vec3& x = p.x[i];
+      // The wall surfaces lie half a spacing outside the outermost fluid layer.
+      bool out = x.z() < 0;
+      if (side_walls) out = out || x.x() < 0 || x.y() < 0 || x.x() > c.nx * s || x.y() > c.ny * s;
+      r.inside_wall = r.inside_wall || out;
+    }
+  });
+  return r;
+}
+}  // namespace
+
+TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][physics]") {
+  // 8 x 8 x 20 fluid on a three-layer floor, periodic sideways, g = 1, nu = 1,
+  // dt = 0.05, 200 steps.
+  ColumnSetup c;
+  Scene sc;
+  std::uint64_t id = 0;
+  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5, 0.5, 0.5), c.nx, c.ny, c.nz, 1, 1, id);
+  add_lattice(sc.particles, Kind::Boundary, Vec3(0.5, 0.5, -2.5), c.nx, c.ny, 3, 1, 1, id);
+  sc.solver.h = 1;
+  sc.solver.nu = c.nu;
+  sc.solver.dt = c.dt;
+  sc.solver.gravity = Vec3(0, 0, -c.g);
+  sc.solver.periodic = {true, true, false};
+  sc.solver.domain_hi = Vec3(c.nx, c.ny, 0);
+  sc.end_time = c.dt * c.steps;
+  const ColumnResult r = run_column(sc, c, false);
+  const real scale = std::sqrt(c.g * c.nz);
+  INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH)");
+  CHECK(r.max_speed < 1e-3 * scale);
+  CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
+  CHECK_FALSE(r.inside_wall);
+}
+
+TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics]") {
+  // The same column between side walls. Side walls leave a slow circulation
+  // near the top corners (docs/validation.md): bound 1e-2 sqrt(gH), measured
+  // 0.9e-2 at 200 steps.
+  ColumnSetup c;
+  Scene sc = make_column(c);
+  const ColumnResult r = run_column(sc, c, true);
+  const real scale = std::sqrt(c.g * c.nz);
+  INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH)");
+  CHECK(r.max_speed < 1e-2 * scale);
+  CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
+  CHECK_FALSE(r.inside_wall);
+}
+
+TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver][physics]") {
+  // 10 particles across the depth, 6 x 6 periodic cross-section, alpha = 10 deg,
+  // u_s = 1, nu = 1, dt = 0.9 x the explicit limit, t = 2.5 (~6 decay times of
+  // the slowest mode). Measured relative L2 error 0.35%; the bound is 5%.
+  FilmSetup f;
+  f.layers = 10;
+  f.width = 6;
+  f.dt_fraction = 0.9;
+  f.end_time = 2.5;
+  Scene sc = make_film(f);
+  const RunSummary sum = run_scene(sc, nullptr);
+  const FilmProfile prof = measure_film(sc.particles, f);
+  INFO("relative L2 error " << prof.rel_l2 << " after " << sum.steps << " steps");
+  CHECK(prof.rel_l2 < 0.02);
+  CHECK(prof.z.size() == 10u);
+  CHECK(sum.worst_density_error <= sc.solver.correction_params.tolerance);
+  // Surface speed within 2% of u_s.
+  CHECK(prof.u.back() == Approx(film_velocity(f, prof.z.back())).epsilon(0.02));
+}

@@ -1,0 +1,123 @@
+// Morris SPH Laplacian: exactness for linear fields, accuracy for a quadratic
+// field, momentum conservation, no-slip wall velocities.
+#include <catch2/catch.hpp>
+#include <random>
+
+#include "glacier/density.hpp"
+#include "glacier/lattice.hpp"
+#include "glacier/viscosity.hpp"
+
+using namespace glacier;
+
+namespace {
+struct LatticeFixture {
+  Particles p;
+  NeighborGrid grid;
+  NeighborList nl;
+  CubicSpline kernel;
+  Index centre = -1;
+
+  LatticeFixture(real s, real h_over_s, int n = 11)
+      : grid([&] {
+          GridSpec g;
+          g.radius = 2 * h_over_s * s;
+          return g;
+        }()),
+        kernel(h_over_s * s) {
+    std::uint64_t id = 0;
+    add_lattice(p, Kind::Fluid, Vec3::Zero(), n, n, n, s, 1, id);
+    centre = (n / 2) * (n * n + n + 1);
+    grid.build(p.x, Exec::Serial);
+    grid.build_list(p.x, nl, Exec::Serial);
+    compute_fluid_density(p, nl, grid, kernel, Exec::Serial);
+  }
+};
+}  // namespace
+
+TEST_CASE("Laplacian of a linear field vanishes in a lattice interior", "[viscosity]") {
+  LatticeFixture f(0.1, 1.0);
+  std::vector<Vec3> u(f.p.x.size());
+  for (std::size_t i = 0; i < u.size(); ++i) {
+    const Vec3& x = f.p.x[i];
+    u[i] = Vec3(1 + 2 * x.x() - x.z(), 3 * x.y(), -x.x() + 0.5 * x.y() + 4 * x.z());
+  }
+  const Vec3 lap = laplacian_morris(f.p, u, f.nl, f.grid, f.kernel, f.centre);
+  CHECK(lap.norm() < 1e-9);
+}
+
+TEST_CASE("Laplacian of u = (z^2, 0, 0) is close to (2, 0, 0)", "[viscosity]") {
+  // The Morris form is exact in the continuum limit; on a lattice its sum
+  // replaces the second-moment integral by discrete shell sums, a fixed
+  // relative error for a given h/s: +1.3% at h = s, -2.7% at h = 1.2 s. The
+  // bound is 3% on both; the measured values are pinned to catch a change.
+  const std::pair<real, real> cases[] = {{1.0, 2.02555}, {1.2, 1.94519}};
+  for (const auto& [hs, measured] : cases) {
+    LatticeFixture f(0.1, hs);
+    std::vector<Vec3> u(f.p.x.size());
+    for (std::size_t i = 0; i < u.size(); ++i) u[i] = Vec3(f.p.x[i].z() * f.p.x[i].z(), 0, 0);
+    const Vec3 lap = laplacian_morris(f.p, u, f.nl, f.grid, f.kernel, f.centre);
+    INFO("h/s = " << hs << ", lap = " << lap.transpose());
+    CHECK(lap.x() == Approx(2.0).epsilon(0.03));
+    CHECK(lap.x() == Approx(measured).epsilon(1e-4));
+    CHECK(std::abs(lap.y()) < 1e-9);
+    CHECK(std::abs(lap.z()) < 1e-9);
+  }
+}
+
+TEST_CASE("viscous pair terms conserve momentum", "[viscosity]") {
+  LatticeFixture f(0.1, 1.0, 7);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<real> U(-1, 1);
+  for (auto& x : f.p.x) x += 0.02 * Vec3(U(rng), U(rng), U(rng));
+  for (auto& v : f.p.v) v = Vec3(U(rng), U(rng), U(rng));
+  f.grid.build(f.p.x, Exec::Serial);
+  f.grid.build_list(f.p.x, f.nl, Exec::Serial);
+  compute_fluid_density(f.p, f.nl, f.grid, f.kernel, Exec::Serial);
+  std::vector<Vec3> acc(f.p.x.size(), Vec3::Zero());
+  add_viscous_acceleration(f.p, f.p.v, f.nl, f.grid, f.kernel, 0.3, acc, Exec::Parallel);
+  Vec3 total = Vec3::Zero();
+  real scale = 0;
+  for (Index i = 0; i < f.p.size(); ++i) {
+    total += f.p.mass[i] * acc[i];
+    scale += f.p.mass[i] * acc[i].norm();
+  }
+  REQUIRE(scale > 0);
+  CHECK(total.norm() < 1e-12 * scale);
+}
+
+TEST_CASE("mirrored wall velocity vanishes on the interface", "[viscosity]") {
+  // Fluid in z > 0 moving with u = (z, 0, 0): a boundary particle at depth d
+  // below the interface sees about -(fluid average), so the velocity field
+  // extrapolates through zero at z = 0; the 'own' mode keeps zero.
+  const real s = 0.1;
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3(0, 0, 0.5 * s), 9, 9, 6, s, 1, id);
+  add_lattice(p, Kind::Boundary, Vec3(0, 0, -2.5 * s), 9, 9, 3, s, 1, id);
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) p.v[i] = Vec3(p.x[i].z(), 0, 0);
+  GridSpec g;
+  g.radius = 2 * s;
+  NeighborGrid grid(g);
+  grid.build(p.x, Exec::Serial);
+  NeighborList nl;
+  grid.build_list(p.x, nl, Exec::Serial);
+  const CubicSpline k(s);
+  std::vector<Vec3> u;
+  wall_velocity_field(p, nl, grid, k, WallVelocity::Mirrored, u, Exec::Serial);
+  // First boundary layer under the middle of the block, at z = -s/2.
+  Index b = -1;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Boundary && (p.x[i] - Vec3(4 * s, 4 * s, -0.5 * s)).norm() < 1e-9) b = i;
+  REQUIRE(b >= 0);
+  // Shepard average of the fluid it sees: layers at s/2 and 3s/2 weighted by W.
+  CHECK(u[b].x() < 0);
+  CHECK(u[b].x() == Approx(-0.5 * s).epsilon(0.25));
+  wall_velocity_field(p, nl, grid, k, WallVelocity::Own, u, Exec::Serial);
+  CHECK(u[b].norm() == 0);
+}
+
+TEST_CASE("explicit viscous time-step limit", "[viscosity]") {
+  CHECK(explicit_viscous_dt_limit(0.1, 2.0) == Approx(0.125 * 0.01 / 2.0));
+  CHECK(std::isinf(explicit_viscous_dt_limit(0.1, 0)));
+}
