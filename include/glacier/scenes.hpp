@@ -20,13 +20,13 @@ struct Scene {
 /// boundary particles below z = 0, a free surface at z = depth.
 struct FilmSetup {
   int layers = 10;          ///< fluid particles across the depth
-  int width = 8;            ///< particles across the periodic x and y extent
+  int width = 6;            ///< particles across the periodic x and y extent
   int bed_layers = 3;       ///< boundary layers of the bed (support 2h = 2 spacings)
   real depth = 1;           ///< film depth delta [length]
   real slope_deg = 10;      ///< incline angle alpha
   real nu = 1;              ///< kinematic viscosity [length^2/time]
   real surface_speed = 1;   ///< analytic u_s; sets |g| = 2 nu u_s / (depth^2 sin alpha)
-  real dt_fraction = 0.5;   ///< dt as a fraction of the explicit viscous limit
+  real dt_fraction = 0.9;   ///< dt as a fraction of the explicit viscous limit
   real end_time = 2.5;      ///< ~ 6 decay times of the slowest mode, 4 delta^2/(pi^2 nu)
 };
 

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Installs the dependencies, builds Release and runs the main job.
+# Extra arguments go to glacier_sph.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/install_deps.sh
+cmake --preset release
+cmake --build --preset release
+./build/release/glacier_sph --scene film "$@"

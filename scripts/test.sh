@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Installs the dependencies, then builds and runs the test suite twice: in
+# Release, and under AddressSanitizer + UndefinedBehaviorSanitizer. Warnings
+# are errors. `scripts/test.sh --release-only` skips the sanitizer pass.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/install_deps.sh
+# Tests run one at a time: each uses every core through OpenMP, and
+# oversubscribed OpenMP threads spin against each other.
+: "${OMP_NUM_THREADS:=$(nproc)}"
+export OMP_NUM_THREADS
+run_suite() {
+  local preset=$1
+  cmake --preset "$preset" -DGLACIER_WERROR=ON
+  cmake --build --preset "$preset"
+  ctest --preset "$preset"
+}
+run_suite release
+if [ "${1:-}" != "--release-only" ]; then
+  ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+    run_suite asan
+fi
+echo "test.sh: all suites passed"
