@@ -36,10 +36,10 @@ target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_features(glacier_core INTERFACE cxx_std_17)
 
 # Compiled support: scenes, the run loop, I/O.
-add_library(glacier_app STATIC src/scenes.cpp src/run.cpp)
+add_library(glacier_app STATIC src/scenes.cpp src/run.cpp src/config.cpp)
 add_library(glacier::app ALIAS glacier_app)
 target_include_directories(glacier_app PUBLIC ${PROJECT_SOURCE_DIR}/include)
-target_link_libraries(glacier_app PUBLIC glacier::core PRIVATE glacier_warnings)
+target_link_libraries(glacier_app PUBLIC glacier::core PRIVATE CLI11::CLI11 glacier_warnings)
 target_compile_definitions(glacier_app PRIVATE GLACIER_VERSION="${PROJECT_VERSION}")
 
 add_executable(glacier_sph apps/glacier_sph.cpp)

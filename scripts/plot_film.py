@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Plot simulated against analytic film profiles.
 
-Each input is a CSV written by `glacier_sph --scene film --profile-csv FILE`
+Each input is a CSV written by `glacier_sph configs/film.ini --profile-csv FILE`
 (columns z, u, u_exact). Writes one PNG with every profile and the analytic
 curve u(z) = (g sin a / nu)(delta z - z^2/2), and prints the relative L2 error
 of each file.

@@ -6,4 +6,4 @@ cd "$(dirname "$0")/.."
 scripts/install_deps.sh
 cmake --preset release
 cmake --build --preset release
-./build/release/glacier_sph --scene film "$@"
+./build/release/glacier_sph configs/film.ini "$@"

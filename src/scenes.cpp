@@ -2,20 +2,17 @@
 
 #include <cmath>
 
+#include "glacier/config.hpp"
+#include "glacier/error.hpp"
 #include "glacier/lattice.hpp"
 
 namespace glacier {
 
-namespace {
-real deg2rad(real d) { return d * M_PI / 180; }
-
-real film_g_sin(const FilmSetup& f) { return 2 * f.nu * f.surface_speed / (f.depth * f.depth); }
-}  // namespace
 
 Scene make_film(const FilmSetup& f) {
   Scene sc;
   sc.name = "film";
-  const real s = f.depth / f.layers;
+  const real s = f.spacing;
   const real rho0 = 1;
   std::uint64_t id = 0;
   // Fluid layer centres at (k + 1/2) s, bed layer centres at -(k + 1/2) s: the
@@ -25,27 +22,26 @@ Scene make_film(const FilmSetup& f) {
   add_lattice(sc.particles, Kind::Boundary, Vec3(0.5 * s, 0.5 * s, (0.5 - f.bed_layers) * s),
               f.width, f.width, f.bed_layers, s, rho0, id);
   SolverParams& sp = sc.solver;
-  sp.h = s;
+  sp.h = f.h_factor * s;
   sp.rho0 = rho0;
-  const real alpha = deg2rad(f.slope_deg);
-  const real g = film_g_sin(f) / std::sin(alpha);
-  sp.gravity = Vec3(g * std::sin(alpha), 0, -g * std::cos(alpha));
+  sp.gravity = f.gravity;
   sp.viscosity = ViscosityMethod::Explicit;
   sp.nu = f.nu;
-  sp.dt = f.dt_fraction * explicit_viscous_dt_limit(s, f.nu);
+  sp.dt = f.dt;
   sp.periodic = {true, true, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(f.width * s, f.width * s, 0);
   sc.end_time = f.end_time;
+  sc.velocity_scale = std::abs(film_velocity(f, f.depth()));
   return sc;
 }
 
 real film_velocity(const FilmSetup& f, real z) {
-  return film_g_sin(f) / f.nu * (f.depth * z - 0.5 * z * z);
+  return f.gravity.x() / f.nu * (f.depth() * z - 0.5 * z * z);
 }
 
 FilmProfile measure_film(const Particles& p, const FilmSetup& f) {
-  const real s = f.depth / f.layers;
+  const real s = f.spacing;
   std::vector<real> zsum(f.layers, 0), usum(f.layers, 0), cnt(f.layers, 0);
   for (Index i = 0; i < p.size(); ++i) {
     if (p.kind[i] != Kind::Fluid) continue;
@@ -93,13 +89,91 @@ Scene make_column(const ColumnSetup& c) {
                          rho0 * s * s * s, rho0, id++);
       }
   SolverParams& sp = sc.solver;
-  sp.h = s;
+  sp.h = c.h_factor * s;
   sp.rho0 = rho0;
   sp.gravity = Vec3(0, 0, -c.g);
   sp.viscosity = ViscosityMethod::Explicit;
   sp.nu = c.nu;
   sp.dt = c.dt;
   sc.end_time = c.dt * c.steps;
+  sc.velocity_scale = std::sqrt(c.g * c.nz * s);
+  return sc;
+}
+
+FilmSetup film_setup(const Config& cfg) {
+  FilmSetup f;
+  f.layers = static_cast<int>(cfg.int_value("scene.layers"));
+  f.width = static_cast<int>(cfg.int_value("scene.width"));
+  f.bed_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
+  f.spacing = cfg.real_value("scene.spacing");
+  f.h_factor = cfg.real_value("kernel.h_factor");
+  f.nu = cfg.real_value("physics.nu");
+  f.gravity = cfg.vec3_value("physics.gravity");
+  f.dt = cfg.real_value("time.dt");
+  f.end_time = cfg.real_value("time.end");
+  return f;
+}
+
+Scene make_scene(const Config& cfg) {
+  Scene sc;
+  const std::string type = cfg.string_value("scene.type");
+  if (type == "film") {
+    sc = make_film(film_setup(cfg));
+  } else {
+    ColumnSetup c;
+    c.nx = c.ny = static_cast<int>(cfg.int_value("scene.width"));
+    c.nz = static_cast<int>(cfg.int_value("scene.layers"));
+    c.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
+    c.spacing = cfg.real_value("scene.spacing");
+    c.h_factor = cfg.real_value("kernel.h_factor");
+    c.nu = cfg.real_value("physics.nu");
+    c.dt = cfg.real_value("time.dt");
+    sc = make_column(c);
+    sc.solver.gravity = cfg.vec3_value("physics.gravity");
+    sc.end_time = cfg.real_value("time.end");
+    sc.velocity_scale = std::sqrt(sc.solver.gravity.norm() * c.nz * c.spacing);
+  }
+  // A wall thinner than the kernel support lets fluid see through it.
+  const real support = 2 * sc.solver.h;
+  const real wall = cfg.int_value("scene.wall_layers") * cfg.real_value("scene.spacing");
+  if (wall < support)
+    throw ConfigError(cfg.setting("scene.wall_layers").origin + ": scene.wall_layers = " +
+                      cfg.setting("scene.wall_layers").value + " gives walls " +
+                      std::to_string(wall) + " thick, thinner than the kernel support 2h = " +
+                      std::to_string(support) + "; use at least " +
+                      std::to_string(static_cast<int>(std::ceil(support / cfg.real_value(
+                                                                    "scene.spacing") - 1e-9))));
+  SolverParams& sp = sc.solver;
+  sp.rho0 = cfg.real_value("physics.rho0");
+  sp.viscosity = cfg.string_value("physics.viscosity") == "explicit" ? ViscosityMethod::Explicit
+                                                                      : ViscosityMethod::Off;
+  sp.wall_velocity = cfg.string_value("physics.wall_velocity") == "mirrored"
+                         ? WallVelocity::Mirrored
+                         : WallVelocity::Own;
+  sp.correction = cfg.bool_value("correction.enabled");
+  CorrectionParams& cp = sp.correction_params;
+  cp.method = cfg.string_value("correction.method") == "pbf" ? CorrectionMethod::PositionBased
+                                                             : CorrectionMethod::GradientShift;
+  cp.tolerance = cfg.real_value("correction.tolerance");
+  cp.norm = cfg.string_value("correction.norm") == "max" ? ErrorNorm::Max : ErrorNorm::Mean;
+  cp.min_iterations = static_cast<int>(cfg.int_value("correction.min_iterations"));
+  cp.max_iterations = static_cast<int>(cfg.int_value("correction.max_iterations"));
+  cp.clamp = cfg.bool_value("correction.clamp");
+  cp.omega = cfg.real_value("correction.omega");
+  cp.relaxation = cfg.real_value("correction.relaxation");
+  cp.shift_step = cfg.real_value("correction.shift_step");
+  cp.shift_weight = cfg.string_value("correction.shift_weight") == "kernel" ? ShiftWeight::Kernel
+                                                                           : ShiftWeight::Paper;
+  sp.clusters = cfg.bool_value("clusters.enabled");
+  sp.cluster_epsilon = cfg.real_value("clusters.epsilon");
+  sp.fluidization = cfg.string_value("clusters.fluidization") == "any" ? FluidizationRule::Any
+                                                                       : FluidizationRule::All;
+  sp.skin = cfg.real_value("grid.skin");
+  // Particle masses follow rho0.
+  for (Index i = 0; i < sc.particles.size(); ++i) {
+    sc.particles.mass[i] *= sp.rho0;
+    sc.particles.rho[i] = sp.rho0;
+  }
   return sc;
 }
 

@@ -9,9 +9,13 @@ set(GLACIER_TESTS
   test_density_correction
   test_clusters
   test_solver
+  test_config
 )
 foreach(t IN LISTS GLACIER_TESTS)
   add_executable(${t} ${t}.cpp)
   target_link_libraries(${t} PRIVATE glacier::app Catch2::Catch2WithMain glacier_warnings)
+  target_compile_definitions(${t} PRIVATE GLACIER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                             GLACIER_APP="$<TARGET_FILE:glacier_sph>")
   catch_discover_tests(${t} TEST_PREFIX "${t}:" PROPERTIES TIMEOUT 600)
 endforeach()
+add_dependencies(test_config glacier_sph)

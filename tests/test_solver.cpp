@@ -164,14 +164,11 @@ TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics]") {
 }
 
 TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver][physics]") {
-  // 10 particles across the depth, 6 x 6 periodic cross-section, alpha = 10 deg,
-  // u_s = 1, nu = 1, dt = 0.9 x the explicit limit, t = 2.5 (~6 decay times of
-  // the slowest mode). Measured relative L2 error 0.35%; the bound is 5%.
+  // 10 particles across the depth 1, 6 x 6 periodic cross-section,
+  // g sin(alpha) = 2 with alpha = 10 deg, nu = 1 (u_s = 1), dt = 0.9 x the
+  // explicit limit, t = 2.5 (~6 decay times of the slowest mode). Measured
+  // relative L2 error 0.35%; the bound is 5%.
   FilmSetup f;
-  f.layers = 10;
-  f.width = 6;
-  f.dt_fraction = 0.9;
-  f.end_time = 2.5;
   Scene sc = make_film(f);
   const RunSummary sum = run_scene(sc, nullptr);
   const FilmProfile prof = measure_film(sc.particles, f);

@@ -9,30 +9,35 @@
 
 namespace glacier {
 
+class Config;
+
 struct Scene {
   std::string name;
   Particles particles;
   SolverParams solver;
   real end_time = 0;
+  real velocity_scale = 1;  ///< expected flow speed (film: analytic u_s; column: sqrt(g H))
 };
 
-/// A Newtonian film on an incline: periodic in x and y, a no-slip bed of
-/// boundary particles below z = 0, a free surface at z = depth.
+/// A Newtonian film on an incline, in the slope's frame: periodic in x and y,
+/// a no-slip bed of boundary particles below z = 0, a free surface at
+/// z = depth = layers x spacing; gravity's x component drives it down the slope.
 struct FilmSetup {
   int layers = 10;          ///< fluid particles across the depth
   int width = 6;            ///< particles across the periodic x and y extent
   int bed_layers = 3;       ///< boundary layers of the bed (support 2h = 2 spacings)
-  real depth = 1;           ///< film depth delta [length]
-  real slope_deg = 10;      ///< incline angle alpha
-  real nu = 1;              ///< kinematic viscosity [length^2/time]
-  real surface_speed = 1;   ///< analytic u_s; sets |g| = 2 nu u_s / (depth^2 sin alpha)
-  real dt_fraction = 0.9;   ///< dt as a fraction of the explicit viscous limit
-  real end_time = 2.5;      ///< ~ 6 decay times of the slowest mode, 4 delta^2/(pi^2 nu)
+  real spacing = 0.1;
+  real h_factor = 1;        ///< h / spacing
+  real nu = 1;              ///< kinematic viscosity
+  Vec3 gravity = Vec3(2, 0, -11.3426);  ///< g sin(10 deg) = 2: u_s = 1 for depth 1, nu 1
+  real dt = 1.125e-3;       ///< 0.9 x the explicit viscous limit at spacing 0.1
+  real end_time = 2.5;      ///< ~ 6 decay times 4 depth^2 / (pi^2 nu) of the slowest mode
+  real depth() const { return layers * spacing; }
 };
 
 Scene make_film(const FilmSetup& f);
 
-/// u(z) = (g sin alpha / nu) (delta z - z^2 / 2) (REFERENCE §2).
+/// u(z) = (g_x / nu) (delta z - z^2 / 2) (REFERENCE §2, g_x = g sin alpha).
 real film_velocity(const FilmSetup& f, real z);
 
 struct FilmProfile {
@@ -51,6 +56,7 @@ struct ColumnSetup {
   int nx = 8, ny = 8, nz = 20;  ///< fluid particles
   int wall_layers = 3;
   real spacing = 1;
+  real h_factor = 1;
   real g = 1;
   real nu = 1;
   real dt = 0.05;
@@ -58,5 +64,9 @@ struct ColumnSetup {
 };
 
 Scene make_column(const ColumnSetup& c);
+
+/// The scene a config describes, with every solver switch set from it.
+Scene make_scene(const Config& cfg);
+FilmSetup film_setup(const Config& cfg);
 
 }  // namespace glacier

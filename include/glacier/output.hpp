@@ -1,0 +1,108 @@
+// Snapshot output: HDF5 particle snapshots, the XDMF series that lets ParaView
+// read them as one time series, and the per-step diagnostics CSV.
+//
+// Snapshot layout (one HDF5 file per snapshot, everything at the root):
+//   datasets   position (N x 3 double), velocity (N x 3 double), density (N double),
+//              mass (N double), kind (N uint8), cluster_id (N int32),
+//              cluster_size (N int32), id (N uint64), connectivity (N int64, 0..N-1)
+//   attributes time (double), step (int64), particle_count (int64),
+//              config, version, git_revision (fixed-length strings)
+// `connectivity` exists only for the XDMF Polyvertex topology; `mass` is there
+// so that a restart can rebuild the particles without the scene builder.
+#pragma once
+
+#include <cstdint>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "glacier/particles.hpp"
+#include "glacier/types.hpp"
+
+namespace glacier {
+
+struct SnapshotMeta {
+  double time = 0;
+  long step = 0;
+  std::string config_text;  ///< the full configuration the run was started with
+  std::string version;
+  std::string git_revision;
+};
+
+struct SnapshotData {
+  Particles particles;  ///< v_prev is set to v: a snapshot is taken at the end of a step
+  SnapshotMeta meta;
+};
+
+/// Writes `path` atomically: the data goes to `path + ".tmp"`, which is renamed
+/// over `path` only once complete, so a crash never leaves a half-written
+/// snapshot under the final name. Throws IoError (temp file removed) on failure.
+void write_snapshot(const std::string& path, const Particles& p, const SnapshotMeta& meta);
+
+/// Reads a snapshot written by write_snapshot. A missing, truncated or foreign
+/// file, or datasets of inconsistent shape, throw IoError naming the file.
+SnapshotData read_snapshot(const std::string& path);
+
+/// The `.xmf` index of a series of snapshots. Paths inside it are relative to
+/// the folder of the `.xmf`, so the output folder can be moved as a whole.
+/// Snapshots with N = 0 are left out of the series: a Polyvertex topology with
+/// no elements and zero-size HDF items is not something XDMF readers accept
+/// reliably, and an empty time step would show nothing anyway.
+class XdmfSeries {
+ public:
+  explicit XdmfSeries(std::string xmf_path);
+
+  /// Records one snapshot; adding the same h5 path again replaces its entry.
+  void add(const std::string& h5_path, double time, Index n);
+
+  /// (Re)writes the whole `.xmf` atomically (temp file + rename).
+  void write() const;
+
+ private:
+  struct Entry {
+    std::string h5_path;
+    double time;
+    Index n;
+  };
+  std::string xmf_path_;
+  std::vector<Entry> entries_;
+};
+
+/// One line of the diagnostics CSV.
+struct DiagnosticsRow {
+  long step = 0;
+  double time = 0;
+  double dt = 0;
+  std::string dt_limit;  ///< which limit set dt (e.g. "fixed", "viscous")
+  long n_fluid = 0;
+  long n_boundary = 0;
+  int iterations = 0;
+  double max_density_error = 0;
+  double mean_density_error = 0;
+  long clusters = 0;
+  long largest_cluster = 0;
+  double kinetic_energy = 0;
+  double wall_seconds = 0;
+};
+
+/// Per-step diagnostics, one CSV row per step, reals at full precision.
+class DiagnosticsCsv {
+ public:
+  /// Creates (truncates) `path` and writes the header; throws IoError.
+  explicit DiagnosticsCsv(const std::string& path);
+
+  void write_row(const DiagnosticsRow& row);
+
+  /// Pushes buffered rows to the file, so a crash loses at most the unflushed rows.
+  void flush();
+
+ private:
+  struct FileCloser {
+    void operator()(std::FILE* f) const { std::fclose(f); }
+  };
+  std::string path_;
+  std::unique_ptr<std::FILE, FileCloser> file_;
+};
+
+}  // namespace glacier

@@ -1,0 +1,431 @@
+#include "glacier/config.hpp"
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <limits>
+#include <memory>
+#include <sstream>
+
+#include "glacier/error.hpp"
+
+namespace glacier {
+
+namespace {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+ParamSpec make_spec(std::string key, ParamType type, std::string def, std::string unit,
+                    std::string desc) {
+  ParamSpec p;
+  p.key = std::move(key);
+  p.type = type;
+  p.default_value = std::move(def);
+  p.unit = std::move(unit);
+  p.description = std::move(desc);
+  return p;
+}
+
+ParamSpec real_param(std::string key, std::string def, std::string unit, double lo, double hi,
+                     std::string desc, bool lo_open = false) {
+  ParamSpec p = make_spec(std::move(key), ParamType::Real, std::move(def), std::move(unit), std::move(desc));
+  p.min = lo;
+  p.max = hi;
+  p.min_open = lo_open;
+  return p;
+}
+ParamSpec int_param(std::string key, std::string def, double lo, double hi, std::string desc) {
+  ParamSpec p = make_spec(std::move(key), ParamType::Int, std::move(def), "", std::move(desc));
+  p.min = lo;
+  p.max = hi;
+  return p;
+}
+ParamSpec bool_param(std::string key, std::string def, std::string desc) {
+  return make_spec(std::move(key), ParamType::Bool, std::move(def), "", std::move(desc));
+}
+ParamSpec choice_param(std::string key, std::vector<std::string> choices, std::string desc) {
+  ParamSpec p = make_spec(std::move(key), ParamType::Choice, choices.front(), "", std::move(desc));
+  p.choices = std::move(choices);
+  return p;
+}
+ParamSpec vec3_param(std::string key, std::string def, std::string unit, std::string desc) {
+  ParamSpec p = make_spec(std::move(key), ParamType::Vec3, std::move(def), std::move(unit), std::move(desc));
+  p.min = -kInf;
+  p.max = kInf;
+  return p;
+}
+
+std::string trim(const std::string& s) {
+  const auto b = s.find_first_not_of(" \t\r");
+  if (b == std::string::npos) return "";
+  const auto e = s.find_last_not_of(" \t\r");
+  return s.substr(b, e - b + 1);
+}
+
+std::string fmt_bound(double v) {
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+  std::ostringstream os;
+  os << v;
+  return os.str();
+}
+
+bool parse_real(const std::string& s, double& out) {
+  if (s.empty()) return false;
+  char* end = nullptr;
+  errno = 0;
+  out = std::strtod(s.c_str(), &end);
+  return errno == 0 && end == s.c_str() + s.size() && std::isfinite(out);
+}
+
+bool parse_bool(const std::string& s, bool& out) {
+  std::string l = s;
+  std::transform(l.begin(), l.end(), l.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (l == "true" || l == "on" || l == "yes" || l == "1") return out = true, true;
+  if (l == "false" || l == "off" || l == "no" || l == "0") return out = false, true;
+  return false;
+}
+
+std::size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<std::size_t> prev(b.size() + 1), cur(b.size() + 1);
+  for (std::size_t j = 0; j <= b.size(); ++j) prev[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    cur[0] = i;
+    for (std::size_t j = 1; j <= b.size(); ++j)
+      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] != b[j - 1])});
+    std::swap(prev, cur);
+  }
+  return prev[b.size()];
+}
+
+const ParamSpec* find_spec(const std::string& key) {
+  for (const ParamSpec& p : parameter_specs())
+    if (p.key == key) return &p;
+  return nullptr;
+}
+
+const char* type_name(ParamType t) {
+  switch (t) {
+    case ParamType::Real: return "real";
+    case ParamType::Int: return "integer";
+    case ParamType::Bool: return "boolean";
+    case ParamType::String: return "string";
+    case ParamType::Vec3: return "3 reals";
+    case ParamType::Choice: return "choice";
+  }
+  return "";
+}
+
+// CLI11 formatter for our INI dialect. CLI11 2.1 reads "[section]" as a
+// subcommand, so options named "section.key" are never set from a file; this
+// formatter returns each entry as one flat item named "section.key" instead,
+// and records the line it came from.
+class IniFormatter : public CLI::Config {
+ public:
+  explicit IniFormatter(std::string file) : file_(std::move(file)) {}
+
+  std::string to_config(const CLI::App*, bool, bool, std::string) const override { return ""; }
+
+  std::vector<CLI::ConfigItem> from_config(std::istream& in) const override {
+    std::vector<CLI::ConfigItem> items;
+    lines_.clear();
+    std::string section, raw;
+    int lineno = 0;
+    while (std::getline(in, raw)) {
+      ++lineno;
+      std::string line = strip_comment(raw);
+      line = trim(line);
+      if (line.empty()) continue;
+      if (line.front() == '[') {
+        if (line.back() != ']' || line.size() < 3)
+          fail(lineno, "malformed section header '" + line + "'");
+        section = trim(line.substr(1, line.size() - 2));
+        continue;
+      }
+      const auto eq = line.find('=');
+      if (eq == std::string::npos) fail(lineno, "expected 'key = value', got '" + line + "'");
+      const std::string key = trim(line.substr(0, eq));
+      std::string value = trim(line.substr(eq + 1));
+      if (key.empty()) fail(lineno, "missing key before '='");
+      if (section.empty()) fail(lineno, "key '" + key + "' is outside any [section]");
+      if (value.size() >= 2 && value.front() == '"' && value.back() == '"')
+        value = value.substr(1, value.size() - 2);
+      CLI::ConfigItem item;
+      item.name = section + "." + key;
+      item.inputs = {value};
+      items.push_back(std::move(item));
+      lines_.push_back(lineno);
+    }
+    return items;
+  }
+
+  const std::vector<int>& lines() const { return lines_; }
+
+ private:
+  // '#' or ';' starts a comment outside double quotes.
+  static std::string strip_comment(const std::string& s) {
+    bool quoted = false;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      if (s[i] == '"') quoted = !quoted;
+      if (!quoted && (s[i] == '#' || s[i] == ';')) return s.substr(0, i);
+    }
+    return s;
+  }
+  [[noreturn]] void fail(int line, const std::string& what) const {
+    throw ConfigError(file_ + ":" + std::to_string(line) + ": " + what);
+  }
+
+  std::string file_;
+  mutable std::vector<int> lines_;
+};
+}  // namespace
+
+std::string ParamSpec::range_text() const {
+  switch (type) {
+    case ParamType::Real:
+    case ParamType::Int:
+      return std::string(min_open ? "(" : "[") + fmt_bound(min) + ", " + fmt_bound(max) +
+             (std::isinf(max) ? ")" : "]");
+    case ParamType::Bool: return "true | false";
+    case ParamType::Choice: {
+      std::string s;
+      for (const auto& c : choices) s += (s.empty() ? "" : " | ") + c;
+      return s;
+    }
+    case ParamType::Vec3: return "three finite reals";
+    case ParamType::String: return "any text";
+  }
+  return "";
+}
+
+const std::vector<ParamSpec>& parameter_specs() {
+  // Immutable after first use: the one declaration of every key.
+  static const std::vector<ParamSpec> specs = {
+      choice_param("scene.type", {"film", "column"},
+                   "built-in scene: a Newtonian film on an incline (periodic in x and y) or a "
+                   "hydrostatic column in an open box"),
+      int_param("scene.layers", "10", 2, 1000,
+                "fluid particles across the film depth, or up the column"),
+      int_param("scene.width", "6", 1, 1000, "fluid particles across x and y"),
+      int_param("scene.wall_layers", "3", 1, 20,
+                "layers of boundary particles in a wall (at least the support, 2h)"),
+      real_param("scene.spacing", "0.1", "m", 0, kInf, "particle spacing (diameter)", true),
+      real_param("kernel.h_factor", "1.0", "", 0.5, 3.0, "smoothing length h over the spacing"),
+      real_param("physics.rho0", "1", "kg/m^3", 0, kInf, "rest density", true),
+      real_param("physics.nu", "1", "m^2/s", 0, kInf, "kinematic viscosity"),
+      vec3_param("physics.gravity", "2 0 -11.3426", "m/s^2",
+                 "body force per unit mass; for the film, x is down the slope and z normal to the bed"),
+      choice_param("physics.viscosity", {"explicit", "off"},
+                   "viscosity: explicit Morris Laplacian, or none"),
+      choice_param("physics.wall_velocity", {"mirrored", "own"},
+                   "wall velocity seen by the viscous term: mirrored (no-slip on the interface) "
+                   "or the particles' own (no-slip on the first boundary layer)"),
+      real_param("time.dt", "0.001125", "s", 0, kInf, "fixed time step", true),
+      real_param("time.end", "2.5", "s", 0, kInf, "simulated end time", true),
+      bool_param("correction.enabled", "true", "density uniformization on or off"),
+      choice_param("correction.method", {"pbf", "gradient_shift"},
+                   "position-based density constraint, or the paper's density-gradient shift"),
+      real_param("correction.tolerance", "1e-3", "", 0, 1,
+                 "stop when the density error norm is below this"),
+      choice_param("correction.norm", {"max", "mean"},
+                   "density error the tolerance applies to"),
+      int_param("correction.min_iterations", "0", 0, 1e6, "iterations made at least"),
+      int_param("correction.max_iterations", "100", 0, 1e6, "iteration cap"),
+      bool_param("correction.clamp", "true",
+                 "correct compression only (keeps free surfaces from clumping)"),
+      real_param("correction.omega", "0.6", "", 0, 1,
+                 "under-relaxation of the position-based Jacobi update", true),
+      real_param("correction.relaxation", "1e-3", "", 0, 1e3,
+                 "constraint relaxation eps_r h^2 of the position-based method"),
+      real_param("correction.shift_step", "1.0", "", 0, 10,
+                 "step alpha of the gradient shift, in units of h^2", true),
+      choice_param("correction.shift_weight", {"kernel", "paper"},
+                   "gradient-shift weight: kernel gradient (convergent) or the paper's sqrt(r)"),
+      bool_param("clusters.enabled", "false", "group formation and fluidization on or off"),
+      real_param("clusters.epsilon", "0", "m/s", 0, kInf,
+                 "velocity tolerance of group formation and fluidization"),
+      choice_param("clusters.fluidization", {"any", "all"},
+                   "a cluster particle fluidizes when any (or all) velocity components change "
+                   "by epsilon or more"),
+      real_param("grid.skin", "0.1", "", 0, 2,
+                 "neighbour-list skin as a fraction of the kernel support"),
+  };
+  return specs;
+}
+
+Config::Config() {
+  for (const ParamSpec& p : parameter_specs()) values_[p.key] = {p.default_value, "default"};
+}
+
+const Setting& Config::setting(const std::string& key) const {
+  const auto it = values_.find(key);
+  if (it == values_.end()) throw ConfigError("internal: undeclared key '" + key + "'");
+  return it->second;
+}
+
+void Config::set(const std::string& key, const std::string& value, const std::string& origin) {
+  const ParamSpec* spec = find_spec(key);
+  if (!spec)
+    throw ConfigError(origin + ": unknown key '" + key + "' (did you mean '" + nearest_key(key) +
+                      "'?)");
+  const std::string v = trim(value);
+  auto bad = [&](const std::string& why) {
+    throw ConfigError(origin + ": " + key + " = \"" + v + "\" " + why + "; allowed: " +
+                      spec->range_text() + (spec->unit.empty() ? "" : " [" + spec->unit + "]") +
+                      " (" + spec->description + ")");
+  };
+  switch (spec->type) {
+    case ParamType::Real:
+    case ParamType::Int: {
+      double d;
+      if (!parse_real(v, d)) bad(std::string("is not a ") + type_name(spec->type));
+      if (spec->type == ParamType::Int && d != std::floor(d)) bad("is not an integer");
+      if (d < spec->min || d > spec->max || (spec->min_open && d == spec->min))
+        bad("is out of range");
+      break;
+    }
+    case ParamType::Bool: {
+      bool b;
+      if (!parse_bool(v, b)) bad("is not a boolean");
+      break;
+    }
+    case ParamType::Vec3: {
+      std::istringstream is(v);
+      std::string tok;
+      int n = 0;
+      double d;
+      while (is >> tok) {
+        if (!parse_real(tok, d)) bad("has a component that is not a finite real");
+        ++n;
+      }
+      if (n != 3) bad("has " + std::to_string(n) + " components");
+      break;
+    }
+    case ParamType::Choice:
+      if (std::find(spec->choices.begin(), spec->choices.end(), v) == spec->choices.end())
+        bad("is not one of the choices");
+      break;
+    case ParamType::String: break;
+  }
+  values_[key] = {v, origin};
+}
+
+real Config::real_value(const std::string& key) const {
+  return std::strtod(setting(key).value.c_str(), nullptr);
+}
+long Config::int_value(const std::string& key) const {
+  return static_cast<long>(std::llround(std::strtod(setting(key).value.c_str(), nullptr)));
+}
+bool Config::bool_value(const std::string& key) const {
+  bool b = false;
+  parse_bool(setting(key).value, b);
+  return b;
+}
+std::string Config::string_value(const std::string& key) const { return setting(key).value; }
+Vec3 Config::vec3_value(const std::string& key) const {
+  std::istringstream is(setting(key).value);
+  Vec3 v;
+  is >> v.x() >> v.y() >> v.z();
+  return v;
+}
+
+std::string Config::to_ini() const {
+  std::ostringstream os;
+  std::string section;
+  for (const ParamSpec& p : parameter_specs()) {
+    const auto dot = p.key.find('.');
+    const std::string sec = p.key.substr(0, dot);
+    if (sec != section) {
+      os << (section.empty() ? "" : "\n") << "[" << sec << "]\n";
+      section = sec;
+    }
+    const Setting& s = setting(p.key);
+    os << p.key.substr(dot + 1) << " = " << s.value << "  # " << s.origin << "\n";
+  }
+  return os.str();
+}
+
+std::vector<IniEntry> read_ini(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw IoError("cannot read the config file '" + path + "'");
+  IniFormatter fmt(path);
+  const std::vector<CLI::ConfigItem> items = fmt.from_config(in);
+  std::vector<IniEntry> out;
+  for (std::size_t k = 0; k < items.size(); ++k)
+    out.push_back({items[k].name, items[k].inputs.front(), fmt.lines()[k]});
+  return out;
+}
+
+std::string nearest_key(const std::string& key) {
+  std::string best;
+  std::size_t dist = std::numeric_limits<std::size_t>::max();
+  for (const ParamSpec& p : parameter_specs()) {
+    // Compare whole keys and, for a right name in the wrong section, names alone.
+    const std::size_t d = std::min(
+        edit_distance(key, p.key),
+        edit_distance(key.substr(key.find('.') + 1), p.key.substr(p.key.find('.') + 1)) + 1);
+    if (d < dist) dist = d, best = p.key;
+  }
+  return best;
+}
+
+Config load_config(const std::string& path, const std::vector<std::string>& overrides) {
+  Config cfg;
+  cfg.source_file = path;
+  std::vector<IniEntry> entries = read_ini(path);
+  std::string unknown;
+  std::map<std::string, int> seen;
+  for (const IniEntry& e : entries) {
+    const std::string where = path + ":" + std::to_string(e.line);
+    if (!find_spec(e.key)) {
+      unknown += "\n  " + where + ": '" + e.key + "' (did you mean '" + nearest_key(e.key) + "'?)";
+      continue;
+    }
+    if (seen.count(e.key))
+      throw ConfigError(where + ": " + e.key + " is set twice (first at line " +
+                        std::to_string(seen[e.key]) + ")");
+    seen[e.key] = e.line;
+  }
+  std::vector<std::pair<std::string, std::string>> sets;
+  for (const std::string& o : overrides) {
+    const auto eq = o.find('=');
+    if (eq == std::string::npos)
+      throw ConfigError("--set " + o + ": expected section.key=value");
+    const std::string key = trim(o.substr(0, eq));
+    if (!find_spec(key))
+      unknown += "\n  command line: '" + key + "' (did you mean '" + nearest_key(key) + "'?)";
+    sets.emplace_back(key, o.substr(eq + 1));
+  }
+  if (!unknown.empty()) throw ConfigError("unknown config keys:" + unknown);
+  for (const IniEntry& e : entries) cfg.set(e.key, e.value, path + ":" + std::to_string(e.line));
+  for (const auto& [key, value] : sets) cfg.set(key, value, "command line");
+  return cfg;
+}
+
+std::string config_reference_markdown() {
+  std::ostringstream os;
+  os << "# Configuration reference\n\n"
+     << "Generated from the declaration table in `src/config.cpp` by `glacier_sph "
+        "--print-config-doc`; `tests/test_config.cpp` fails when this file is stale.\n\n"
+     << "A scene file is INI: `[section]` headers, `key = value` lines, `#` or `;` comments. "
+        "Every key below may also be set on the command line with `--set section.key=value` "
+        "(repeatable), which wins over the file. Unknown keys are errors.\n";
+  std::string section;
+  for (const ParamSpec& p : parameter_specs()) {
+    const std::string sec = p.key.substr(0, p.key.find('.'));
+    if (sec != section) {
+      os << "\n## [" << sec << "]\n\n| key | type | default | unit | allowed | meaning |\n"
+         << "| --- | --- | --- | --- | --- | --- |\n";
+      section = sec;
+    }
+    std::string range = p.range_text();
+    for (std::size_t at = range.find('|'); at != std::string::npos; at = range.find('|', at + 2))
+      range.replace(at, 1, "\\|");  // a literal bar inside a table cell
+    os << "| `" << p.key << "` | " << type_name(p.type) << " | `" << p.default_value << "` | "
+       << (p.unit.empty() ? "-" : p.unit) << " | " << range << " | " << p.description << " |\n";
+  }
+  return os.str();
+}
+
+}  // namespace glacier

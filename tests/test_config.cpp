@@ -1,0 +1,161 @@
+// Config: every shipped file reaches its keys, unknown keys and bad values are
+// errors that say where and what is allowed, overrides win, the reference is fresh.
+#include <catch2/catch.hpp>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "glacier/config.hpp"
+#include "glacier/error.hpp"
+#include "glacier/scenes.hpp"
+
+using namespace glacier;
+namespace fs = std::filesystem;
+
+namespace {
+std::string write_temp(const std::string& name, const std::string& text) {
+  const fs::path p = fs::temp_directory_path() / ("glacier_test_" + name);
+  std::ofstream(p) << text;
+  return p.string();
+}
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+}  // namespace
+
+TEST_CASE("every key of every shipped config reaches its setting", "[config]") {
+  int files = 0;
+  for (const auto& entry : fs::directory_iterator(fs::path(GLACIER_SOURCE_DIR) / "configs")) {
+    if (entry.path().extension() != ".ini") continue;
+    ++files;
+    const std::string path = entry.path().string();
+    const auto entries = read_ini(path);
+    REQUIRE_FALSE(entries.empty());
+    const Config cfg = load_config(path, {});
+    for (const IniEntry& e : entries) {
+      INFO(path << ":" << e.line << " " << e.key);
+      CHECK(cfg.setting(e.key).origin == path + ":" + std::to_string(e.line));
+      CHECK(cfg.setting(e.key).value == e.value);
+    }
+    CHECK_NOTHROW(make_scene(cfg));
+  }
+  CHECK(files >= 2);
+}
+
+TEST_CASE("unknown keys are all listed with the nearest valid name", "[config]") {
+  const std::string path = write_temp("unknown.ini",
+                                      "[physics]\nnu = 1\nviscosityy = explicit\n"
+                                      "[correction]\ntolerence = 1e-3\n[scene]\ndepth = 3\n");
+  try {
+    load_config(path, {"clusters.epsilom=1"});
+    FAIL("no error");
+  } catch (const ConfigError& e) {
+    const std::string m = e.what();
+    CHECK_THAT(m, Catch::Contains(path + ":3: 'physics.viscosityy' (did you mean 'physics.viscosity'?)"));
+    CHECK_THAT(m, Catch::Contains(path + ":5: 'correction.tolerence' (did you mean 'correction.tolerance'?)"));
+    CHECK_THAT(m, Catch::Contains(path + ":7: 'scene.depth'"));
+    CHECK_THAT(m, Catch::Contains("command line: 'clusters.epsilom' (did you mean 'clusters.epsilon'?)"));
+    CHECK(e.exit_code() == kExitConfig);
+  }
+}
+
+TEST_CASE("a bad value names the key, the value, the range and file:line", "[config]") {
+  struct Case {
+    std::string text, expect;
+  };
+  const Case cases[] = {
+      {"[correction]\n\ntolerance = 2\n", ":3: correction.tolerance = \"2\" is out of range; allowed: [0, 1]"},
+      {"[scene]\nspacing = 0\n", ":2: scene.spacing = \"0\" is out of range; allowed: (0, inf) [m]"},
+      {"[scene]\nlayers = 3.5\n", "scene.layers = \"3.5\" is not an integer"},
+      {"[physics]\nnu = fast\n", "physics.nu = \"fast\" is not a real"},
+      {"[physics]\ngravity = 0 0\n", "physics.gravity = \"0 0\" has 2 components"},
+      {"[physics]\ngravity = 0 nan -1\n", "has a component that is not a finite real"},
+      {"[correction]\nmethod = sph\n", "correction.method = \"sph\" is not one of the choices; allowed: pbf | gradient_shift"},
+      {"[clusters]\nenabled = maybe\n", "clusters.enabled = \"maybe\" is not a boolean"},
+      {"nu = 1\n", ":1: key 'nu' is outside any [section]"},
+      {"[physics\n", ":1: malformed section header"},
+      {"[physics]\nnu\n", ":2: expected 'key = value'"},
+      {"[physics]\nnu = 1\nnu = 2\n", ":3: physics.nu is set twice (first at line 2)"},
+  };
+  for (const Case& c : cases) {
+    const std::string path = write_temp("bad.ini", c.text);
+    INFO(c.text);
+    CHECK_THROWS_WITH(load_config(path, {}), Catch::Contains(c.expect));
+    CHECK_THROWS_AS(load_config(path, {}), ConfigError);
+  }
+  CHECK_THROWS_AS(load_config("/nonexistent/glacier.ini", {}), IoError);
+}
+
+TEST_CASE("vectors, booleans, enums, quotes and comments parse", "[config]") {
+  const std::string path = write_temp(
+      "types.ini",
+      "# comment\n[physics]\ngravity = 0.5 0 -9.81   # inline comment\n"
+      "[clusters]\nenabled = on\nfluidization = all ; other comment\n"
+      "[correction]\nmethod = \"gradient_shift\"\n");
+  const Config cfg = load_config(path, {});
+  CHECK(cfg.vec3_value("physics.gravity") == Vec3(0.5, 0, -9.81));
+  CHECK(cfg.bool_value("clusters.enabled"));
+  CHECK(cfg.string_value("clusters.fluidization") == "all");
+  CHECK(cfg.string_value("correction.method") == "gradient_shift");
+  const Scene sc = make_scene(cfg);
+  CHECK(sc.solver.clusters);
+  CHECK(sc.solver.fluidization == FluidizationRule::All);
+  CHECK(sc.solver.correction_params.method == CorrectionMethod::GradientShift);
+  CHECK(sc.solver.gravity == Vec3(0.5, 0, -9.81));
+}
+
+TEST_CASE("command-line overrides win and are recorded", "[config]") {
+  const std::string path = write_temp("ovr.ini", "[physics]\nnu = 1\n");
+  const Config cfg = load_config(path, {"physics.nu=0.25", "time.end = 3"});
+  CHECK(cfg.real_value("physics.nu") == 0.25);
+  CHECK(cfg.setting("physics.nu").origin == "command line");
+  CHECK(cfg.real_value("time.end") == 3);
+  CHECK_THAT(cfg.to_ini(), Catch::Contains("nu = 0.25  # command line"));
+  CHECK_THAT(cfg.to_ini(), Catch::Contains("skin = 0.1  # default"));
+  CHECK_THROWS_WITH(load_config(path, {"physics.nu"}), Catch::Contains("expected section.key=value"));
+}
+
+TEST_CASE("a wall thinner than the kernel support is refused", "[config]") {
+  const std::string path = write_temp("wall.ini", "[scene]\nwall_layers = 1\n");
+  CHECK_THROWS_WITH(make_scene(load_config(path, {})),
+                    Catch::Contains("scene.wall_layers = 1") && Catch::Contains("use at least 2"));
+}
+
+TEST_CASE("every declared key has a unit-bearing description and a valid default", "[config]") {
+  Config cfg;  // defaults pass their own validation
+  for (const ParamSpec& p : parameter_specs()) {
+    INFO(p.key);
+    CHECK_FALSE(p.description.empty());
+    CHECK(p.key.find('.') != std::string::npos);
+    CHECK_NOTHROW(cfg.set(p.key, p.default_value, "default"));
+  }
+}
+
+TEST_CASE("docs/config.md is generated from the declarations", "[config]") {
+  const fs::path doc = fs::path(GLACIER_SOURCE_DIR) / "docs" / "config.md";
+  INFO("regenerate with: build/release/glacier_sph --print-config-doc > docs/config.md");
+  CHECK(slurp(doc) == config_reference_markdown());
+}
+
+TEST_CASE("the executable's exit codes", "[config][app]") {
+  const std::string exe = GLACIER_APP;
+  const std::string cfg = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
+  auto run = [&](const std::string& args) {
+    const int rc = std::system((exe + " " + args + " > /dev/null 2>&1").c_str());
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  };
+  CHECK(run(cfg + " --dry-run") == kExitOk);
+  CHECK(run("--help") == kExitOk);
+  CHECK(run(cfg + " --no-such-flag") == kExitUsage);
+  CHECK(run("") == kExitUsage);
+  CHECK(run(cfg + " --dry-run --set physics.nu=-1") == kExitConfig);
+  CHECK(run(cfg + " --dry-run --physics.nuu 1") == kExitUsage);  // unknown option
+  CHECK(run(cfg + " --dry-run --set physics.nuu=1") == kExitConfig);
+  CHECK(run("/nonexistent.ini --dry-run") == kExitIo);
+  CHECK(run(cfg + " --set time.end=0.01 --quiet") == kExitOk);
+}
