@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(glacier_sph VERSION 0.1.0 LANGUAGES CXX)
+project(glacier_sph VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -16,6 +16,8 @@ option(GLACIER_BUILD_TESTS "Build the test suite" ${PROJECT_IS_TOP_LEVEL})
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(CLI11 2.1 REQUIRED)
+# Debian ships no HDF5 CMake config package: FindHDF5 locates the serial C library.
+find_package(HDF5 REQUIRED COMPONENTS C)
 
 # Warnings and sanitizers travel through one interface target that every
 # project target links privately.
@@ -36,10 +38,11 @@ target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_features(glacier_core INTERFACE cxx_std_17)
 
 # Compiled support: scenes, the run loop, I/O.
-add_library(glacier_app STATIC src/scenes.cpp src/run.cpp src/config.cpp)
+add_library(glacier_app STATIC src/scenes.cpp src/run.cpp src/config.cpp src/output.cpp)
 add_library(glacier::app ALIAS glacier_app)
 target_include_directories(glacier_app PUBLIC ${PROJECT_SOURCE_DIR}/include)
-target_link_libraries(glacier_app PUBLIC glacier::core PRIVATE CLI11::CLI11 glacier_warnings)
+target_link_libraries(glacier_app PUBLIC glacier::core ${HDF5_C_LIBRARIES} PRIVATE CLI11::CLI11 glacier_warnings)
+target_include_directories(glacier_app SYSTEM PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_definitions(glacier_app PRIVATE GLACIER_VERSION="${PROJECT_VERSION}")
 
 add_executable(glacier_sph apps/glacier_sph.cpp)

@@ -10,6 +10,7 @@ set(GLACIER_TESTS
   test_clusters
   test_solver
   test_config
+  test_output
 )
 foreach(t IN LISTS GLACIER_TESTS)
   add_executable(${t} ${t}.cpp)
