@@ -49,17 +49,19 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   os << "  dt               " << sp.dt << " s\n";
   for (std::size_t k = 0; k < 3; ++k) {
     os << "  dt limit         " << std::setw(34) << std::left << limits[k].name << std::right;
-    if (std::isinf(limits[k].dt)) os << " none";
-    else os << " " << limits[k].dt << " s" << (k == active ? "   <- active" : "")
-            << (sp.dt > limits[k].dt ? "   (dt ABOVE this limit)" : "");
+    if (std::isinf(limits[k].dt))
+      os << " none";
+    else
+      os << " " << limits[k].dt << " s" << (k == active ? "   <- active" : "")
+         << (sp.dt > limits[k].dt ? "   (dt ABOVE this limit)" : "");
     os << "\n";
   }
   const real neighbours = 4.0 / 3.0 * M_PI * std::pow(2 * h * (1 + sp.skin) / s, 3);
   const real bytes = sc.particles.size() * (106.0 + 4.0 * neighbours + 48.0);
   os << "  neighbours       ~" << std::lround(neighbours) << " per particle in the lists\n";
   os << "  memory estimate  ~" << std::setprecision(3) << bytes / (1 << 20) << " MiB\n";
-  os << "  steps            " << std::lround(std::ceil(sc.end_time / sp.dt - 1e-9)) << " to t = "
-     << sc.end_time << " s\n";
+  os << "  steps            " << std::lround(std::ceil(sc.end_time / sp.dt - 1e-9))
+     << " to t = " << sc.end_time << " s\n";
 }
 
 }  // namespace
@@ -76,7 +78,8 @@ int main(int argc, char** argv) {
   bool serial = false, quiet = false, dry_run = false, print_doc = false;
   app.add_option("config", config_path, "scene file (INI)");
   app.add_option("--set", sets, "override a key: --set section.key=value (repeatable)");
-  app.add_flag("--dry-run", dry_run, "validate, print the resolved parameters and derived numbers, exit");
+  app.add_flag("--dry-run", dry_run,
+               "validate, print the resolved parameters and derived numbers, exit");
   app.add_option("--threads", threads, "OpenMP threads (default: OMP_NUM_THREADS or all cores)")
       ->check(CLI::Range(1, 1024));
   app.add_flag("--serial", serial, "run every stage serially");
@@ -85,7 +88,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--profile-csv", profile_csv, "film: write the final profile z,u,u_exact to FILE");
   app.add_flag("-q,--quiet", quiet, "no progress lines");
-  app.add_flag("--print-config-doc", print_doc, "print docs/config.md (the key reference) and exit");
+  app.add_flag("--print-config-doc", print_doc,
+               "print docs/config.md (the key reference) and exit");
   // Every config key is also an option --section.key, listed by --help.
   std::map<std::string, std::string> cli_values;
   for (const ParamSpec& p : parameter_specs()) {

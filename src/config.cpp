@@ -30,7 +30,8 @@ ParamSpec make_spec(std::string key, ParamType type, std::string def, std::strin
 
 ParamSpec real_param(std::string key, std::string def, std::string unit, double lo, double hi,
                      std::string desc, bool lo_open = false) {
-  ParamSpec p = make_spec(std::move(key), ParamType::Real, std::move(def), std::move(unit), std::move(desc));
+  ParamSpec p =
+      make_spec(std::move(key), ParamType::Real, std::move(def), std::move(unit), std::move(desc));
   p.min = lo;
   p.max = hi;
   p.min_open = lo_open;
@@ -51,7 +52,8 @@ ParamSpec choice_param(std::string key, std::vector<std::string> choices, std::s
   return p;
 }
 ParamSpec vec3_param(std::string key, std::string def, std::string unit, std::string desc) {
-  ParamSpec p = make_spec(std::move(key), ParamType::Vec3, std::move(def), std::move(unit), std::move(desc));
+  ParamSpec p =
+      make_spec(std::move(key), ParamType::Vec3, std::move(def), std::move(unit), std::move(desc));
   p.min = -kInf;
   p.max = kInf;
   return p;
@@ -107,12 +109,18 @@ const ParamSpec* find_spec(const std::string& key) {
 
 const char* type_name(ParamType t) {
   switch (t) {
-    case ParamType::Real: return "real";
-    case ParamType::Int: return "integer";
-    case ParamType::Bool: return "boolean";
-    case ParamType::String: return "string";
-    case ParamType::Vec3: return "3 reals";
-    case ParamType::Choice: return "choice";
+    case ParamType::Real:
+      return "real";
+    case ParamType::Int:
+      return "integer";
+    case ParamType::Bool:
+      return "boolean";
+    case ParamType::String:
+      return "string";
+    case ParamType::Vec3:
+      return "3 reals";
+    case ParamType::Choice:
+      return "choice";
   }
   return "";
 }
@@ -187,14 +195,17 @@ std::string ParamSpec::range_text() const {
     case ParamType::Int:
       return std::string(min_open ? "(" : "[") + fmt_bound(min) + ", " + fmt_bound(max) +
              (std::isinf(max) ? ")" : "]");
-    case ParamType::Bool: return "true | false";
+    case ParamType::Bool:
+      return "true | false";
     case ParamType::Choice: {
       std::string s;
       for (const auto& c : choices) s += (s.empty() ? "" : " | ") + c;
       return s;
     }
-    case ParamType::Vec3: return "three finite reals";
-    case ParamType::String: return "any text";
+    case ParamType::Vec3:
+      return "three finite reals";
+    case ParamType::String:
+      return "any text";
   }
   return "";
 }
@@ -214,8 +225,9 @@ const std::vector<ParamSpec>& parameter_specs() {
       real_param("kernel.h_factor", "1.0", "", 0.5, 3.0, "smoothing length h over the spacing"),
       real_param("physics.rho0", "1", "kg/m^3", 0, kInf, "rest density", true),
       real_param("physics.nu", "1", "m^2/s", 0, kInf, "kinematic viscosity"),
-      vec3_param("physics.gravity", "2 0 -11.3426", "m/s^2",
-                 "body force per unit mass; for the film, x is down the slope and z normal to the bed"),
+      vec3_param(
+          "physics.gravity", "2 0 -11.3426", "m/s^2",
+          "body force per unit mass; for the film, x is down the slope and z normal to the bed"),
       choice_param("physics.viscosity", {"explicit", "off"},
                    "viscosity: explicit Morris Laplacian, or none"),
       choice_param("physics.wall_velocity", {"mirrored", "own"},
@@ -228,8 +240,7 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "position-based density constraint, or the paper's density-gradient shift"),
       real_param("correction.tolerance", "1e-3", "", 0, 1,
                  "stop when the density error norm is below this"),
-      choice_param("correction.norm", {"max", "mean"},
-                   "density error the tolerance applies to"),
+      choice_param("correction.norm", {"max", "mean"}, "density error the tolerance applies to"),
       int_param("correction.min_iterations", "0", 0, 1e6, "iterations made at least"),
       int_param("correction.max_iterations", "100", 0, 1e6, "iteration cap"),
       bool_param("correction.clamp", "true",
@@ -271,9 +282,9 @@ void Config::set(const std::string& key, const std::string& value, const std::st
                       "'?)");
   const std::string v = trim(value);
   auto bad = [&](const std::string& why) {
-    throw ConfigError(origin + ": " + key + " = \"" + v + "\" " + why + "; allowed: " +
-                      spec->range_text() + (spec->unit.empty() ? "" : " [" + spec->unit + "]") +
-                      " (" + spec->description + ")");
+    throw ConfigError(
+        origin + ": " + key + " = \"" + v + "\" " + why + "; allowed: " + spec->range_text() +
+        (spec->unit.empty() ? "" : " [" + spec->unit + "]") + " (" + spec->description + ")");
   };
   switch (spec->type) {
     case ParamType::Real:
@@ -306,7 +317,8 @@ void Config::set(const std::string& key, const std::string& value, const std::st
       if (std::find(spec->choices.begin(), spec->choices.end(), v) == spec->choices.end())
         bad("is not one of the choices");
       break;
-    case ParamType::String: break;
+    case ParamType::String:
+      break;
   }
   values_[key] = {v, origin};
 }
@@ -322,7 +334,9 @@ bool Config::bool_value(const std::string& key) const {
   parse_bool(setting(key).value, b);
   return b;
 }
-std::string Config::string_value(const std::string& key) const { return setting(key).value; }
+std::string Config::string_value(const std::string& key) const {
+  return setting(key).value;
+}
 Vec3 Config::vec3_value(const std::string& key) const {
   std::istringstream is(setting(key).value);
   Vec3 v;
@@ -390,8 +404,7 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
   std::vector<std::pair<std::string, std::string>> sets;
   for (const std::string& o : overrides) {
     const auto eq = o.find('=');
-    if (eq == std::string::npos)
-      throw ConfigError("--set " + o + ": expected section.key=value");
+    if (eq == std::string::npos) throw ConfigError("--set " + o + ": expected section.key=value");
     const std::string key = trim(o.substr(0, eq));
     if (!find_spec(key))
       unknown += "\n  command line: '" + key + "' (did you mean '" + nearest_key(key) + "'?)";

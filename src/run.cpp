@@ -7,9 +7,9 @@
 
 namespace glacier {
 
-RunSummary run_scene(Scene& sc, std::ostream* log, long report_every,
-                     const std::function<void(const Solver&, const Particles&, const StepStats&)>&
-                         on_step) {
+RunSummary run_scene(
+    Scene& sc, std::ostream* log, long report_every,
+    const std::function<void(const Solver&, const Particles&, const StepStats&)>& on_step) {
   RunSummary sum;
   const auto t0 = std::chrono::steady_clock::now();
   const real dt = sc.solver.dt;
@@ -25,14 +25,13 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every,
     if (log && report_every > 0 && (k % report_every == 0 || k + 1 == nsteps)) {
       *log << "step " << solver.step_count() << "  t " << solver.time() << "  iter "
            << st.iterations << "  max_err " << st.max_density_error << "  mean_err "
-           << st.mean_density_error << "  v_max " << st.max_speed << "  E_kin "
-           << st.kinetic_energy << "\n";
+           << st.mean_density_error << "  v_max " << st.max_speed << "  E_kin " << st.kinetic_energy
+           << "\n";
     }
   }
   sum.steps = solver.step_count();
   sum.time = solver.time();
-  sum.wall_seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  sum.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return sum;
 }
 

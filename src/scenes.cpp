@@ -8,7 +8,6 @@
 
 namespace glacier {
 
-
 Scene make_film(const FilmSetup& f) {
   Scene sc;
   sc.name = "film";
@@ -75,8 +74,8 @@ Scene make_column(const ColumnSetup& c) {
   const real rho0 = 1;
   const int w = c.wall_layers;
   std::uint64_t id = 0;
-  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), c.nx, c.ny, c.nz, s,
-              rho0, id);
+  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), c.nx, c.ny, c.nz, s, rho0,
+              id);
   // Open box: a floor under the whole footprint, side walls up to 1.5 x the
   // column height.
   const int tx = c.nx + 2 * w, ty = c.ny + 2 * w, tz = c.nz + c.nz / 2;
@@ -137,16 +136,17 @@ Scene make_scene(const Config& cfg) {
   const real support = 2 * sc.solver.h;
   const real wall = cfg.int_value("scene.wall_layers") * cfg.real_value("scene.spacing");
   if (wall < support)
-    throw ConfigError(cfg.setting("scene.wall_layers").origin + ": scene.wall_layers = " +
-                      cfg.setting("scene.wall_layers").value + " gives walls " +
-                      std::to_string(wall) + " thick, thinner than the kernel support 2h = " +
-                      std::to_string(support) + "; use at least " +
-                      std::to_string(static_cast<int>(std::ceil(support / cfg.real_value(
-                                                                    "scene.spacing") - 1e-9))));
+    throw ConfigError(cfg.setting("scene.wall_layers").origin +
+                      ": scene.wall_layers = " + cfg.setting("scene.wall_layers").value +
+                      " gives walls " + std::to_string(wall) +
+                      " thick, thinner than the kernel support 2h = " + std::to_string(support) +
+                      "; use at least " +
+                      std::to_string(static_cast<int>(
+                          std::ceil(support / cfg.real_value("scene.spacing") - 1e-9))));
   SolverParams& sp = sc.solver;
   sp.rho0 = cfg.real_value("physics.rho0");
   sp.viscosity = cfg.string_value("physics.viscosity") == "explicit" ? ViscosityMethod::Explicit
-                                                                      : ViscosityMethod::Off;
+                                                                     : ViscosityMethod::Off;
   sp.wall_velocity = cfg.string_value("physics.wall_velocity") == "mirrored"
                          ? WallVelocity::Mirrored
                          : WallVelocity::Own;
@@ -163,7 +163,7 @@ Scene make_scene(const Config& cfg) {
   cp.relaxation = cfg.real_value("correction.relaxation");
   cp.shift_step = cfg.real_value("correction.shift_step");
   cp.shift_weight = cfg.string_value("correction.shift_weight") == "kernel" ? ShiftWeight::Kernel
-                                                                           : ShiftWeight::Paper;
+                                                                            : ShiftWeight::Paper;
   sp.clusters = cfg.bool_value("clusters.enabled");
   sp.cluster_epsilon = cfg.real_value("clusters.epsilon");
   sp.fluidization = cfg.string_value("clusters.fluidization") == "any" ? FluidizationRule::Any

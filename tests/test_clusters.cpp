@@ -55,8 +55,10 @@ struct RandomScene {
           }
         }
       }
-      if (members.size() == 1) comp[s] = -1;
-      else ++next;
+      if (members.size() == 1)
+        comp[s] = -1;
+      else
+        ++next;
     }
     return comp;
   }

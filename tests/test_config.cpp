@@ -56,10 +56,13 @@ TEST_CASE("unknown keys are all listed with the nearest valid name", "[config]")
     FAIL("no error");
   } catch (const ConfigError& e) {
     const std::string m = e.what();
-    CHECK_THAT(m, Catch::Contains(path + ":3: 'physics.viscosityy' (did you mean 'physics.viscosity'?)"));
-    CHECK_THAT(m, Catch::Contains(path + ":5: 'correction.tolerence' (did you mean 'correction.tolerance'?)"));
+    CHECK_THAT(
+        m, Catch::Contains(path + ":3: 'physics.viscosityy' (did you mean 'physics.viscosity'?)"));
+    CHECK_THAT(m, Catch::Contains(
+                      path + ":5: 'correction.tolerence' (did you mean 'correction.tolerance'?)"));
     CHECK_THAT(m, Catch::Contains(path + ":7: 'scene.depth'"));
-    CHECK_THAT(m, Catch::Contains("command line: 'clusters.epsilom' (did you mean 'clusters.epsilon'?)"));
+    CHECK_THAT(
+        m, Catch::Contains("command line: 'clusters.epsilom' (did you mean 'clusters.epsilon'?)"));
     CHECK(e.exit_code() == kExitConfig);
   }
 }
@@ -69,13 +72,16 @@ TEST_CASE("a bad value names the key, the value, the range and file:line", "[con
     std::string text, expect;
   };
   const Case cases[] = {
-      {"[correction]\n\ntolerance = 2\n", ":3: correction.tolerance = \"2\" is out of range; allowed: [0, 1]"},
-      {"[scene]\nspacing = 0\n", ":2: scene.spacing = \"0\" is out of range; allowed: (0, inf) [m]"},
+      {"[correction]\n\ntolerance = 2\n",
+       ":3: correction.tolerance = \"2\" is out of range; allowed: [0, 1]"},
+      {"[scene]\nspacing = 0\n",
+       ":2: scene.spacing = \"0\" is out of range; allowed: (0, inf) [m]"},
       {"[scene]\nlayers = 3.5\n", "scene.layers = \"3.5\" is not an integer"},
       {"[physics]\nnu = fast\n", "physics.nu = \"fast\" is not a real"},
       {"[physics]\ngravity = 0 0\n", "physics.gravity = \"0 0\" has 2 components"},
       {"[physics]\ngravity = 0 nan -1\n", "has a component that is not a finite real"},
-      {"[correction]\nmethod = sph\n", "correction.method = \"sph\" is not one of the choices; allowed: pbf | gradient_shift"},
+      {"[correction]\nmethod = sph\n",
+       "correction.method = \"sph\" is not one of the choices; allowed: pbf | gradient_shift"},
       {"[clusters]\nenabled = maybe\n", "clusters.enabled = \"maybe\" is not a boolean"},
       {"nu = 1\n", ":1: key 'nu' is outside any [section]"},
       {"[physics\n", ":1: malformed section header"},
@@ -92,11 +98,11 @@ TEST_CASE("a bad value names the key, the value, the range and file:line", "[con
 }
 
 TEST_CASE("vectors, booleans, enums, quotes and comments parse", "[config]") {
-  const std::string path = write_temp(
-      "types.ini",
-      "# comment\n[physics]\ngravity = 0.5 0 -9.81   # inline comment\n"
-      "[clusters]\nenabled = on\nfluidization = all ; other comment\n"
-      "[correction]\nmethod = \"gradient_shift\"\n");
+  const std::string path =
+      write_temp("types.ini",
+                 "# comment\n[physics]\ngravity = 0.5 0 -9.81   # inline comment\n"
+                 "[clusters]\nenabled = on\nfluidization = all ; other comment\n"
+                 "[correction]\nmethod = \"gradient_shift\"\n");
   const Config cfg = load_config(path, {});
   CHECK(cfg.vec3_value("physics.gravity") == Vec3(0.5, 0, -9.81));
   CHECK(cfg.bool_value("clusters.enabled"));
@@ -117,7 +123,8 @@ TEST_CASE("command-line overrides win and are recorded", "[config]") {
   CHECK(cfg.real_value("time.end") == 3);
   CHECK_THAT(cfg.to_ini(), Catch::Contains("nu = 0.25  # command line"));
   CHECK_THAT(cfg.to_ini(), Catch::Contains("skin = 0.1  # default"));
-  CHECK_THROWS_WITH(load_config(path, {"physics.nu"}), Catch::Contains("expected section.key=value"));
+  CHECK_THROWS_WITH(load_config(path, {"physics.nu"}),
+                    Catch::Contains("expected section.key=value"));
 }
 
 TEST_CASE("a wall thinner than the kernel support is refused", "[config]") {

@@ -180,7 +180,8 @@ TEST_CASE("a periodic box shorter than two radii is refused", "[grid]") {
   spec.radius = 1;
   spec.periodic = {false, true, false};
   spec.hi = Vec3(0, 1.5, 0);
-  CHECK_THROWS_WITH(NeighborGrid(spec), Catch::Contains("axis y") && Catch::Contains("at least twice"));
+  CHECK_THROWS_WITH(NeighborGrid(spec),
+                    Catch::Contains("axis y") && Catch::Contains("at least twice"));
   spec.radius = -1;
   CHECK_THROWS_AS(NeighborGrid(spec), ConfigError);
 }

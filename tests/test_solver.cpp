@@ -46,8 +46,8 @@ TEST_CASE("a non-finite velocity stops the step, naming particle and stage", "[s
   p.v[0] = Vec3(NAN, 0, 0);
   SolverParams sp;
   Solver s(sp);
-  CHECK_THROWS_WITH(s.step(p), Catch::Contains("particle id 42") &&
-                                   Catch::Contains("viscosity and gravity"));
+  CHECK_THROWS_WITH(s.step(p),
+                    Catch::Contains("particle id 42") && Catch::Contains("viscosity and gravity"));
 }
 
 TEST_CASE("stages that are off leave their state untouched", "[solver]") {

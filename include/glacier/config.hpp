@@ -15,13 +15,13 @@ namespace glacier {
 enum class ParamType { Real, Int, Bool, String, Vec3, Choice };
 
 struct ParamSpec {
-  std::string key;            ///< "section.name"
+  std::string key;  ///< "section.name"
   ParamType type = ParamType::Real;
   std::string default_value;  ///< as written in a config file
   std::string unit;           ///< "" for dimensionless
   std::string description;
-  double min = 0, max = 0;    ///< inclusive bounds for Real / Int (and each Vec3 component)
-  bool min_open = false;      ///< min itself excluded
+  double min = 0, max = 0;           ///< inclusive bounds for Real / Int (and each Vec3 component)
+  bool min_open = false;             ///< min itself excluded
   std::vector<std::string> choices;  ///< for Choice
 
   std::string range_text() const;  ///< "[0, 1]", "(0, inf)", "pbf | gradient_shift", ...

@@ -47,21 +47,21 @@ enum class ErrorNorm { Max, Mean };
 
 struct CorrectionParams {
   CorrectionMethod method = CorrectionMethod::PositionBased;
-  real tolerance = 1e-3;           ///< stop when the error norm is below this
-  ErrorNorm norm = ErrorNorm::Max; ///< which error the tolerance applies to
+  real tolerance = 1e-3;            ///< stop when the error norm is below this
+  ErrorNorm norm = ErrorNorm::Max;  ///< which error the tolerance applies to
   int min_iterations = 0;
   int max_iterations = 100;
-  bool clamp = true;               ///< correct compression only
-  real relaxation = 1e-3;          ///< eps_r h^2 of the position-based method (dimensionless)
-  real omega = 0.6;                ///< under-relaxation of the position-based Jacobi update
-  real shift_step = 1.0;           ///< alpha of the gradient shift (dimensionless)
+  bool clamp = true;       ///< correct compression only
+  real relaxation = 1e-3;  ///< eps_r h^2 of the position-based method (dimensionless)
+  real omega = 0.6;        ///< under-relaxation of the position-based Jacobi update
+  real shift_step = 1.0;   ///< alpha of the gradient shift (dimensionless)
   ShiftWeight shift_weight = ShiftWeight::Kernel;
 };
 
 struct CorrectionStats {
-  int iterations = 0;    ///< position updates made
-  real max_error = 0;    ///< max over fluid of |rho/rho0 - 1| (compression only when clamped)
-  real mean_error = 0;   ///< mean of the same
+  int iterations = 0;   ///< position updates made
+  real max_error = 0;   ///< max over fluid of |rho/rho0 - 1| (compression only when clamped)
+  real mean_error = 0;  ///< mean of the same
   bool converged = false;
 };
 
@@ -85,8 +85,8 @@ class DensityCorrector {
     CorrectionStats st;
     for (int it = 0;; ++it) {
       if (refresh) refresh();
-      const bool paper_shift = prm.method == CorrectionMethod::GradientShift &&
-                               prm.shift_weight == ShiftWeight::Paper;
+      const bool paper_shift =
+          prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
       if (paper_shift)
         evaluate_density_all(p, nl, grid, kernel, rho0, prm, exec);
       else
@@ -121,8 +121,8 @@ class DensityCorrector {
   // gradient of E = 1/2 sum_i C_i^2, whose gradient at x_i is
   // sum_j V_j (C_i + C_j) grad W_ij -- the same displacement pass serves both.
   void evaluate_lambda(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
-                    const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
-                    Exec exec) {
+                       const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                       Exec exec) {
     const real eps_r = prm.relaxation / (kernel.h * kernel.h);
     const bool newton = prm.method == CorrectionMethod::PositionBased;
     const real shift = prm.shift_step * kernel.h * kernel.h;
@@ -140,8 +140,8 @@ class DensityCorrector {
       });
       p.rho[i] = rho;
       const real c = constraint(rho, rho0, prm.clamp);
-      scratch_.lambda[i] = newton ? -prm.omega * c / (sum_grad2 + grad_i.squaredNorm() + eps_r)
-                                  : -shift * c;
+      scratch_.lambda[i] =
+          newton ? -prm.omega * c / (sum_grad2 + grad_i.squaredNorm() + eps_r) : -shift * c;
     });
     extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
   }
@@ -154,8 +154,7 @@ class DensityCorrector {
   // (lambda_j := 0) lets the fluid terms, which carry lambda_i + lambda_j,
   // outweigh the wall and squeeze particles into it.
   void extrapolate_boundary_lambda(const Particles& p, const NeighborList& nl,
-                                   const NeighborGrid& grid, const CubicSpline& kernel,
-                                   Exec exec) {
+                                   const NeighborGrid& grid, const CubicSpline& kernel, Exec exec) {
     parallel_for(exec, p.size(), [&](Index b) {
       if (p.kind[b] != Kind::Boundary) return;
       real sum = 0, wsum = 0;
@@ -170,7 +169,7 @@ class DensityCorrector {
   }
 
   void displace_lambda(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
-                    const CubicSpline& kernel, real rho0, Exec exec) {
+                       const CubicSpline& kernel, real rho0, Exec exec) {
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real li = scratch_.lambda[i];
@@ -205,8 +204,8 @@ class DensityCorrector {
   }
 
   void displace_paper_shift(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
-                      const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
-                      Exec exec) {
+                            const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                            Exec exec) {
     const real support = kernel.support();
     const real step = prm.shift_step * kernel.h * kernel.h;
     parallel_for(exec, p.size(), [&](Index i) {

@@ -9,12 +9,12 @@ namespace glacier {
 /// Process exit codes of glacier_sph (documented in README.md).
 enum ExitCode : int {
   kExitOk = 0,
-  kExitUsage = 1,          ///< bad command line
-  kExitConfig = 2,         ///< bad scene or parameter
-  kExitIo = 3,             ///< a file could not be read or written
-  kExitNumerical = 4,      ///< a non-finite value, blow-up or collapsed time step
-  kExitInterrupted = 5,    ///< stopped by a signal after writing its state
-  kExitInternal = 70,      ///< a bug: an invariant of the code itself failed
+  kExitUsage = 1,        ///< bad command line
+  kExitConfig = 2,       ///< bad scene or parameter
+  kExitIo = 3,           ///< a file could not be read or written
+  kExitNumerical = 4,    ///< a non-finite value, blow-up or collapsed time step
+  kExitInterrupted = 5,  ///< stopped by a signal after writing its state
+  kExitInternal = 70,    ///< a bug: an invariant of the code itself failed
 };
 
 class Error : public std::runtime_error {

@@ -15,8 +15,7 @@ inline void add_lattice(Particles& p, Kind k, const Vec3& first, int nx, int ny,
   const real m = rho0 * s * s * s;
   for (int iz = 0; iz < nz; ++iz)
     for (int iy = 0; iy < ny; ++iy)
-      for (int ix = 0; ix < nx; ++ix)
-        p.add(k, first + s * Vec3(ix, iy, iz), m, rho0, next_id++);
+      for (int ix = 0; ix < nx; ++ix) p.add(k, first + s * Vec3(ix, iy, iz), m, rho0, next_id++);
 }
 
 }  // namespace glacier

@@ -19,9 +19,9 @@
 namespace glacier {
 
 struct GridSpec {
-  real radius = 1;                               ///< neighbour search radius
+  real radius = 1;  ///< neighbour search radius
   std::array<bool, 3> periodic{false, false, false};
-  Vec3 lo = Vec3::Zero();                        ///< periodic box, used on periodic axes
+  Vec3 lo = Vec3::Zero();  ///< periodic box, used on periodic axes
   Vec3 hi = Vec3::Zero();
 };
 
@@ -47,8 +47,9 @@ class NeighborGrid {
       const real len = spec_.hi[k] - spec_.lo[k];
       if (!(len >= 2 * spec_.radius)) {
         std::ostringstream os;
-        os << "neighbour grid: the periodic length on axis " << "xyz"[k] << " is " << len
-           << ", it must be at least twice the search radius (" << 2 * spec_.radius << ")";
+        os << "neighbour grid: the periodic length on axis "
+           << "xyz"[k] << " is " << len << ", it must be at least twice the search radius ("
+           << 2 * spec_.radius << ")";
         throw ConfigError(os.str());
       }
     }
@@ -161,8 +162,8 @@ class NeighborGrid {
     }
     if (bad < n) {
       std::ostringstream os;
-      os << "particle " << bad << " has a non-finite position (" << x[bad].x() << ", "
-         << x[bad].y() << ", " << x[bad].z() << ")";
+      os << "particle " << bad << " has a non-finite position (" << x[bad].x() << ", " << x[bad].y()
+         << ", " << x[bad].z() << ")";
       throw NumericalError(os.str());
     }
   }

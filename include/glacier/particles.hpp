@@ -15,15 +15,15 @@ namespace glacier {
 inline constexpr std::int32_t kNoCluster = -1;
 
 struct Particles {
-  std::vector<Vec3> x;                    ///< position [length]
-  std::vector<Vec3> v;                    ///< velocity [length/time]
-  std::vector<Vec3> v_prev;               ///< velocity at the end of the previous step
-  std::vector<real> mass;                 ///< mass [mass]
-  std::vector<real> rho;                  ///< density [mass/length^3]
-  std::vector<Kind> kind;                 ///< fluid (ice) or boundary (solid)
-  std::vector<std::int32_t> cluster;      ///< compact cluster id, kNoCluster for fluid
-  std::vector<std::int32_t> cluster_size; ///< size of the particle's cluster (1 for fluid)
-  std::vector<std::uint64_t> id;          ///< persistent identity, follows the particle
+  std::vector<Vec3> x;                     ///< position [length]
+  std::vector<Vec3> v;                     ///< velocity [length/time]
+  std::vector<Vec3> v_prev;                ///< velocity at the end of the previous step
+  std::vector<real> mass;                  ///< mass [mass]
+  std::vector<real> rho;                   ///< density [mass/length^3]
+  std::vector<Kind> kind;                  ///< fluid (ice) or boundary (solid)
+  std::vector<std::int32_t> cluster;       ///< compact cluster id, kNoCluster for fluid
+  std::vector<std::int32_t> cluster_size;  ///< size of the particle's cluster (1 for fluid)
+  std::vector<std::uint64_t> id;           ///< persistent identity, follows the particle
 
   template <class F>
   void for_each_field(F&& f) {
@@ -68,7 +68,8 @@ struct Particles {
   template <class T>
   static void permute_field(std::vector<T>& field, const std::vector<Index>& order) {
     std::vector<T> tmp(field.size());
-    for (std::size_t n = 0; n < order.size(); ++n) tmp[n] = field[static_cast<std::size_t>(order[n])];
+    for (std::size_t n = 0; n < order.size(); ++n)
+      tmp[n] = field[static_cast<std::size_t>(order[n])];
     field.swap(tmp);
   }
 };

@@ -15,13 +15,13 @@ struct RunSummary {
   StepStats last;
   real worst_density_error = 0;  ///< largest per-step max density error seen
   int most_iterations = 0;
-  long unconverged_steps = 0;    ///< steps whose correction stopped at the cap
+  long unconverged_steps = 0;  ///< steps whose correction stopped at the cap
 };
 
-/// Runs ceil(end_time / dt) steps of the scene's fixed dt. Writes one line every `report_every` steps to `log` when given;
-/// `on_step` (optional) sees the state after each step.
-RunSummary run_scene(Scene& sc, std::ostream* log, long report_every = 0,
-                     const std::function<void(const Solver&, const Particles&, const StepStats&)>&
-                         on_step = {});
+/// Runs ceil(end_time / dt) steps of the scene's fixed dt. Writes one line every `report_every`
+/// steps to `log` when given; `on_step` (optional) sees the state after each step.
+RunSummary run_scene(
+    Scene& sc, std::ostream* log, long report_every = 0,
+    const std::function<void(const Solver&, const Particles&, const StepStats&)>& on_step = {});
 
 }  // namespace glacier

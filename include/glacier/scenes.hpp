@@ -23,15 +23,15 @@ struct Scene {
 /// a no-slip bed of boundary particles below z = 0, a free surface at
 /// z = depth = layers x spacing; gravity's x component drives it down the slope.
 struct FilmSetup {
-  int layers = 10;          ///< fluid particles across the depth
-  int width = 6;            ///< particles across the periodic x and y extent
-  int bed_layers = 3;       ///< boundary layers of the bed (support 2h = 2 spacings)
+  int layers = 10;     ///< fluid particles across the depth
+  int width = 6;       ///< particles across the periodic x and y extent
+  int bed_layers = 3;  ///< boundary layers of the bed (support 2h = 2 spacings)
   real spacing = 0.1;
-  real h_factor = 1;        ///< h / spacing
-  real nu = 1;              ///< kinematic viscosity
+  real h_factor = 1;                    ///< h / spacing
+  real nu = 1;                          ///< kinematic viscosity
   Vec3 gravity = Vec3(2, 0, -11.3426);  ///< g sin(10 deg) = 2: u_s = 1 for depth 1, nu 1
-  real dt = 1.125e-3;       ///< 0.9 x the explicit viscous limit at spacing 0.1
-  real end_time = 2.5;      ///< ~ 6 decay times 4 depth^2 / (pi^2 nu) of the slowest mode
+  real dt = 1.125e-3;                   ///< 0.9 x the explicit viscous limit at spacing 0.1
+  real end_time = 2.5;  ///< ~ 6 decay times 4 depth^2 / (pi^2 nu) of the slowest mode
   real depth() const { return layers * spacing; }
 };
 

@@ -24,34 +24,34 @@ namespace glacier {
 enum class ViscosityMethod { Off, Explicit };
 
 struct SolverParams {
-  real h = 1;                 ///< smoothing length [length]; kernel support 2h
-  real rho0 = 1;              ///< rest density [mass/length^3]
-  real dt = 0.01;             ///< time step [time]
+  real h = 1;      ///< smoothing length [length]; kernel support 2h
+  real rho0 = 1;   ///< rest density [mass/length^3]
+  real dt = 0.01;  ///< time step [time]
   Vec3 gravity = Vec3(0, 0, -1);
   ViscosityMethod viscosity = ViscosityMethod::Explicit;
-  real nu = 0;                ///< kinematic viscosity [length^2/time]
+  real nu = 0;  ///< kinematic viscosity [length^2/time]
   WallVelocity wall_velocity = WallVelocity::Mirrored;
-  bool correction = true;     ///< density uniformization on/off
+  bool correction = true;  ///< density uniformization on/off
   CorrectionParams correction_params;
-  bool clusters = false;      ///< group formation and fluidization on/off
-  real cluster_epsilon = 0;   ///< velocity tolerance of group formation [length/time]
+  bool clusters = false;     ///< group formation and fluidization on/off
+  real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]
   FluidizationRule fluidization = FluidizationRule::Any;
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)
   Vec3 domain_hi = Vec3::Zero();
-  real skin = 0.1;            ///< neighbour-list skin as a fraction of the support
+  real skin = 0.1;  ///< neighbour-list skin as a fraction of the support
   Exec exec = Exec::Parallel;
 };
 
 struct StepStats {
-  int iterations = 0;          ///< density-correction iterations
+  int iterations = 0;  ///< density-correction iterations
   real max_density_error = 0;
   real mean_density_error = 0;
   bool converged = true;
   Index clusters = 0;
   Index largest_cluster = 0;
   Index cluster_particles = 0;
-  Index fluidized = 0;         ///< cluster particles returned to fluid this step
+  Index fluidized = 0;  ///< cluster particles returned to fluid this step
   real kinetic_energy = 0;
   real max_speed = 0;
   int list_builds = 0;
@@ -59,8 +59,7 @@ struct StepStats {
 
 class Solver {
  public:
-  explicit Solver(const SolverParams& prm)
-      : prm_(prm), kernel_(prm.h), grid_(grid_spec(prm)) {}
+  explicit Solver(const SolverParams& prm) : prm_(prm), kernel_(prm.h), grid_(grid_spec(prm)) {}
 
   const SolverParams& params() const { return prm_; }
   const CubicSpline& kernel() const { return kernel_; }
@@ -154,9 +153,8 @@ class Solver {
   void refresh_list(Particles& p) {
     const real half_skin = 0.5 * (grid_.radius() - kernel_.support());
     const real limit2 = half_skin * half_skin;
-    const real moved2 = parallel_max(prm_.exec, p.size(), 0, [&](Index i) {
-      return (p.x[i] - x_list_[i]).squaredNorm();
-    });
+    const real moved2 = parallel_max(prm_.exec, p.size(), 0,
+                                     [&](Index i) { return (p.x[i] - x_list_[i]).squaredNorm(); });
     if (moved2 <= limit2) return;
     grid_.build(p.x, prm_.exec);
     grid_.build_list(p.x, list_, prm_.exec);
@@ -202,10 +200,11 @@ class Solver {
     for (Index i = 0; i < n; ++i) {
       if (p.x[i].allFinite() && p.v[i].allFinite()) continue;
       std::ostringstream os;
-      os << "non-finite state after the " << stage << " stage at step " << steps_ << " (t = "
-         << time_ << ", dt = " << prm_.dt << "): particle id " << p.id[i] << " at (" << p.x[i].x()
-         << ", " << p.x[i].y() << ", " << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", "
-         << p.v[i].y() << ", " << p.v[i].z() << "); reduce dt or check the scene";
+      os << "non-finite state after the " << stage << " stage at step " << steps_
+         << " (t = " << time_ << ", dt = " << prm_.dt << "): particle id " << p.id[i] << " at ("
+         << p.x[i].x() << ", " << p.x[i].y() << ", " << p.x[i].z() << ") with velocity ("
+         << p.v[i].x() << ", " << p.v[i].y() << ", " << p.v[i].z()
+         << "); reduce dt or check the scene";
       throw NumericalError(os.str());
     }
   }

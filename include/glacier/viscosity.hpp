@@ -18,9 +18,8 @@
 namespace glacier {
 
 /// Morris SPH Laplacian of a vector field `u` at particle i (units of u / length^2).
-inline Vec3 laplacian_morris(const Particles& p, const std::vector<Vec3>& u,
-                             const NeighborList& nl, const NeighborGrid& grid,
-                             const CubicSpline& kernel, Index i) {
+inline Vec3 laplacian_morris(const Particles& p, const std::vector<Vec3>& u, const NeighborList& nl,
+                             const NeighborGrid& grid, const CubicSpline& kernel, Index i) {
   const real eta2 = real(0.01) * kernel.h * kernel.h;
   const real rho_i = p.rho[i];
   Vec3 lap = Vec3::Zero();
