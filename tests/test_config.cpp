@@ -133,7 +133,8 @@ TEST_CASE("a wall thinner than the kernel support is refused", "[config]") {
                     Catch::Contains("scene.wall_layers = 1") && Catch::Contains("use at least 2"));
 }
 
-TEST_CASE("every declared key has a unit-bearing description and a valid default", "[config]") {
+TEST_CASE("every declared key has a description and a default that passes its own check",
+          "[config]") {
   Config cfg;  // defaults pass their own validation
   for (const ParamSpec& p : parameter_specs()) {
     INFO(p.key);

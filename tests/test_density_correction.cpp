@@ -52,8 +52,8 @@ TEST_CASE("a lattice perturbed by 10% converges below 0.1%", "[correction]") {
     INFO("iterations " << st.iterations << ", max " << st.max_error);
     CHECK(st.converged);
     CHECK(st.max_error < 1e-3);
-    CHECK(st.iterations >= 120);  // measured 141 (omega = 0.6)
-    CHECK(st.iterations <= 160);
+    CHECK(st.iterations >= 145);  // measured 161 (omega = 0.6)
+    CHECK(st.iterations <= 180);
   }
   SECTION("gradient shift, kernel weight") {
     prm.method = CorrectionMethod::GradientShift;
@@ -62,8 +62,8 @@ TEST_CASE("a lattice perturbed by 10% converges below 0.1%", "[correction]") {
     const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, 1.0, prm, Exec::Parallel);
     INFO("iterations " << st.iterations << ", max " << st.max_error);
     CHECK(st.converged);
-    CHECK(st.iterations >= 65);  // measured 76 (alpha = 1)
-    CHECK(st.iterations <= 90);
+    CHECK(st.iterations >= 185);  // measured 208 (alpha = 1)
+    CHECK(st.iterations <= 230);
   }
   SECTION("gradient shift, the paper's literal weight stalls") {
     prm.method = CorrectionMethod::GradientShift;

@@ -105,11 +105,29 @@ struct ColumnResult {
   real max_speed = 0;
   real worst_error = 0;
   bool inside_wall = false;
+  real wall_sink = 0;  ///< drop of the mean height of fluid beside the side walls
 };
+
+// Mean height of the fluid within one spacing of a side wall.
+real wall_band_height(const Particles& p, const ColumnSetup& c) {
+  const real s = c.spacing;
+  real sum = 0;
+  int n = 0;
+  for (Index i = 0; i < p.size(); ++i) {
+    const Vec3& x = p.x[i];
+    if (p.kind[i] != Kind::Fluid) continue;
+    if (x.x() < s || x.y() < s || x.x() > (c.nx - 1) * s || x.y() > (c.ny - 1) * s) {
+      sum += x.z();
+      ++n;
+    }
+  }
+  return n ? sum / n : 0;
+}
 
 ColumnResult run_column(Scene& sc, const ColumnSetup& c, bool side_walls) {
   ColumnResult r;
   const real s = c.spacing;
+  const real band0 = wall_band_height(sc.particles, c);
   run_scene(sc, nullptr, 0, [&](const Solver&, const Particles& p, const StepStats& st) {
     r.max_speed = st.max_speed;
     r.worst_error = std::max(r.worst_error, st.max_density_error);
@@ -122,6 +140,7 @@ ColumnResult run_column(Scene& sc, const ColumnSetup& c, bool side_walls) {
       r.inside_wall = r.inside_wall || out;
     }
   });
+  r.wall_sink = band0 - wall_band_height(sc.particles, c);
   return r;
 }
 }  // namespace
@@ -150,15 +169,19 @@ TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][phy
 }
 
 TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics]") {
-  // The same column between side walls. Side walls leave a slow circulation
-  // near the top corners (docs/validation.md): bound 1e-2 sqrt(gH), measured
-  // 0.9e-2 at 200 steps.
+  // The same column between side walls. Side walls leave a slow motion near
+  // the free surface at the walls (docs/validation.md): bound 1e-2 sqrt(gH),
+  // measured 0.50e-2 at step 200. The fluid along the walls must not sink (a
+  // wall that gives it too little support lowers it by 0.24 spacings in 200
+  // steps; measured here 0.017).
   ColumnSetup c;
   Scene sc = make_column(c);
   const ColumnResult r = run_column(sc, c, true);
   const real scale = std::sqrt(c.g * c.nz);
-  INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH)");
+  INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH); wall band sank "
+                    << r.wall_sink);
   CHECK(r.max_speed < 1e-2 * scale);
+  CHECK(std::abs(r.wall_sink) < 0.1 * c.spacing);
   CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
   CHECK_FALSE(r.inside_wall);
 }
@@ -167,7 +190,7 @@ TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver]
   // 10 particles across the depth 1, 6 x 6 periodic cross-section,
   // g sin(alpha) = 2 with alpha = 10 deg, nu = 1 (u_s = 1), dt = 0.9 x the
   // explicit limit, t = 2.5 (~6 decay times of the slowest mode). Measured
-  // relative L2 error 0.35%; the issue's bound is 5%.
+  // relative L2 error 0.38%; the issue's bound is 5%.
   FilmSetup f;
   Scene sc = make_film(f);
   const RunSummary sum = run_scene(sc, nullptr);

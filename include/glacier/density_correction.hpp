@@ -149,10 +149,10 @@ class DensityCorrector {
   // A boundary particle has no constraint of its own; it takes the Shepard
   // average of the lambda of the fluid around it, as Adami, Hu & Adams (2012,
   // eq. 27) extrapolate wall pressure. Mirroring lambda_i instead (lambda_j :=
-  // lambda_i) gives a wall no hydrostatic gradient: particles along side walls
-  // lose their support and sink while the interior rises. Using lambda_i alone
-  // (lambda_j := 0) lets the fluid terms, which carry lambda_i + lambda_j,
-  // outweigh the wall and squeeze particles into it.
+  // lambda_i), or capping the extrapolation at lambda_i, gives side walls too
+  // little support: particles along them sink while the interior rises
+  // (docs/validation.md). Using lambda_i alone (lambda_j := 0) lets the fluid
+  // terms, which carry lambda_i + lambda_j, outweigh the wall.
   void extrapolate_boundary_lambda(const Particles& p, const NeighborList& nl,
                                    const NeighborGrid& grid, const CubicSpline& kernel, Exec exec) {
     parallel_for(exec, p.size(), [&](Index b) {
@@ -175,11 +175,13 @@ class DensityCorrector {
       const real li = scratch_.lambda[i];
       Vec3 d = Vec3::Zero();
       for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3& rij, real r2) {
-        // A boundary neighbour's lambda is extrapolated from the fluid; it never
-        // pushes harder than particle i's own, so a wall does not shove the
-        // (unconstrained) free-surface particles beside it.
-        const real lj =
-            p.kind[j] == Kind::Fluid ? scratch_.lambda[j] : std::max(scratch_.lambda[j], li);
+        // A boundary neighbour's lambda is extrapolated from the fluid. A
+        // particle that is not compressed (lambda_i = 0 under clamping, as at a
+        // free surface) feels no wall: the extrapolation there averages deeper,
+        // compressed fluid and would shove it off the wall.
+        const real lj = p.kind[j] == Kind::Fluid ? scratch_.lambda[j]
+                        : li == 0                ? real(0)
+                                                 : scratch_.lambda[j];
         d += (p.mass[j] * (li + lj)) * kernel.gradW(rij, std::sqrt(r2));
       });
       scratch_.dx[i] = d / rho0;

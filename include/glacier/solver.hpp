@@ -120,8 +120,6 @@ class Solver {
     if (prm_.clusters) {
       form_clusters(p, st);
       check_finite(p, "clusters");
-    } else {
-      // Off: nothing is allocated; every particle is fluid.
     }
 
     st.kinetic_energy = parallel_sum(prm_.exec, n, [&](Index i) {
