@@ -38,7 +38,8 @@ target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_features(glacier_core INTERFACE cxx_std_17)
 
 # Compiled support: scenes, the run loop, I/O.
-add_library(glacier_app STATIC src/scenes.cpp src/run.cpp src/config.cpp src/output.cpp)
+add_library(glacier_app STATIC src/scenes.cpp src/run.cpp src/config.cpp src/output.cpp
+            src/recorder.cpp)
 add_library(glacier::app ALIAS glacier_app)
 target_include_directories(glacier_app PUBLIC ${PROJECT_SOURCE_DIR}/include)
 target_link_libraries(glacier_app PUBLIC glacier::core ${HDF5_C_LIBRARIES} PRIVATE CLI11::CLI11 glacier_warnings)
@@ -47,7 +48,15 @@ target_compile_definitions(glacier_app PRIVATE GLACIER_VERSION="${PROJECT_VERSIO
 
 add_executable(glacier_sph apps/glacier_sph.cpp)
 target_link_libraries(glacier_sph PRIVATE glacier::app CLI11::CLI11 glacier_warnings)
-target_compile_definitions(glacier_sph PRIVATE GLACIER_VERSION="${PROJECT_VERSION}")
+# The revision the build was configured from, stored in every snapshot.
+execute_process(COMMAND git rev-parse --short=12 HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                OUTPUT_VARIABLE GLACIER_GIT_REVISION OUTPUT_STRIP_TRAILING_WHITESPACE
+                ERROR_QUIET RESULT_VARIABLE git_rc)
+if(NOT git_rc EQUAL 0 OR GLACIER_GIT_REVISION STREQUAL "")
+  set(GLACIER_GIT_REVISION "unknown")
+endif()
+target_compile_definitions(glacier_sph PRIVATE GLACIER_VERSION="${PROJECT_VERSION}"
+                           GLACIER_GIT_REVISION="${GLACIER_GIT_REVISION}")
 
 if(GLACIER_BUILD_TESTS)
   enable_testing()

@@ -1,7 +1,10 @@
 // glacier_sph: incompressible SPH of glacier flow.
 #include <omp.h>
 
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <iomanip>
@@ -11,8 +14,10 @@
 
 #include "glacier/config.hpp"
 #include "glacier/error.hpp"
+#include "glacier/recorder.hpp"
 #include "glacier/run.hpp"
 #include "glacier/scenes.hpp"
+#include "glacier/timestep.hpp"
 
 using namespace glacier;
 
@@ -23,7 +28,6 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const real h = sp.h;
   const real s = cfg.real_value("scene.spacing");
-  const real g = sp.gravity.norm();
   const real u = sc.velocity_scale;
   const real length = cfg.int_value("scene.layers") * s;
   os << "resolved parameters:\n" << cfg.to_ini() << "\n";
@@ -33,27 +37,18 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   os << "  h                " << h << " m (support " << 2 * h << " m)\n";
   os << "  velocity scale   " << u << " m/s, length scale " << length << " m\n";
   if (sp.nu > 0) os << "  Reynolds number  " << u * length / sp.nu << "\n";
-  struct Limit {
-    const char* name;
-    real dt;
-  };
-  const Limit limits[] = {
-      {"CFL (0.25 h / U)", u > 0 ? 0.25 * h / u : INFINITY},
-      {"body force (0.25 sqrt(h/|g|))", g > 0 ? 0.25 * std::sqrt(h / g) : INFINITY},
-      {"explicit viscosity (0.125 h^2/nu)",
-       sp.viscosity == ViscosityMethod::Explicit ? explicit_viscous_dt_limit(h, sp.nu) : INFINITY},
-  };
-  std::size_t active = 0;
-  for (std::size_t k = 1; k < 3; ++k)
-    if (limits[k].dt < limits[active].dt) active = k;
+  const DtLimits lim = dt_limits(sp, u);
+  const DtLimit* limits[] = {&lim.cfl, &lim.body_force, &lim.viscous};
+  const char* formula[] = {"CFL (0.25 h / U)", "body force (0.25 sqrt(h/|g|))",
+                           "explicit viscosity (0.125 h^2/nu)"};
   os << "  dt               " << sp.dt << " s\n";
   for (std::size_t k = 0; k < 3; ++k) {
-    os << "  dt limit         " << std::setw(34) << std::left << limits[k].name << std::right;
-    if (std::isinf(limits[k].dt))
+    os << "  dt limit         " << std::setw(34) << std::left << formula[k] << std::right;
+    if (std::isinf(limits[k]->dt))
       os << " none";
     else
-      os << " " << limits[k].dt << " s" << (k == active ? "   <- active" : "")
-         << (sp.dt > limits[k].dt ? "   (dt ABOVE this limit)" : "");
+      os << " " << limits[k]->dt << " s" << (limits[k] == &lim.active() ? "   <- active" : "")
+         << (sp.dt > limits[k]->dt ? "   (dt ABOVE this limit)" : "");
     os << "\n";
   }
   const real neighbours = 4.0 / 3.0 * M_PI * std::pow(2 * h * (1 + sp.skin) / s, 3);
@@ -64,18 +59,62 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
      << " to t = " << sc.end_time << " s\n";
 }
 
+// Progress on a terminal as one rewritten line, elsewhere (and in the log) as
+// a plain line every `every_s` seconds.
+class Progress {
+ public:
+  Progress(bool quiet, double every_s, std::ostream* log, real end_time)
+      : tty_(!quiet && isatty(STDOUT_FILENO)),
+        quiet_(quiet),
+        every_s_(every_s),
+        log_(log),
+        end_(end_time) {}
+
+  void update(const Solver& s, const StepStats& st, Index n, double wall, bool last) {
+    const bool plain_due = wall - last_plain_ >= every_s_ || last;
+    const bool bar_due = tty_ && (wall - last_bar_ >= 0.2 || last);
+    if (!plain_due && !bar_due) return;
+    const double frac = end_ > 0 ? std::min(1.0, double(s.time() / end_)) : 1.0;
+    const double sps = wall > 0 ? s.step_count() / wall : 0;
+    const double eta = frac > 0 ? wall * (1 - frac) / frac : 0;
+    std::ostringstream os;
+    os << std::setprecision(4) << "t " << s.time() << " (" << std::fixed << std::setprecision(1)
+       << 100 * frac << "%)  " << std::setprecision(0) << sps << " steps/s  " << std::scientific
+       << std::setprecision(2) << sps * n << " particle-steps/s  ETA " << std::fixed
+       << std::setprecision(0) << eta << " s  particles " << n << "  clusters " << st.clusters
+       << "  density error " << std::scientific << std::setprecision(2) << st.max_density_error;
+    if (bar_due) {
+      const int width = 24, filled = static_cast<int>(frac * width);
+      std::cout << "\r[" << std::string(filled, '#') << std::string(width - filled, '.') << "] "
+                << os.str() << "   " << (last ? "\n" : "") << std::flush;
+      last_bar_ = wall;
+    }
+    if (plain_due) {
+      if (!tty_ && !quiet_) std::cout << os.str() << "\n" << std::flush;
+      if (log_) *log_ << os.str() << "\n" << std::flush;
+      last_plain_ = wall;
+    }
+  }
+
+ private:
+  bool tty_, quiet_;
+  double every_s_;
+  std::ostream* log_;
+  real end_;
+  double last_plain_ = 0, last_bar_ = -1;
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"glacier_sph " GLACIER_VERSION
                " -- incompressible SPH of glacier flow with group formation.\n"
                "Runs the scene described by CONFIG (INI); see docs/config.md."};
-  std::string config_path;
+  std::string config_path, log_path, profile_csv;
   std::vector<std::string> sets;
   int threads = 0;
-  long report_every = 200;
-  std::string profile_csv;
-  bool serial = false, quiet = false, dry_run = false, print_doc = false;
+  double progress_s = 10;
+  bool serial = false, quiet = false, dry_run = false, print_doc = false, overwrite = false;
   app.add_option("config", config_path, "scene file (INI)");
   app.add_option("--set", sets, "override a key: --set section.key=value (repeatable)");
   app.add_flag("--dry-run", dry_run,
@@ -83,11 +122,14 @@ int main(int argc, char** argv) {
   app.add_option("--threads", threads, "OpenMP threads (default: OMP_NUM_THREADS or all cores)")
       ->check(CLI::Range(1, 1024));
   app.add_flag("--serial", serial, "run every stage serially");
-  app.add_option("--report-every", report_every, "steps between progress lines")
-      ->check(CLI::Range(1L, 1000000000L))
+  app.add_flag("--overwrite", overwrite, "replace snapshots an earlier run left in output.dir");
+  app.add_option("--progress-seconds", progress_s,
+                 "seconds between plain progress lines when stdout is not a terminal")
+      ->check(CLI::Range(0.0, 1e9))
       ->capture_default_str();
+  app.add_option("--log", log_path, "also write the banner, progress and summary to FILE");
   app.add_option("--profile-csv", profile_csv, "film: write the final profile z,u,u_exact to FILE");
-  app.add_flag("-q,--quiet", quiet, "no progress lines");
+  app.add_flag("-q,--quiet", quiet, "no progress on stdout");
   app.add_flag("--print-config-doc", print_doc,
                "print docs/config.md (the key reference) and exit");
   // Every config key is also an option --section.key, listed by --help.
@@ -122,31 +164,61 @@ int main(int argc, char** argv) {
     if (threads > 0) omp_set_num_threads(threads);
     Scene sc = make_scene(cfg);
     sc.solver.exec = serial ? Exec::Serial : Exec::Parallel;
-    std::cout << "glacier_sph " << GLACIER_VERSION << "  config " << config_path << "  threads "
-              << (serial ? 1 : omp_get_max_threads()) << "\n";
-    if (dry_run) {
-      print_summary(std::cout, cfg, sc);
-      return kExitOk;
+    std::ofstream log_file;
+    if (!log_path.empty()) {
+      log_file.open(log_path);
+      if (!log_file) throw IoError("cannot write the log file '" + log_path + "'");
     }
-    std::cout << "scene " << sc.name << "  particles " << sc.particles.size() << " ("
-              << sc.particles.count(Kind::Fluid) << " fluid)  dt " << sc.solver.dt << "  end "
-              << sc.end_time << "\n";
-    const RunSummary sum = run_scene(sc, quiet ? nullptr : &std::cout, report_every);
-    std::cout << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
-              << sum.wall_seconds << " s (" << std::setprecision(0)
-              << (sum.wall_seconds > 0 ? sum.steps * double(sc.particles.size()) / sum.wall_seconds
-                                       : 0)
-              << " particle-steps/s), worst density error " << std::scientific
-              << std::setprecision(3) << sum.worst_density_error << ", most iterations "
-              << sum.most_iterations << ", steps at the iteration cap " << sum.unconverged_steps
-              << "\n";
+    std::ostream* log = log_path.empty() ? nullptr : &log_file;
+    std::ostringstream banner;
+    banner << "glacier_sph " << GLACIER_VERSION << " (" << GLACIER_GIT_REVISION << ")  config "
+           << config_path << "  threads " << (serial ? 1 : omp_get_max_threads()) << "\n";
+    print_summary(banner, cfg, sc);
+    std::cout << banner.str();
+    if (log) *log << banner.str();
+    if (dry_run) return kExitOk;
+
+    RecorderOptions ro;
+    ro.dir = cfg.string_value("output.dir");
+    ro.prefix = cfg.string_value("output.prefix");
+    ro.interval = cfg.real_value("output.interval");
+    ro.snapshots = cfg.bool_value("output.snapshots");
+    ro.diagnostics = cfg.bool_value("output.diagnostics");
+    ro.overwrite = overwrite;
+    ro.meta.config_text = cfg.to_ini();
+    ro.meta.version = GLACIER_VERSION;
+    ro.meta.git_revision = GLACIER_GIT_REVISION;
+    Recorder rec(ro);
+    rec.start(sc.particles);
+    Progress progress(quiet, progress_s, log, sc.end_time);
+    const auto t0 = std::chrono::steady_clock::now();
+    const long nsteps = static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
+    const RunSummary sum =
+        run_scene(sc, nullptr, 0, [&](const Solver& s, const Particles& p, const StepStats& st) {
+          const double wall =
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+          rec.after_step(s, p, st, dt_limits(s.params(), st.max_speed).active().name, wall);
+          progress.update(s, st, p.size(), wall, s.step_count() == nsteps);
+          if (s.step_count() == nsteps) rec.finish(s, p);
+        });
+    std::ostringstream done;
+    done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
+         << sum.wall_seconds << " s (" << std::setprecision(0)
+         << (sum.wall_seconds > 0 ? sum.steps * double(sc.particles.size()) / sum.wall_seconds : 0)
+         << " particle-steps/s), worst density error " << std::scientific << std::setprecision(3)
+         << sum.worst_density_error << ", most iterations " << sum.most_iterations
+         << ", steps at the iteration cap " << sum.unconverged_steps << "\n"
+         << "wrote " << rec.written().size() << " snapshots";
+    if (ro.snapshots) done << " and " << rec.xmf_path();
+    if (ro.diagnostics) done << (ro.snapshots ? ", " : " and ") << rec.diagnostics_path();
+    done << "\n";
     if (sc.name == "film") {
       const FilmSetup film = film_setup(cfg);
       const FilmProfile prof = measure_film(sc.particles, film);
-      std::cout << std::defaultfloat << std::setprecision(5) << "film profile (z, u, u_exact):\n";
+      done << std::defaultfloat << std::setprecision(5) << "film profile (z, u, u_exact):\n";
       for (std::size_t k = 0; k < prof.z.size(); ++k)
-        std::cout << "  " << prof.z[k] << "  " << prof.u[k] << "  " << prof.u_exact[k] << "\n";
-      std::cout << "film relative L2 error " << prof.rel_l2 << "\n";
+        done << "  " << prof.z[k] << "  " << prof.u[k] << "  " << prof.u_exact[k] << "\n";
+      done << "film relative L2 error " << prof.rel_l2 << "\n";
       if (!profile_csv.empty()) {
         std::ofstream out(profile_csv);
         if (!out) throw IoError("cannot write the profile file '" + profile_csv + "'");
@@ -156,12 +228,14 @@ int main(int argc, char** argv) {
         if (!out) throw IoError("writing the profile file '" + profile_csv + "' failed");
       }
     }
+    std::cout << done.str();
+    if (log) *log << done.str();
     return kExitOk;
   } catch (const Error& e) {
-    std::cerr << "glacier_sph: error: " << e.what() << "\n";
+    std::cerr << "\nglacier_sph: error: " << e.what() << "\n";
     return e.exit_code();
   } catch (const std::exception& e) {
-    std::cerr << "glacier_sph: internal error: " << e.what() << "\n";
+    std::cerr << "\nglacier_sph: internal error: " << e.what() << "\n";
     return kExitInternal;
   }
 }

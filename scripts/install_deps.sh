@@ -7,6 +7,7 @@ if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 PACKAGES=(
   build-essential cmake ninja-build
   libeigen3-dev libhdf5-dev libcli11-dev catch2
+  python3 python3-venv
 )
 missing=()
 for p in "${PACKAGES[@]}"; do

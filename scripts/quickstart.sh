@@ -6,4 +6,5 @@ cd "$(dirname "$0")/.."
 scripts/install_deps.sh
 cmake --preset release
 cmake --build --preset release
-./build/release/glacier_sph configs/film.ini "$@"
+# --overwrite: running the quick start again replaces its own earlier output.
+./build/release/glacier_sph configs/film.ini --overwrite "$@"

@@ -51,6 +51,9 @@ ParamSpec choice_param(std::string key, std::vector<std::string> choices, std::s
   p.choices = std::move(choices);
   return p;
 }
+ParamSpec string_param(std::string key, std::string def, std::string desc) {
+  return make_spec(std::move(key), ParamType::String, std::move(def), "", std::move(desc));
+}
 ParamSpec vec3_param(std::string key, std::string def, std::string unit, std::string desc) {
   ParamSpec p =
       make_spec(std::move(key), ParamType::Vec3, std::move(def), std::move(unit), std::move(desc));
@@ -261,6 +264,14 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "by epsilon or more"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
+      string_param("output.dir", "out",
+                   "output folder (created if missing; relative to the working directory)"),
+      string_param("output.prefix", "snapshot",
+                   "file-name prefix of snapshots (PREFIX_000000.h5) and the series (PREFIX.xmf)"),
+      real_param("output.interval", "0", "s", 0, kInf,
+                 "simulated time between snapshots; 0 writes only the first and last state"),
+      bool_param("output.snapshots", "true", "write HDF5 snapshots and their XDMF series"),
+      bool_param("output.diagnostics", "true", "write diagnostics.csv, one row per step"),
   };
   return specs;
 }

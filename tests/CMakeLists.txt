@@ -11,6 +11,7 @@ set(GLACIER_TESTS
   test_solver
   test_config
   test_output
+  test_recorder
 )
 foreach(t IN LISTS GLACIER_TESTS)
   add_executable(${t} ${t}.cpp)
@@ -20,3 +21,12 @@ foreach(t IN LISTS GLACIER_TESTS)
   catch_discover_tests(${t} TEST_PREFIX "${t}:" PROPERTIES TIMEOUT 600)
 endforeach()
 add_dependencies(test_config glacier_sph)
+
+# The output as users open it: h5py through scripts/glacier_tools, and ParaView's
+# default XDMF reader. Each is skipped (exit 77) when its tool is not installed.
+foreach(mode IN ITEMS h5py paraview)
+  add_test(NAME output_opens_in_${mode}
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_output_check.sh ${mode}
+                   $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(output_opens_in_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+endforeach()

@@ -165,5 +165,12 @@ TEST_CASE("the executable's exit codes", "[config][app]") {
   CHECK(run(cfg + " --dry-run --physics.nuu 1") == kExitUsage);  // unknown option
   CHECK(run(cfg + " --dry-run --set physics.nuu=1") == kExitConfig);
   CHECK(run("/nonexistent.ini --dry-run") == kExitIo);
-  CHECK(run(cfg + " --set time.end=0.01 --quiet") == kExitOk);
+  const fs::path out = fs::temp_directory_path() / "glacier_exit codes";
+  fs::remove_all(out);
+  const std::string run_args =
+      cfg + " --quiet --set time.end=0.01 --set \"output.dir=" + out.string() + "\"";
+  CHECK(run(run_args) == kExitOk);
+  CHECK(run(run_args) == kExitIo);  // refuses to overwrite the first run's snapshots
+  CHECK(run(run_args + " --overwrite") == kExitOk);
+  CHECK(run(cfg + " --dry-run --log /nonexistent/dir/log.txt") == kExitIo);
 }

@@ -83,6 +83,7 @@ struct DiagnosticsRow {
   long clusters = 0;
   long largest_cluster = 0;
   double kinetic_energy = 0;
+  double max_speed = 0;  ///< largest fluid particle speed
   double wall_seconds = 0;
 };
 

@@ -1,0 +1,59 @@
+// What a run writes: HDF5 snapshots on a schedule of simulated time, their XDMF
+// series, and one diagnostics row per step, in one output folder.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "glacier/output.hpp"
+#include "glacier/solver.hpp"
+
+namespace glacier {
+
+struct RecorderOptions {
+  std::string dir = "out";
+  std::string prefix = "snapshot";
+  real interval = 0;  ///< simulated time between snapshots; 0: first and last only
+  bool snapshots = true;
+  bool diagnostics = true;
+  bool overwrite = false;  ///< allow a folder that already holds this prefix's snapshots
+  SnapshotMeta meta;       ///< config text, version and revision stored in every snapshot
+};
+
+class Recorder {
+ public:
+  /// Creates the folder and checks, before anything is simulated, that it is
+  /// writable and holds no earlier snapshots of the same prefix (unless
+  /// `overwrite`). Throws IoError naming the folder and what is wrong.
+  explicit Recorder(RecorderOptions opt);
+
+  /// The initial state, before the first step.
+  void start(const Particles& p);
+
+  /// After each step: a diagnostics row, and a snapshot when one is due.
+  void after_step(const Solver& s, const Particles& p, const StepStats& st,
+                  const std::string& dt_limit, double wall_seconds);
+
+  /// The final state (written unless the last step already wrote it); flushes.
+  void finish(const Solver& s, const Particles& p);
+
+  const std::vector<std::string>& written() const { return written_; }
+  std::string snapshot_path(int index) const;
+  std::string xmf_path() const;
+  std::string diagnostics_path() const;
+
+ private:
+  void snapshot(const Particles& p, real time, long step);
+
+  RecorderOptions opt_;
+  std::optional<XdmfSeries> series_;
+  std::unique_ptr<DiagnosticsCsv> csv_;
+  std::vector<std::string> written_;
+  int next_index_ = 0;
+  real next_time_ = 0;
+  long last_snapshot_step_ = -1;
+};
+
+}  // namespace glacier

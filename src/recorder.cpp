@@ -1,0 +1,102 @@
+#include "glacier/recorder.hpp"
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <system_error>
+
+#include "glacier/error.hpp"
+
+namespace glacier {
+
+namespace fs = std::filesystem;
+
+Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)) {
+  if (opt_.prefix.find('/') != std::string::npos)
+    throw ConfigError("output.prefix = \"" + opt_.prefix + "\" must be a file name, not a path");
+  std::error_code ec;
+  fs::create_directories(opt_.dir, ec);
+  if (ec || !fs::is_directory(opt_.dir))
+    throw IoError("cannot create the output folder '" + opt_.dir + "'" +
+                  (ec ? ": " + ec.message() : ""));
+  // A probe file finds a read-only folder now rather than at the first snapshot.
+  const fs::path probe = fs::path(opt_.dir) / ".glacier_write_probe";
+  {
+    std::ofstream out(probe);
+    if (!(out << "probe\n") || !(out.flush()))
+      throw IoError("the output folder '" + opt_.dir + "' is not writable");
+  }
+  fs::remove(probe, ec);
+  if (opt_.snapshots && !opt_.overwrite && fs::exists(snapshot_path(0)))
+    throw IoError("the output folder '" + opt_.dir + "' already holds snapshots of prefix '" +
+                  opt_.prefix + "' (" + snapshot_path(0) +
+                  "); choose another output.dir or pass --overwrite");
+  if (opt_.snapshots) series_.emplace(xmf_path());
+  if (opt_.diagnostics) csv_ = std::make_unique<DiagnosticsCsv>(diagnostics_path());
+}
+
+std::string Recorder::snapshot_path(int index) const {
+  char name[32];
+  std::snprintf(name, sizeof name, "_%06d.h5", index);
+  return (fs::path(opt_.dir) / (opt_.prefix + name)).string();
+}
+std::string Recorder::xmf_path() const {
+  return (fs::path(opt_.dir) / (opt_.prefix + ".xmf")).string();
+}
+std::string Recorder::diagnostics_path() const {
+  return (fs::path(opt_.dir) / "diagnostics.csv").string();
+}
+
+void Recorder::snapshot(const Particles& p, real time, long step) {
+  if (!opt_.snapshots) return;
+  SnapshotMeta meta = opt_.meta;
+  meta.time = time;
+  meta.step = step;
+  const std::string path = snapshot_path(next_index_++);
+  write_snapshot(path, p, meta);
+  series_->add(path, time, p.size());
+  series_->write();
+  written_.push_back(path);
+  last_snapshot_step_ = step;
+  if (csv_) csv_->flush();
+}
+
+void Recorder::start(const Particles& p) {
+  snapshot(p, 0, 0);
+  next_time_ = opt_.interval;
+}
+
+void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& st,
+                          const std::string& dt_limit, double wall_seconds) {
+  if (csv_) {
+    DiagnosticsRow row;
+    row.step = s.step_count();
+    row.time = s.time();
+    row.dt = s.params().dt;
+    row.dt_limit = dt_limit;
+    row.n_fluid = p.count(Kind::Fluid);
+    row.n_boundary = p.size() - row.n_fluid;
+    row.iterations = st.iterations;
+    row.max_density_error = st.max_density_error;
+    row.mean_density_error = st.mean_density_error;
+    row.clusters = st.clusters;
+    row.largest_cluster = st.largest_cluster;
+    row.kinetic_energy = st.kinetic_energy;
+    row.max_speed = st.max_speed;
+    row.wall_seconds = wall_seconds;
+    csv_->write_row(row);
+  }
+  // Due when the time reaches the next multiple of the interval, within a
+  // small fraction of dt of rounding.
+  if (opt_.interval > 0 && s.time() >= next_time_ - 1e-6 * s.params().dt) {
+    snapshot(p, s.time(), s.step_count());
+    while (next_time_ <= s.time() + 1e-6 * s.params().dt) next_time_ += opt_.interval;
+  }
+}
+
+void Recorder::finish(const Solver& s, const Particles& p) {
+  if (last_snapshot_step_ != s.step_count()) snapshot(p, s.time(), s.step_count());
+  if (csv_) csv_->flush();
+}
+
+}  // namespace glacier

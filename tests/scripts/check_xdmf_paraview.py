@@ -1,0 +1,50 @@
+"""Opens a glacier_sph XDMF series in ParaView with its default reader and
+checks that every time step shows every particle with all its arrays.
+
+    pvpython tests/scripts/check_xdmf_paraview.py OUT/snapshot.xmf N_PARTICLES N_STEPS
+
+Exit 0 when it holds, 1 (with a message) when it does not.
+"""
+import sys
+
+from paraview.simple import OpenDataFile  # noqa: E402
+
+ARRAYS = ("velocity", "density", "kind", "cluster_id", "cluster_size")
+
+
+def main():
+    path, n, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    reader = OpenDataFile(path)
+    if reader is None:
+        sys.exit(f"ParaView found no reader for {path}")
+    name = reader.GetXMLName()
+    times = list(reader.TimestepValues) if reader.TimestepValues else [0.0]
+    print(f"reader {name}, {len(times)} time steps")
+    if len(times) != steps:
+        sys.exit(f"expected {steps} time steps, ParaView shows {len(times)}")
+    speeds = []
+    for t in times:
+        reader.UpdatePipeline(t)
+        info = reader.GetDataInformation()
+        points = info.GetNumberOfPoints()
+        cells = info.GetNumberOfCells()
+        arrays = [reader.PointData.GetArray(i).GetName()
+                  for i in range(reader.PointData.GetNumberOfArrays())]
+        print(f"t = {t:g}: {points} points, {cells} cells, arrays {arrays}")
+        if points != n or cells != n:
+            sys.exit(f"t = {t:g}: expected {n} points and cells")
+        missing = [a for a in ARRAYS if a not in arrays]
+        if missing:
+            sys.exit(f"t = {t:g}: arrays missing: {missing}")
+        rng = reader.PointData["kind"].GetRange()
+        if rng[0] < 0 or rng[1] > 1:
+            sys.exit(f"kind out of range: {rng}")
+        speeds.append(max(abs(c) for c in reader.PointData["velocity"].GetRange(-1)))
+    # The series is a real time series: the flow starts at rest and moves later.
+    if len(times) > 1 and not speeds[-1] > speeds[0]:
+        sys.exit(f"the last time step is not moving faster than the first: {speeds}")
+    print("ok")
+
+
+if __name__ == "__main__":
+    main()

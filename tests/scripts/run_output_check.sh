@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Runs a short film into a fresh output folder (its name has a space in it) and
+# checks the output with h5py or with ParaView.
+#   run_output_check.sh h5py|paraview GLACIER_SPH SOURCE_DIR
+# Exits 77 (CTest: skipped) with a message when the checker is not installed.
+set -euo pipefail
+mode=$1 app=$2 src=$3
+case "$mode" in
+  h5py)
+    py="$src/.venv/bin/python"
+    if [ ! -x "$py" ] || ! "$py" -c "import h5py, numpy" 2>/dev/null; then
+      echo "SKIP: no $src/.venv with h5py (python3 -m venv .venv && .venv/bin/pip install -r requirements.txt)"
+      exit 77
+    fi ;;
+  paraview)
+    if ! command -v pvpython > /dev/null; then
+      echo "SKIP: pvpython not found (Debian: apt-get install paraview python3-paraview)"
+      exit 77
+    fi ;;
+  *) echo "unknown mode $mode"; exit 2 ;;
+esac
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+out="$work/run output"
+# dt 0.001125: snapshots at t = 0, the first step past 0.025, and the last step (t = 0.050625).
+"$app" "$src/configs/film.ini" --quiet --set "output.dir=$out" --set time.end=0.05 \
+  --set output.interval=0.025 > "$work/log" 2>&1 || { cat "$work/log"; exit 1; }
+cd "$work"  # relative paths inside the .xmf must resolve from its own folder, not the cwd
+if [ "$mode" = h5py ]; then
+  "$py" "$src/tests/scripts/check_snapshot_h5py.py" "$out" 468 3 0.05 0.001125
+else
+  pvpython "$src/tests/scripts/check_xdmf_paraview.py" "$out/snapshot.xmf" 468 3
+fi
