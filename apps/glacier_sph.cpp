@@ -193,13 +193,17 @@ int main(int argc, char** argv) {
     Progress progress(quiet, progress_s, log, sc.end_time);
     const auto t0 = std::chrono::steady_clock::now();
     const long nsteps = static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
+    SolverMemory memory;
     const RunSummary sum =
         run_scene(sc, nullptr, 0, [&](const Solver& s, const Particles& p, const StepStats& st) {
           const double wall =
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
           rec.after_step(s, p, st, dt_limits(s.params(), st.max_speed).active().name, wall);
           progress.update(s, st, p.size(), wall, s.step_count() == nsteps);
-          if (s.step_count() == nsteps) rec.finish(s, p);
+          if (s.step_count() == nsteps) {
+            rec.finish(s, p);
+            memory = s.memory();
+          }
         });
     std::ostringstream done;
     done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
@@ -208,6 +212,11 @@ int main(int argc, char** argv) {
          << " particle-steps/s), worst density error " << std::scientific << std::setprecision(3)
          << sum.worst_density_error << ", most iterations " << sum.most_iterations
          << ", steps at the iteration cap " << sum.unconverged_steps << "\n"
+         << "solver memory " << std::fixed << std::setprecision(2) << memory.total() / 1048576.0
+         << " MiB (grid and lists " << memory.grid / 1048576.0 << ", step "
+         << memory.step / 1048576.0 << ", viscosity " << memory.viscosity / 1048576.0
+         << ", correction " << memory.correction / 1048576.0 << ", clusters "
+         << memory.clusters / 1048576.0 << ")\n"
          << "wrote " << rec.written().size() << " snapshots";
     if (ro.snapshots) done << " and " << rec.xmf_path();
     if (ro.diagnostics) done << (ro.snapshots ? ", " : " and ") << rec.diagnostics_path();

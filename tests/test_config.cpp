@@ -97,17 +97,19 @@ TEST_CASE("a bad value names the key, the value, the range and file:line", "[con
   CHECK_THROWS_AS(load_config("/nonexistent/glacier.ini", {}), IoError);
 }
 
-TEST_CASE("vectors, booleans, enums, quotes and comments parse", "[config]") {
+TEST_CASE("vectors, booleans, enums, quoted strings and comments parse", "[config]") {
   const std::string path =
       write_temp("types.ini",
                  "# comment\n[physics]\ngravity = 0.5 0 -9.81   # inline comment\n"
                  "[clusters]\nenabled = on\nfluidization = all ; other comment\n"
-                 "[correction]\nmethod = \"gradient_shift\"\n");
+                 "[correction]\nmethod = \"gradient_shift\"\n"
+                 "[output]\ndir = \"my run # 1\"   # a quoted string keeps its spaces and '#'\n");
   const Config cfg = load_config(path, {});
   CHECK(cfg.vec3_value("physics.gravity") == Vec3(0.5, 0, -9.81));
   CHECK(cfg.bool_value("clusters.enabled"));
   CHECK(cfg.string_value("clusters.fluidization") == "all");
   CHECK(cfg.string_value("correction.method") == "gradient_shift");
+  CHECK(cfg.string_value("output.dir") == "my run # 1");
   const Scene sc = make_scene(cfg);
   CHECK(sc.solver.clusters);
   CHECK(sc.solver.fluidization == FluidizationRule::All);

@@ -68,6 +68,27 @@ TEST_CASE("stages that are off leave their state untouched", "[solver]") {
   }
 }
 
+TEST_CASE("a stage that is off holds no memory", "[solver]") {
+  ColumnSetup c;
+  c.nx = c.ny = 4;
+  c.nz = 4;
+  for (int mask = 0; mask < 8; ++mask) {
+    Scene sc = make_column(c);
+    sc.solver.viscosity = (mask & 1) ? ViscosityMethod::Explicit : ViscosityMethod::Off;
+    sc.solver.correction = (mask & 2) != 0;
+    sc.solver.clusters = (mask & 4) != 0;
+    sc.solver.cluster_epsilon = 1e-3;
+    Solver s(sc.solver);
+    for (int k = 0; k < 3; ++k) s.step(sc.particles);
+    const SolverMemory m = s.memory();
+    INFO("viscosity " << (mask & 1) << " correction " << (mask & 2) << " clusters " << (mask & 4));
+    CHECK((m.viscosity > 0) == ((mask & 1) != 0));
+    CHECK((m.correction > 0) == ((mask & 2) != 0));
+    CHECK((m.clusters > 0) == ((mask & 4) != 0));
+    CHECK(m.grid > 0);
+  }
+}
+
 TEST_CASE("a block moving as one forms one cluster that keeps its velocity", "[solver]") {
   Particles p;
   std::uint64_t id = 0;

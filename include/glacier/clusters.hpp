@@ -44,6 +44,7 @@ class UnionFind {
     return true;
   }
   Index set_size(Index a) { return size_[find(a)]; }
+  std::size_t bytes() const { return (parent_.capacity() + size_.capacity()) * sizeof(Index); }
 
  private:
   std::vector<Index> parent_;
@@ -78,6 +79,10 @@ struct ClusterSet {
     Index m = 0;
     for (Index s : size) m = std::max(m, s);
     return m;
+  }
+  std::size_t bytes() const {
+    return id.capacity() * sizeof(std::int32_t) + size.capacity() * sizeof(Index) +
+           mean_velocity.capacity() * sizeof(Vec3) + mass.capacity() * sizeof(real);
   }
   Index members() const {
     Index m = 0;

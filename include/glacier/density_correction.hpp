@@ -107,7 +107,9 @@ class DensityCorrector {
     return st;
   }
 
-  const CorrectionScratch& scratch() const { return scratch_; }
+  std::size_t bytes() const {
+    return scratch_.lambda.capacity() * sizeof(real) + scratch_.dx.capacity() * sizeof(Vec3);
+  }
 
  private:
   static real constraint(real rho, real rho0, bool clamp) {

@@ -34,6 +34,7 @@ struct NeighborList {
 
   Index size() const { return start.empty() ? 0 : static_cast<Index>(start.size()) - 1; }
   Index count(Index i) const { return start[i + 1] - start[i]; }
+  std::size_t bytes() const { return (start.capacity() + j.capacity()) * sizeof(Index); }
 };
 
 class NeighborGrid {
@@ -61,6 +62,11 @@ class NeighborGrid {
   Index cell_count() const { return static_cast<Index>(cell_count_.size()); }
   const std::vector<Index>& cell_start() const { return cell_start_; }
   const std::vector<Index>& cell_counts() const { return cell_count_; }
+  std::size_t bytes() const {
+    return (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
+            cell_of_.capacity() + hist_.capacity()) *
+           sizeof(Index);
+  }
 
   /// Minimum-image displacement x_i - x_j.
   Vec3 displacement(const Vec3& xi, const Vec3& xj) const {

@@ -57,6 +57,16 @@ struct StepStats {
   int list_builds = 0;
 };
 
+/// Heap bytes each stage of the solver holds (a stage that is off holds none).
+struct SolverMemory {
+  std::size_t grid = 0;        ///< cells, sorted order, neighbour lists
+  std::size_t step = 0;        ///< provisional state shared by every stage
+  std::size_t viscosity = 0;   ///< wall velocity field
+  std::size_t correction = 0;  ///< lambda and displacement buffers
+  std::size_t clusters = 0;    ///< union-find, cluster sets, eligibility
+  std::size_t total() const { return grid + step + viscosity + correction + clusters; }
+};
+
 class Solver {
  public:
   explicit Solver(const SolverParams& prm) : prm_(prm), kernel_(prm.h), grid_(grid_spec(prm)) {}
@@ -67,6 +77,16 @@ class Solver {
   const NeighborList& neighbor_list() const { return list_; }
   real time() const { return time_; }
   long step_count() const { return steps_; }
+
+  SolverMemory memory() const {
+    SolverMemory m;
+    m.grid = grid_.bytes() + list_.bytes() + x_list_.capacity() * sizeof(Vec3);
+    m.step = (acc_.capacity() + x_old_.capacity()) * sizeof(Vec3);
+    m.viscosity = u_visc_.capacity() * sizeof(Vec3);
+    m.correction = corrector_.bytes();
+    m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity();
+    return m;
+  }
 
   StepStats step(Particles& p) {
     StepStats st;
