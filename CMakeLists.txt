@@ -38,7 +38,7 @@ target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_features(glacier_core INTERFACE cxx_std_17)
 
 # Compiled support: scenes, the run loop, I/O.
-add_library(glacier_app STATIC src/scenes.cpp src/run.cpp src/config.cpp src/output.cpp
+add_library(glacier_app STATIC src/scenes.cpp src/slope.cpp src/run.cpp src/config.cpp src/output.cpp
             src/recorder.cpp)
 add_library(glacier::app ALIAS glacier_app)
 target_include_directories(glacier_app PUBLIC ${PROJECT_SOURCE_DIR}/include)

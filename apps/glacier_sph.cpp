@@ -29,25 +29,45 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const real h = sp.h;
   const real s = cfg.real_value("scene.spacing");
   const real u = sc.velocity_scale;
-  const real length = cfg.int_value("scene.layers") * s;
+  const RunUnits units = run_units(cfg);
+  const char* tu = units.scaled() ? " L/U" : " s";
   os << "resolved parameters:\n" << cfg.to_ini() << "\n";
   os << "derived:\n" << std::setprecision(4);
   os << "  particles        " << sc.particles.size() << " (" << sc.particles.count(Kind::Fluid)
      << " fluid, " << sc.particles.count(Kind::Boundary) << " boundary)\n";
-  os << "  h                " << h << " m (support " << 2 * h << " m)\n";
-  os << "  velocity scale   " << u << " m/s, length scale " << length << " m\n";
-  if (sp.nu > 0) os << "  Reynolds number  " << u * length / sp.nu << "\n";
+  os << "  h                " << h << " (support " << 2 * h << ")\n";
+  if (units.scaled()) {
+    os << "  units            dimensionless: U = " << units.velocity << " m/s, L = " << units.length
+       << " m, time unit L/U = " << units.length / units.velocity << " s ("
+       << units.length / units.velocity / 86400 << " days)\n";
+    os << "  Reynolds number  U L / nu = " << units.reynolds() << " (nu in the run: " << sp.nu
+       << ")\n";
+    os << "  end time         " << sc.end_time
+       << " L/U = " << sc.end_time * units.length / units.velocity / (365.25 * 86400) << " years\n";
+  } else {
+    os << "  velocity scale   " << u << ", length scale " << sc.length_scale << "\n";
+    if (sp.nu > 0) os << "  Reynolds number  " << u * sc.length_scale / sp.nu << "\n";
+  }
+  os << "  gravity          (" << sp.gravity.x() << ", " << sp.gravity.y() << ", " << sp.gravity.z()
+     << "), |g| = " << sp.gravity.norm() << "\n";
+  if (sc.inflow)
+    os << "  inflow           a layer of " << sc.inflow->layer_size()
+       << " particles at x = " << sc.inflow->spec().x_insert
+       << " each time the last layer advances " << s << "\n";
+  if (sc.outflow)
+    os << "  outflow          ice past x = " << sc.outflow->x_end
+       << " or below z = " << sc.outflow->z_floor << " is removed\n";
   const DtLimits lim = dt_limits(sp, u);
   const DtLimit* limits[] = {&lim.cfl, &lim.body_force, &lim.viscous};
   const char* formula[] = {"CFL (0.25 h / U)", "body force (0.25 sqrt(h/|g|))",
                            "explicit viscosity (0.125 h^2/nu)"};
-  os << "  dt               " << sp.dt << " s\n";
+  os << "  dt               " << sp.dt << tu << "\n";
   for (std::size_t k = 0; k < 3; ++k) {
     os << "  dt limit         " << std::setw(34) << std::left << formula[k] << std::right;
     if (std::isinf(limits[k]->dt))
       os << " none";
     else
-      os << " " << limits[k]->dt << " s" << (limits[k] == &lim.active() ? "   <- active" : "")
+      os << " " << limits[k]->dt << tu << (limits[k] == &lim.active() ? "   <- active" : "")
          << (sp.dt > limits[k]->dt ? "   (dt ABOVE this limit)" : "");
     os << "\n";
   }
@@ -56,7 +76,7 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   os << "  neighbours       ~" << std::lround(neighbours) << " per particle in the lists\n";
   os << "  memory estimate  ~" << std::setprecision(3) << bytes / (1 << 20) << " MiB\n";
   os << "  steps            " << std::lround(std::ceil(sc.end_time / sp.dt - 1e-9))
-     << " to t = " << sc.end_time << " s\n";
+     << " to t = " << sc.end_time << tu << "\n";
 }
 
 // Progress on a terminal as one rewritten line, elsewhere (and in the log) as
@@ -208,7 +228,7 @@ int main(int argc, char** argv) {
     std::ostringstream done;
     done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
          << sum.wall_seconds << " s (" << std::setprecision(0)
-         << (sum.wall_seconds > 0 ? sum.steps * double(sc.particles.size()) / sum.wall_seconds : 0)
+         << (sum.wall_seconds > 0 ? sum.particle_steps / sum.wall_seconds : 0)
          << " particle-steps/s), worst density error " << std::scientific << std::setprecision(3)
          << sum.worst_density_error << ", most iterations " << sum.most_iterations
          << ", steps at the iteration cap " << sum.unconverged_steps << "\n"
@@ -221,6 +241,13 @@ int main(int argc, char** argv) {
     if (ro.snapshots) done << " and " << rec.xmf_path();
     if (ro.diagnostics) done << (ro.snapshots ? ", " : " and ") << rec.diagnostics_path();
     done << "\n";
+    if (sc.inflow)
+      done << "inflow inserted " << sc.inflow->inserted() << " particles (" << sc.inflow->layers()
+           << " layers)\n";
+    if (sc.outflow) done << "outflow removed " << sc.outflow->removed << " particles\n";
+    if (sc.inflow || sc.outflow)
+      done << "particles at the end " << sc.particles.size() << " ("
+           << sc.particles.count(Kind::Fluid) << " ice)\n";
     if (sc.name == "film") {
       const FilmSetup film = film_setup(cfg);
       const FilmProfile prof = measure_film(sc.particles, film);

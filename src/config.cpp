@@ -216,18 +216,62 @@ std::string ParamSpec::range_text() const {
 const std::vector<ParamSpec>& parameter_specs() {
   // Immutable after first use: the one declaration of every key.
   static const std::vector<ParamSpec> specs = {
-      choice_param("scene.type", {"film", "column"},
-                   "built-in scene: a Newtonian film on an incline (periodic in x and y) or a "
-                   "hydrostatic column in an open box"),
+      choice_param("scene.type", {"film", "column", "obstacle_slope"},
+                   "built-in scene: a Newtonian film on an incline (periodic in x and y), a "
+                   "hydrostatic column in an open box, or the paper's slope with a pillar and "
+                   "an ice inflow (sections slope, walls, pillar, ice, inflow, outflow)"),
       int_param("scene.layers", "10", 2, 1000,
-                "fluid particles across the film depth, or up the column"),
-      int_param("scene.width", "6", 1, 1000, "fluid particles across x and y"),
+                "film and column: fluid particles across the film depth, or up the column"),
+      int_param("scene.width", "6", 1, 1000, "film and column: fluid particles across x and y"),
       int_param("scene.wall_layers", "3", 1, 20,
-                "layers of boundary particles in a wall (at least the support, 2h)"),
+                "film and column: layers of boundary particles in a wall (at least the support, "
+                "2h)"),
       real_param("scene.spacing", "0.1", "m", 0, kInf, "particle spacing (diameter)", true),
+      int_param("slope.length", "100", 4, 100000, "bed particles along the slope (x)"),
+      int_param("slope.width", "26", 1, 100000, "bed particles across the slope (y)"),
+      int_param("slope.layers", "4", 1, 50,
+                "bed particles through its thickness (at least the support, 2h)"),
+      real_param("slope.angle", "10", "deg", 0, 89.9,
+                 "tilt of the bed; gravity is (sin a, 0, -cos a) |g| in the slope frame"),
+      bool_param("slope.periodic_y", "true", "periodic across the slope (y)"),
+      choice_param("slope.gravity", {"balance", "vector"},
+                   "balance: |g| such that a laminar film of the ice thickness H moves at mean "
+                   "speed 1, g sin a H^2 / (3 nu) = 1; vector: physics.gravity as given, in the "
+                   "slope frame"),
+      bool_param("walls.headwall", "true", "a wall across the top (upstream) end of the slope"),
+      bool_param("walls.sides", "false",
+                 "walls along both sides of the slope (for a slope not periodic in y)"),
+      int_param("walls.layers", "3", 1, 20, "wall thickness in particles (at least 2h)"),
+      int_param("walls.height", "10", 1, 100000, "wall height above the bed, in spacings"),
+      bool_param("pillar.enabled", "true", "a pillar of solid particles standing on the bed"),
+      choice_param("pillar.shape", {"cylinder", "square"},
+                   "cross-section: lattice sites within a circle, or within a square"),
+      real_param("pillar.x", "50", "spacing", -kInf, kInf,
+                 "pillar axis, distance down the slope from its top end"),
+      real_param("pillar.y", "13", "spacing", -kInf, kInf, "pillar axis, across the slope"),
+      real_param("pillar.size", "4", "spacing", 0, kInf, "diameter (cylinder) or side (square)",
+                 true),
+      real_param("pillar.height", "20", "spacing", 0, kInf, "height above the bed", true),
+      int_param("ice.layers", "6", 1, 10000, "ice thickness in particles"),
+      int_param("ice.length", "10", 0, 100000,
+                "initial ice block at the top of the slope, in layers along x (0: none)"),
+      bool_param("inflow.enabled", "true",
+                 "feed a new ice layer at the top each time the last one has advanced one "
+                 "spacing"),
+      bool_param("outflow.enabled", "true",
+                 "remove ice that passes the end of the slope or falls below outflow.depth"),
+      real_param("outflow.depth", "5", "spacing", 0, kInf,
+                 "ice below this distance under the bed surface is removed", true),
+      real_param("scales.velocity", "0", "m/s", 0, kInf,
+                 "reference velocity U; when positive the run is dimensionless: nu is read in "
+                 "m^2/s and divided by U L, gravity (vector) multiplied by L / U^2, times are in "
+                 "units of L / U, and Re = U L / nu is printed"),
+      real_param("scales.length", "1", "m", 0, kInf, "reference length L (with scales.velocity)",
+                 true),
       real_param("kernel.h_factor", "1.0", "", 0.5, 3.0, "smoothing length h over the spacing"),
       real_param("physics.rho0", "1", "kg/m^3", 0, kInf, "rest density", true),
-      real_param("physics.nu", "1", "m^2/s", 0, kInf, "kinematic viscosity"),
+      real_param("physics.nu", "1", "m^2/s", 0, kInf,
+                 "kinematic viscosity (with scales.velocity: divided by U L for the run)"),
       vec3_param(
           "physics.gravity", "2 0 -11.3426", "m/s^2",
           "body force per unit mass; for the film, x is down the slope and z normal to the bed"),
@@ -236,8 +280,10 @@ const std::vector<ParamSpec>& parameter_specs() {
       choice_param("physics.wall_velocity", {"mirrored", "own"},
                    "wall velocity seen by the viscous term: mirrored (no-slip on the interface) "
                    "or the particles' own (no-slip on the first boundary layer)"),
-      real_param("time.dt", "0.001125", "s", 0, kInf, "fixed time step", true),
-      real_param("time.end", "2.5", "s", 0, kInf, "simulated end time", true),
+      real_param("time.dt", "0.001125", "s", 0, kInf,
+                 "fixed time step (with scales.velocity: in units of L / U)", true),
+      real_param("time.end", "2.5", "s", 0, kInf,
+                 "simulated end time (with scales.velocity: in units of L / U)", true),
       bool_param("correction.enabled", "true", "density uniformization on or off"),
       choice_param("correction.method", {"pbf", "gradient_shift"},
                    "position-based density constraint, or the paper's density-gradient shift"),

@@ -81,6 +81,10 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
     row.mean_density_error = st.mean_density_error;
     row.clusters = st.clusters;
     row.largest_cluster = st.largest_cluster;
+    row.cluster_particles = st.cluster_particles;
+    row.fluidized = st.fluidized;
+    row.inserted = st.inserted;
+    row.removed = st.removed;
     row.kinetic_energy = st.kinetic_energy;
     row.max_speed = st.max_speed;
     row.wall_seconds = wall_seconds;

@@ -7,6 +7,11 @@
 
 namespace glacier {
 
+void apply_flow_boundaries(Scene& sc, StepStats& st) {
+  st.removed = sc.outflow ? sc.outflow->apply(sc.particles) : 0;
+  st.inserted = sc.inflow ? sc.inflow->apply(sc.particles, sc.next_id) : 0;
+}
+
 RunSummary run_scene(
     Scene& sc, std::ostream* log, long report_every,
     const std::function<void(const Solver&, const Particles&, const StepStats&)>& on_step) {
@@ -16,7 +21,14 @@ RunSummary run_scene(
   const long nsteps = static_cast<long>(std::ceil(sc.end_time / dt - 1e-9));
   Solver solver(sc.solver);
   for (long k = 0; k < nsteps; ++k) {
-    const StepStats st = solver.step(sc.particles);
+    StepStats flow;
+    apply_flow_boundaries(sc, flow);
+    StepStats st = solver.step(sc.particles);
+    st.inserted = flow.inserted;
+    st.removed = flow.removed;
+    sum.particle_steps += sc.particles.size();
+    sum.inserted += st.inserted;
+    sum.removed += st.removed;
     sum.last = st;
     sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
     sum.most_iterations = std::max(sum.most_iterations, st.iterations);

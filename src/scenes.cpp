@@ -5,6 +5,7 @@
 #include "glacier/config.hpp"
 #include "glacier/error.hpp"
 #include "glacier/lattice.hpp"
+#include "glacier/slope.hpp"
 
 namespace glacier {
 
@@ -32,6 +33,8 @@ Scene make_film(const FilmSetup& f) {
   sp.domain_hi = Vec3(f.width * s, f.width * s, 0);
   sc.end_time = f.end_time;
   sc.velocity_scale = std::abs(film_velocity(f, f.depth()));
+  sc.length_scale = f.depth();
+  sc.next_id = id;
   return sc;
 }
 
@@ -96,53 +99,103 @@ Scene make_column(const ColumnSetup& c) {
   sp.dt = c.dt;
   sc.end_time = c.dt * c.steps;
   sc.velocity_scale = std::sqrt(c.g * c.nz * s);
+  sc.length_scale = c.nz * s;
+  sc.next_id = id;
   return sc;
 }
 
+RunUnits run_units(const Config& cfg) {
+  RunUnits u;
+  u.velocity = cfg.real_value("scales.velocity");
+  u.length = cfg.real_value("scales.length");
+  u.nu = cfg.real_value("physics.nu");
+  u.gravity = cfg.vec3_value("physics.gravity");
+  if (u.scaled()) {
+    u.nu /= u.velocity * u.length;
+    u.gravity *= u.length / (u.velocity * u.velocity);
+  }
+  return u;
+}
+
 FilmSetup film_setup(const Config& cfg) {
+  const RunUnits units = run_units(cfg);
   FilmSetup f;
   f.layers = static_cast<int>(cfg.int_value("scene.layers"));
   f.width = static_cast<int>(cfg.int_value("scene.width"));
   f.bed_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
   f.spacing = cfg.real_value("scene.spacing");
   f.h_factor = cfg.real_value("kernel.h_factor");
-  f.nu = cfg.real_value("physics.nu");
-  f.gravity = cfg.vec3_value("physics.gravity");
+  f.nu = units.nu;
+  f.gravity = units.gravity;
   f.dt = cfg.real_value("time.dt");
   f.end_time = cfg.real_value("time.end");
   return f;
 }
 
+namespace {
+// A key set in the file or on the command line that the scene does not use is
+// an error, like an unknown key: it would otherwise be silently ignored.
+void reject_unused(const Config& cfg, const std::vector<std::string>& prefixes,
+                   const std::string& why) {
+  for (const auto& [key, st] : cfg.settings()) {
+    if (st.origin == "default") continue;
+    for (const std::string& pre : prefixes)
+      if (key.compare(0, pre.size(), pre) == 0)
+        throw ConfigError(st.origin + ": " + key + " = " + st.value + " is not used " + why +
+                          "; remove it");
+  }
+}
+}  // namespace
+
 Scene make_scene(const Config& cfg) {
   Scene sc;
   const std::string type = cfg.string_value("scene.type");
-  if (type == "film") {
-    sc = make_film(film_setup(cfg));
+  const std::vector<std::string> slope_keys = {"slope.", "walls.",  "pillar.",
+                                               "ice.",   "inflow.", "outflow."};
+  if (type == "obstacle_slope") {
+    reject_unused(cfg, {"scene.layers", "scene.width", "scene.wall_layers"},
+                  "by scene.type = obstacle_slope (its sizes are in [slope], [walls] and [ice])");
+    if (cfg.string_value("slope.gravity") == "balance")
+      reject_unused(cfg, {"physics.gravity"},
+                    "with slope.gravity = balance (set slope.gravity = vector to give g)");
+    sc = make_obstacle_slope(slope_setup(cfg));
   } else {
-    ColumnSetup c;
-    c.nx = c.ny = static_cast<int>(cfg.int_value("scene.width"));
-    c.nz = static_cast<int>(cfg.int_value("scene.layers"));
-    c.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
-    c.spacing = cfg.real_value("scene.spacing");
-    c.h_factor = cfg.real_value("kernel.h_factor");
-    c.nu = cfg.real_value("physics.nu");
-    c.dt = cfg.real_value("time.dt");
-    sc = make_column(c);
-    sc.solver.gravity = cfg.vec3_value("physics.gravity");
-    sc.end_time = cfg.real_value("time.end");
-    sc.velocity_scale = std::sqrt(sc.solver.gravity.norm() * c.nz * c.spacing);
+    reject_unused(cfg, slope_keys, "by scene.type = " + type);
+    const RunUnits units = run_units(cfg);
+    if (type == "film") {
+      sc = make_film(film_setup(cfg));
+    } else {
+      ColumnSetup c;
+      c.nx = c.ny = static_cast<int>(cfg.int_value("scene.width"));
+      c.nz = static_cast<int>(cfg.int_value("scene.layers"));
+      c.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
+      c.spacing = cfg.real_value("scene.spacing");
+      c.h_factor = cfg.real_value("kernel.h_factor");
+      c.nu = units.nu;
+      c.dt = cfg.real_value("time.dt");
+      sc = make_column(c);
+      sc.solver.gravity = units.gravity;
+      sc.end_time = cfg.real_value("time.end");
+      sc.velocity_scale = std::sqrt(sc.solver.gravity.norm() * c.nz * c.spacing);
+    }
+    // A wall thinner than the kernel support lets fluid see through it.
+    const real support = 2 * sc.solver.h;
+    const real wall = cfg.int_value("scene.wall_layers") * cfg.real_value("scene.spacing");
+    if (wall < support)
+      throw ConfigError(cfg.setting("scene.wall_layers").origin +
+                        ": scene.wall_layers = " + cfg.setting("scene.wall_layers").value +
+                        " gives walls " + std::to_string(wall) +
+                        " thick, thinner than the kernel support 2h = " + std::to_string(support) +
+                        "; use at least " +
+                        std::to_string(static_cast<int>(
+                            std::ceil(support / cfg.real_value("scene.spacing") - 1e-9))));
+    // Particle masses follow rho0 (the slope scene builds them with it).
+    const real rho0 = cfg.real_value("physics.rho0");
+    for (Index i = 0; i < sc.particles.size(); ++i) {
+      sc.particles.mass[i] *= rho0;
+      sc.particles.rho[i] = rho0;
+    }
   }
-  // A wall thinner than the kernel support lets fluid see through it.
-  const real support = 2 * sc.solver.h;
-  const real wall = cfg.int_value("scene.wall_layers") * cfg.real_value("scene.spacing");
-  if (wall < support)
-    throw ConfigError(cfg.setting("scene.wall_layers").origin +
-                      ": scene.wall_layers = " + cfg.setting("scene.wall_layers").value +
-                      " gives walls " + std::to_string(wall) +
-                      " thick, thinner than the kernel support 2h = " + std::to_string(support) +
-                      "; use at least " +
-                      std::to_string(static_cast<int>(
-                          std::ceil(support / cfg.real_value("scene.spacing") - 1e-9))));
   SolverParams& sp = sc.solver;
   sp.rho0 = cfg.real_value("physics.rho0");
   sp.viscosity = cfg.string_value("physics.viscosity") == "explicit" ? ViscosityMethod::Explicit
@@ -169,11 +222,6 @@ Scene make_scene(const Config& cfg) {
   sp.fluidization = cfg.string_value("clusters.fluidization") == "any" ? FluidizationRule::Any
                                                                        : FluidizationRule::All;
   sp.skin = cfg.real_value("grid.skin");
-  // Particle masses follow rho0.
-  for (Index i = 0; i < sc.particles.size(); ++i) {
-    sc.particles.mass[i] *= sp.rho0;
-    sc.particles.rho[i] = sp.rho0;
-  }
   return sc;
 }
 

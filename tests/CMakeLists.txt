@@ -12,6 +12,7 @@ set(GLACIER_TESTS
   test_config
   test_output
   test_recorder
+  test_slope
 )
 foreach(t IN LISTS GLACIER_TESTS)
   add_executable(${t} ${t}.cpp)
@@ -21,6 +22,7 @@ foreach(t IN LISTS GLACIER_TESTS)
   catch_discover_tests(${t} TEST_PREFIX "${t}:" PROPERTIES TIMEOUT 600)
 endforeach()
 add_dependencies(test_config glacier_sph)
+add_dependencies(test_slope glacier_sph)
 
 # The output as users open it: h5py through scripts/glacier_tools, and ParaView's
 # default XDMF reader. Each is skipped (exit 77) when its tool is not installed.

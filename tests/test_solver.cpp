@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 
+#include "glacier/kernel.hpp"
 #include "glacier/lattice.hpp"
 #include "glacier/run.hpp"
 #include "glacier/scenes.hpp"
@@ -112,13 +113,68 @@ TEST_CASE("a block moving as one forms one cluster that keeps its velocity", "[s
     CHECK(p.cluster_size[i] == 125);
     CHECK((p.v[i] - Vec3(0.3, -0.1, 0.05)).norm() < 1e-12);
   }
-  // A jolt on one particle larger than epsilon returns it to fluid.
-  p.v[0] += Vec3(0.01, 0, 0);
-  const std::uint64_t jolted = p.id[0];
+  // A kick on one particle is shared by the whole rigid cluster: its velocity
+  // moves by the kick over the cluster's particle count, and nothing fluidizes.
+  p.v[0] += Vec3(0.0625, 0, 0);
   st = s.step(p);
-  CHECK(st.fluidized >= 1);
+  CHECK(st.fluidized == 0);
+  CHECK(st.clusters == 1);
   for (Index i = 0; i < p.size(); ++i)
-    if (p.id[i] == jolted) CHECK(p.cluster[i] == kNoCluster);
+    CHECK((p.v[i] - Vec3(0.3 + 0.0625 / 125, -0.1, 0.05)).norm() < 1e-12);
+}
+
+TEST_CASE("a cluster driven into a wall breaks up at the contact and never enters it", "[solver]") {
+  // A 5 x 5 x 5 block moving at 0.3 in +x towards a wall of three particle
+  // layers, the first at x = 6, spanning y and z from -3 to 7.
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3::Zero(), 5, 5, 5, 1, 1, id);
+  add_lattice(p, Kind::Boundary, Vec3(6, -3, -3), 3, 11, 11, 1, 1, id);
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) p.v[i] = Vec3(0.3, 0, 0);
+  p.v_prev = p.v;
+  SolverParams sp;
+  sp.dt = 0.5;
+  sp.gravity = Vec3::Zero();
+  sp.nu = 0.01;
+  sp.clusters = true;
+  sp.cluster_epsilon = 1e-2;
+  sp.correction_params.max_iterations = 200;
+  Solver s(sp);
+  // The closest a converged correction can let a centre come to the wall: a
+  // lone particle facing it at distance d has density W(0) + sum over the wall
+  // of W, which reaches rho0 = 1 at d_min; any closer and the wall alone
+  // over-compresses it. Found by bisection on that sum.
+  const CubicSpline W(1);
+  auto lone_density = [&](real d) {
+    real rho = W.W(0);
+    for (Index i = 0; i < p.size(); ++i)
+      if (p.kind[i] == Kind::Boundary) rho += W.W((p.x[i] - Vec3(6 - d, 2, 2)).norm());
+    return rho;
+  };
+  real lo = 0, hi = 1;
+  for (int k = 0; k < 50; ++k) (lone_density(0.5 * (lo + hi)) > 1 ? lo : hi) = 0.5 * (lo + hi);
+  const real d_min = hi;
+  REQUIRE(d_min > 0.2);
+  REQUIRE(d_min < 0.4);
+  Index fluidized = 0;
+  real deepest = -1e9;
+  bool converged = true;
+  for (int k = 0; k < 40; ++k) {
+    const StepStats st = s.step(p);
+    fluidized += st.fluidized;
+    converged = converged && st.converged;
+    for (Index i = 0; i < p.size(); ++i) {
+      const Vec3& x = p.x[i];
+      const bool facing = x.y() > -2.5 && x.y() < 6.5 && x.z() > -2.5 && x.z() < 6.5;
+      if (p.kind[i] == Kind::Fluid && facing) deepest = std::max(deepest, x.x());
+    }
+  }
+  INFO("deepest fluid centre " << deepest << ", bound " << 6 - d_min << ", particles fluidized "
+                               << fluidized);
+  CHECK(converged);
+  CHECK(fluidized > 0);        // the contact broke the cluster
+  CHECK(deepest < 6 - d_min);  // and no centre came closer than a converged correction allows
 }
 
 namespace {

@@ -82,6 +82,10 @@ struct DiagnosticsRow {
   double mean_density_error = 0;
   long clusters = 0;
   long largest_cluster = 0;
+  long cluster_particles = 0;  ///< ice particles in a cluster
+  long fluidized = 0;          ///< cluster particles returned to fluid this step
+  long inserted = 0;           ///< particles the inflow added before this step
+  long removed = 0;            ///< particles the outflow removed before this step
   double kinetic_energy = 0;
   double max_speed = 0;  ///< largest fluid particle speed
   double wall_seconds = 0;

@@ -40,6 +40,11 @@ struct Particles {
 
   Index size() const { return static_cast<Index>(x.size()); }
 
+  /// Reserves room for n particles in every field.
+  void reserve(Index n) {
+    for_each_field([&](auto& field) { field.reserve(static_cast<std::size_t>(n)); });
+  }
+
   /// Appends one particle at rest.
   void add(Kind k, const Vec3& pos, real m, real density, std::uint64_t pid) {
     x.push_back(pos);

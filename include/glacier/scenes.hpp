@@ -1,9 +1,11 @@
 // Built-in verification scenes (REFERENCE §2) and their analytic solutions.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "glacier/flow_boundaries.hpp"
 #include "glacier/particles.hpp"
 #include "glacier/solver.hpp"
 
@@ -16,7 +18,11 @@ struct Scene {
   Particles particles;
   SolverParams solver;
   real end_time = 0;
-  real velocity_scale = 1;  ///< expected flow speed (film: analytic u_s; column: sqrt(g H))
+  real velocity_scale = 1;       ///< expected flow speed (film: analytic u_s; column: sqrt(g H))
+  real length_scale = 1;         ///< length of the Reynolds number (film depth, column height, ...)
+  std::optional<Inflow> inflow;  ///< ice fed in between steps, when the scene has an inflow
+  std::optional<Outflow> outflow;  ///< ice removed between steps, when it has an outflow
+  std::uint64_t next_id = 0;       ///< the id the next inserted particle gets
 };
 
 /// A Newtonian film on an incline, in the slope's frame: periodic in x and y,
@@ -64,6 +70,18 @@ struct ColumnSetup {
 };
 
 Scene make_column(const ColumnSetup& c);
+
+/// The viscosity and gravity a run uses: as given, or with [scales] set, made
+/// dimensionless with the reference velocity U and length L.
+struct RunUnits {
+  real velocity = 0;            ///< U [m/s], 0 when the config's units are used as they are
+  real length = 1;              ///< L [m]
+  real nu = 0;                  ///< kinematic viscosity of the run (nu / (U L) when scaled)
+  Vec3 gravity = Vec3::Zero();  ///< physics.gravity in the run's units
+  bool scaled() const { return velocity > 0; }
+  real reynolds() const { return nu > 0 ? 1 / nu : 0; }  ///< U L / nu, when scaled
+};
+RunUnits run_units(const Config& cfg);
 
 /// The scene a config describes, with every solver switch set from it.
 Scene make_scene(const Config& cfg);

@@ -1,9 +1,11 @@
 // One time step of the model, in the order of REFERENCE §1:
-//   grid -> viscosity and gravity -> provisional positions -> density
-//   uniformization -> velocity from displacement -> clusters -> fluidization.
+//   grid -> viscosity and gravity -> (cluster particles: the cluster's mean
+//   provisional velocity) -> provisional positions -> density uniformization ->
+//   velocity from displacement -> fluidization -> clusters.
 // Every stage is switched by SolverParams and costs nothing when off.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <sstream>
@@ -55,6 +57,8 @@ struct StepStats {
   real kinetic_energy = 0;
   real max_speed = 0;
   int list_builds = 0;
+  Index inserted = 0;  ///< particles the inflow added before this step (set by the run loop)
+  Index removed = 0;   ///< particles the outflow removed before this step (set by the run loop)
 };
 
 /// Heap bytes each stage of the solver holds (a stage that is off holds none).
@@ -84,7 +88,8 @@ class Solver {
     m.step = (acc_.capacity() + x_old_.capacity()) * sizeof(Vec3);
     m.viscosity = u_visc_.capacity() * sizeof(Vec3);
     m.correction = corrector_.bytes();
-    m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity();
+    m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
+                 rigid_momentum_.capacity() * sizeof(Vec3) + rigid_mass_.capacity() * sizeof(real);
     return m;
   }
 
@@ -113,9 +118,14 @@ class Solver {
     }
     x_old_ = p.x;
     parallel_for(prm_.exec, n, [&](Index i) {
-      if (p.kind[i] != Kind::Fluid) return;
-      p.v[i] += dt * acc_[i];
-      p.x[i] += dt * p.v[i];
+      if (p.kind[i] == Kind::Fluid) p.v[i] += dt * acc_[i];
+    });
+    // A cluster moves as one body: its particles share the mass-weighted mean
+    // of their provisional velocities (the cluster's momentum after the summed
+    // forces), before the correction, which keeps the last word on positions.
+    if (prm_.clusters) rigid_cluster_velocities(p);
+    parallel_for(prm_.exec, n, [&](Index i) {
+      if (p.kind[i] == Kind::Fluid) p.x[i] += dt * p.v[i];
     });
     check_finite(p, "viscosity and gravity");
 
@@ -180,8 +190,32 @@ class Solver {
     ++builds_;
   }
 
-  // Group formation among ice particles that did not just fluidize, then every
-  // cluster particle takes its cluster's mean velocity and moves with it.
+  // The clusters of the previous step (compact ids in p.cluster; particles
+  // removed since only leave gaps) each get their members' mean velocity.
+  void rigid_cluster_velocities(Particles& p) {
+    const Index n = p.size();
+    std::int32_t count = 0;
+    for (Index i = 0; i < n; ++i) count = std::max(count, p.cluster[i] + 1);
+    if (count == 0) return;
+    rigid_momentum_.assign(static_cast<std::size_t>(count), Vec3::Zero());
+    rigid_mass_.assign(static_cast<std::size_t>(count), 0);
+    for (Index i = 0; i < n; ++i) {
+      const std::int32_t c = p.cluster[i];
+      if (c == kNoCluster || p.kind[i] != Kind::Fluid) continue;
+      rigid_momentum_[c] += p.mass[i] * p.v[i];
+      rigid_mass_[c] += p.mass[i];
+    }
+    for (Index i = 0; i < n; ++i) {
+      const std::int32_t c = p.cluster[i];
+      if (c != kNoCluster && p.kind[i] == Kind::Fluid) p.v[i] = rigid_momentum_[c] / rigid_mass_[c];
+    }
+  }
+
+  // Fluidization of cluster particles whose velocity (after the correction)
+  // changed by epsilon or more, then group formation among the rest; every
+  // cluster particle takes its cluster's mean velocity and moves rigidly with
+  // it over the step (the correction's small moves of cluster particles are
+  // discarded: they are what the cluster's rigidity resists).
   void form_clusters(Particles& p, StepStats& st) {
     const Index n = p.size();
     const real eps = prm_.cluster_epsilon;
@@ -236,6 +270,8 @@ class Solver {
   ClusterSet clusters_;
   std::vector<Vec3> acc_, x_old_, x_list_, u_visc_;
   std::vector<std::uint8_t> eligible_;
+  std::vector<Vec3> rigid_momentum_;
+  std::vector<real> rigid_mass_;
   real time_ = 0;
   long steps_ = 0;
   int builds_ = 0;

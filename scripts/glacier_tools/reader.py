@@ -38,6 +38,33 @@ class Snapshot:
         """Mask of fluid (ice) particles."""
         return self.fields["kind"] == 0
 
+    def settings(self) -> dict:
+        """The run's resolved configuration as {"section.key": "value"}."""
+        return parse_config_text(self.config)
+
+    def setting(self, key: str, kind=str):
+        """One resolved config value, converted by `kind` (str, float, int, bool)."""
+        value = self.settings()[key]
+        if kind is bool:
+            return value.lower() in ("true", "on", "yes", "1")
+        return kind(value)
+
+
+def parse_config_text(text: str) -> dict:
+    """Parses the resolved configuration stored in a snapshot (INI, `# origin`
+    comments) into {"section.key": "value"}."""
+    out, section = {}, ""
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        if line.startswith("[") and line.endswith("]"):
+            section = line[1:-1].strip()
+            continue
+        key, _, value = line.partition("=")
+        out[f"{section}.{key.strip()}"] = value.strip().strip('"')
+    return out
+
 
 def _text(value):
     return value.decode() if isinstance(value, bytes) else str(value)

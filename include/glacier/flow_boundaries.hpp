@@ -1,0 +1,172 @@
+// Open boundaries of a scene: ice fed in at the top of a slope (inflow) and
+// ice removed where it leaves (outflow). Both act between time steps, before
+// the grid is built, so every stage of the step that follows sees consistent
+// arrays and the clusters it forms hold only particles that exist.
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include "glacier/particles.hpp"
+#include "glacier/types.hpp"
+
+namespace glacier {
+
+/// Removes every particle for which pred(i) is true, keeping the order of the
+/// rest; every field shrinks together. Returns the number removed.
+template <class Pred>
+Index remove_particles_if(Particles& p, Pred pred) {
+  const Index n = p.size();
+  std::vector<std::uint8_t> drop(static_cast<std::size_t>(n), 0);
+  Index removed = 0;
+  for (Index i = 0; i < n; ++i) {
+    drop[i] = pred(i) ? 1 : 0;
+    removed += drop[i];
+  }
+  if (removed == 0) return 0;
+  p.for_each_field([&](auto& field) {
+    std::size_t w = 0;
+    for (std::size_t r = 0; r < field.size(); ++r)
+      if (!drop[r]) field[w++] = field[r];
+    field.resize(w);
+  });
+  return removed;
+}
+
+/// Ice fed in at the top of a slope. A layer of ny x nz particles is inserted
+/// each time the last inserted layer has advanced one spacing past x_insert
+/// (the x of a new layer's particle centres). Each new particle continues the
+/// ice it joins: it sits one spacing upstream of its partner in the last layer
+/// (the particle inserted at the same lattice site), at the partner's y and z,
+/// with the partner's velocity, so the ice's lattice, density and flow carry on
+/// unbroken. A site whose partner has left gets its lattice position and the
+/// mean velocity of the partners at its height.
+struct InflowSpec {
+  real x_insert = 0.5;  ///< x of the particle centres of a new layer
+  real y0 = 0.5;        ///< y of the first lattice site
+  real z0 = 0.5;        ///< z of the lowest lattice site
+  int ny = 1, nz = 1;
+  real spacing = 1;
+  real mass = 1;  ///< per particle
+  real rho0 = 1;
+};
+
+class Inflow {
+ public:
+  explicit Inflow(const InflowSpec& spec) : spec_(spec) {}
+
+  const InflowSpec& spec() const { return spec_; }
+  Index layer_size() const { return static_cast<Index>(spec_.ny) * spec_.nz; }
+  long inserted() const { return inserted_; }  ///< particles inserted so far
+  long layers() const { return layers_; }      ///< layers inserted so far
+
+  /// Declares the particles with ids [first_id, first_id + layer_size()), laid
+  /// out z-major (y fastest) like an inserted layer, as the last inserted layer.
+  void track_layer(std::uint64_t first_id) {
+    last_first_ = first_id;
+    tracking_ = true;
+  }
+
+  /// The mean x of the tracked layer's particles that still exist (found by
+  /// id); false when none is left.
+  bool tracked_position(const Particles& p, real& mean_x) {
+    if (!scan(p)) return false;
+    mean_x = mean_x_;
+    return true;
+  }
+
+  /// Inserts the layer when it is due. Returns the number of particles inserted.
+  Index apply(Particles& p, std::uint64_t& next_id) {
+    const Index m = layer_size();
+    if (!tracking_) {
+      partner_.assign(static_cast<std::size_t>(m), -1);
+      insert(p, spec_.x_insert, next_id);
+      return m;
+    }
+    if (!scan(p)) return 0;  // the tracked layer has left
+    if (mean_x_ < spec_.x_insert + spec_.spacing) return 0;
+    insert(p, mean_x_ - spec_.spacing, next_id);
+    return m;
+  }
+
+ private:
+  // Finds the tracked layer's particles: partner_[k] is the index of site k's
+  // particle (or -1), mean_x_ their mean x.
+  bool scan(const Particles& p) {
+    const Index m = layer_size();
+    partner_.assign(static_cast<std::size_t>(m), -1);
+    real xsum = 0;
+    Index found = 0;
+    const std::uint64_t first = last_first_, end = last_first_ + static_cast<std::uint64_t>(m);
+    for (Index i = 0; i < p.size(); ++i) {
+      const std::uint64_t id = p.id[i];
+      if (id < first || id >= end) continue;
+      partner_[id - first] = i;
+      xsum += p.x[i].x();
+      ++found;
+    }
+    if (found == 0) return false;
+    mean_x_ = xsum / found;
+    return true;
+  }
+
+  // A new layer behind the partners found by the last scan (lattice sites at
+  // x_lattice where a partner is missing).
+  void insert(Particles& p, real x_lattice, std::uint64_t& next_id) {
+    const Index m = layer_size();
+    std::vector<Vec3> row_v(spec_.nz, Vec3::Zero());
+    std::vector<int> row_n(spec_.nz, 0);
+    for (Index k = 0; k < m; ++k) {
+      const Index i = partner_[k];
+      if (i < 0) continue;
+      row_v[k / spec_.ny] += p.v[i];
+      row_n[k / spec_.ny] += 1;
+    }
+    const std::uint64_t first = next_id;
+    p.reserve(p.size() + m);
+    for (Index k = 0; k < m; ++k) {
+      const int iy = k % spec_.ny, iz = k / spec_.ny;
+      const Index i = partner_[k];
+      Vec3 x(x_lattice, spec_.y0 + iy * spec_.spacing, spec_.z0 + iz * spec_.spacing);
+      Vec3 v = row_n[iz] > 0 ? Vec3(row_v[iz] / row_n[iz]) : Vec3::Zero();
+      if (i >= 0) {
+        x = p.x[i] - Vec3(spec_.spacing, 0, 0);
+        v = p.v[i];
+      }
+      p.add(Kind::Fluid, x, spec_.mass, spec_.rho0, next_id++);
+      p.v.back() = v;
+      p.v_prev.back() = v;  // a new particle has no velocity change to fluidize on
+    }
+    track_layer(first);
+    inserted_ += m;
+    ++layers_;
+  }
+
+  InflowSpec spec_;
+  std::vector<Index> partner_;
+  real mean_x_ = 0;
+  std::uint64_t last_first_ = 0;
+  bool tracking_ = false;
+  long inserted_ = 0;
+  long layers_ = 0;
+};
+
+/// Ice particles past x_end (the end of the slope) or below z_floor leave the
+/// simulation.
+struct Outflow {
+  real x_end = 0;
+  real z_floor = 0;
+  long removed = 0;  ///< particles removed so far
+
+  Index apply(Particles& p) {
+    const Index r = remove_particles_if(p, [&](Index i) {
+      return p.kind[i] == Kind::Fluid && (p.x[i].x() > x_end || p.x[i].z() < z_floor);
+    });
+    removed += r;
+    return r;
+  }
+};
+
+}  // namespace glacier

@@ -1,0 +1,241 @@
+#include "glacier/slope.hpp"
+
+#include <cmath>
+#include <sstream>
+
+#include "glacier/config.hpp"
+#include "glacier/error.hpp"
+#include "glacier/flow_boundaries.hpp"
+#include "glacier/neighbor_grid.hpp"
+
+namespace glacier {
+
+namespace {
+constexpr real kPi = 3.14159265358979323846;
+
+std::string fmt(real v) {
+  std::ostringstream os;
+  os << v;
+  return os.str();
+}
+std::string fmt(const Vec3& v) {
+  std::ostringstream os;
+  os << "(" << v.x() << ", " << v.y() << ", " << v.z() << ")";
+  return os.str();
+}
+
+// Minimum-image offset across y when periodic.
+real dy_periodic(real dy, real width, bool periodic) {
+  return periodic ? dy - width * std::round(dy / width) : dy;
+}
+
+bool inside_pillar(const SlopeSetup& s, real x, real y) {
+  const real dx = x - s.pillar_x;
+  const real dy = dy_periodic(y - s.pillar_y, s.bed_width(), s.periodic_y);
+  const real r = 0.5 * s.pillar_size;
+  if (s.pillar_shape == PillarShape::Cylinder) return dx * dx + dy * dy <= r * r * (1 + 1e-12);
+  return std::abs(dx) <= r * (1 + 1e-12) && std::abs(dy) <= r * (1 + 1e-12);
+}
+
+// Overlap at the start: an ice particle closer than half a spacing to a solid one.
+void check_overlaps(const Particles& p, const std::vector<SolidPart>& part, const SlopeSetup& s,
+                    const SolverParams& sp) {
+  GridSpec g;
+  g.radius = 0.5 * s.spacing;
+  g.periodic = sp.periodic;
+  g.lo = sp.domain_lo;
+  g.hi = sp.domain_hi;
+  NeighborGrid grid(g);
+  grid.build(p.x, Exec::Serial);
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    grid.for_each_neighbor(p.x, i, [&](Index j, const Vec3&, real) {
+      if (p.kind[j] != Kind::Boundary) return;
+      throw ConfigError("ice and solid overlap at the start: the ice particle at " + fmt(p.x[i]) +
+                        " is within half a spacing of a " + solid_part_name(part[j]) +
+                        " particle at " + fmt(p.x[j]) +
+                        "; move the pillar (pillar.x, pillar.y) or shorten the initial ice "
+                        "(ice.length)");
+    });
+  }
+}
+}  // namespace
+
+const char* solid_part_name(SolidPart s) {
+  switch (s) {
+    case SolidPart::Bed:
+      return "bed";
+    case SolidPart::Headwall:
+      return "headwall";
+    case SolidPart::SideWall:
+      return "side wall";
+    case SolidPart::Pillar:
+      return "pillar";
+  }
+  return "solid";
+}
+
+Vec3 SlopeSetup::gravity_vector() const {
+  const real a = angle_deg * kPi / 180;
+  if (gravity_mode == SlopeGravity::Vector) return gravity;
+  const real H = ice_thickness();
+  const real sin_a = std::sin(a);
+  if (!(sin_a > 0)) return Vec3::Zero();  // a flat bed has no balance velocity
+  const real g = 3 * nu / (H * H * sin_a);
+  return g * Vec3(sin_a, 0, -std::cos(a));
+}
+
+Scene make_obstacle_slope(const SlopeSetup& s) {
+  Scene sc;
+  sc.name = "obstacle_slope";
+  const real d = s.spacing;
+  const real support = 2 * s.h_factor * d;
+  auto thick_enough = [&](int layers, const char* what, const char* key) {
+    if (layers * d < support * (1 - 1e-12))
+      throw ConfigError(std::string(key) + " = " + std::to_string(layers) + ": the " + what +
+                        " is " + fmt(layers * d) + " thick, thinner than the kernel support 2h = " +
+                        fmt(support) + "; ice would see through it");
+  };
+  thick_enough(s.layers, "bed", "slope.layers");
+  if (s.headwall || s.side_walls) thick_enough(s.wall_layers, "wall", "walls.layers");
+  if (s.pillar) {
+    const real r = 0.5 * s.pillar_size;
+    if (s.pillar_x - r < 0 || s.pillar_x + r > s.bed_length())
+      throw ConfigError("pillar.x = " + fmt(s.pillar_x) + " with pillar.size = " +
+                        fmt(s.pillar_size) + " puts the pillar off the bed; allowed: [" + fmt(r) +
+                        ", " + fmt(s.bed_length() - r) + "]");
+    if (!s.periodic_y && (s.pillar_y - r < 0 || s.pillar_y + r > s.bed_width()))
+      throw ConfigError("pillar.y = " + fmt(s.pillar_y) + " with pillar.size = " +
+                        fmt(s.pillar_size) + " puts the pillar off the bed; allowed: [" + fmt(r) +
+                        ", " + fmt(s.bed_width() - r) + "]");
+  }
+
+  Particles& p = sc.particles;
+  std::vector<SolidPart> part;
+  std::uint64_t id = 0;
+  const real m = s.rho0 * d * d * d;
+  auto solid = [&](SolidPart what, const Vec3& x) {
+    p.add(Kind::Boundary, x, m, s.rho0, id++);
+    part.push_back(what);
+  };
+  // Bed: top layer centres half a spacing below z = 0.
+  for (int iz = 0; iz < s.layers; ++iz)
+    for (int iy = 0; iy < s.width; ++iy)
+      for (int ix = 0; ix < s.length; ++ix)
+        solid(SolidPart::Bed, Vec3((ix + 0.5) * d, (iy + 0.5) * d, -(iz + 0.5) * d));
+  // Headwall upstream of x = 0, from the bed's bottom to wall_height above it;
+  // side walls beside y = 0 and y = width, along the whole bed.
+  const int zlo = -s.layers, zhi = s.wall_height;
+  if (s.headwall) {
+    const int ylo = s.side_walls ? -s.wall_layers : 0;
+    const int yhi = s.side_walls ? s.width + s.wall_layers : s.width;
+    for (int iz = zlo; iz < zhi; ++iz)
+      for (int iy = ylo; iy < yhi; ++iy)
+        for (int k = 0; k < s.wall_layers; ++k)
+          solid(SolidPart::Headwall, Vec3(-(k + 0.5) * d, (iy + 0.5) * d, (iz + 0.5) * d));
+  }
+  if (s.side_walls) {
+    for (int iz = zlo; iz < zhi; ++iz)
+      for (int ix = 0; ix < s.length; ++ix)
+        for (int k = 0; k < s.wall_layers; ++k) {
+          solid(SolidPart::SideWall, Vec3((ix + 0.5) * d, -(k + 0.5) * d, (iz + 0.5) * d));
+          solid(SolidPart::SideWall, Vec3((ix + 0.5) * d, (s.width + k + 0.5) * d, (iz + 0.5) * d));
+        }
+  }
+  // Pillar: the lattice sites inside its cross-section, from the bed surface up.
+  if (s.pillar) {
+    const int nz = static_cast<int>(std::ceil(s.pillar_height / d - 1e-9));
+    for (int iy = 0; iy < s.width; ++iy)
+      for (int ix = 0; ix < s.length; ++ix) {
+        const real x = (ix + 0.5) * d, y = (iy + 0.5) * d;
+        if (!inside_pillar(s, x, y)) continue;
+        for (int iz = 0; iz < nz; ++iz) solid(SolidPart::Pillar, Vec3(x, y, (iz + 0.5) * d));
+      }
+  }
+
+  // Ice: the initial block, built one x-layer at a time from downstream up, so
+  // that each layer's ids are contiguous; the inflow continues its upstream
+  // layer.
+  InflowSpec in;
+  in.x_insert = 0.5 * d;
+  in.y0 = 0.5 * d;
+  in.z0 = 0.5 * d;
+  in.ny = s.width;
+  in.nz = s.ice_layers;
+  in.spacing = d;
+  in.mass = m;
+  in.rho0 = s.rho0;
+  std::vector<std::uint64_t> layer_first;
+  for (int ix = s.ice_length - 1; ix >= 0; --ix) {
+    layer_first.push_back(id);
+    for (int iz = 0; iz < s.ice_layers; ++iz)
+      for (int iy = 0; iy < s.width; ++iy)
+        p.add(Kind::Fluid, Vec3(in.x_insert + ix * d, in.y0 + iy * d, in.z0 + iz * d), m, s.rho0,
+              id++);
+  }
+  SolverParams& sp = sc.solver;
+  sp.h = s.h_factor * d;
+  sp.rho0 = s.rho0;
+  sp.nu = s.nu;
+  sp.viscosity = ViscosityMethod::Explicit;
+  sp.gravity = s.gravity_vector();
+  sp.dt = s.dt;
+  sp.periodic = {false, s.periodic_y, false};
+  sp.domain_lo = Vec3(0, 0, 0);
+  sp.domain_hi = Vec3(0, s.bed_width(), 0);
+  check_overlaps(p, part, s, sp);
+
+  if (s.inflow) {
+    sc.inflow.emplace(in);
+    if (!layer_first.empty()) sc.inflow->track_layer(layer_first.back());
+  }
+  if (s.outflow) {
+    Outflow out;
+    out.x_end = s.bed_length();
+    out.z_floor = -s.outflow_depth;
+    sc.outflow = out;
+  }
+  sc.next_id = id;
+  sc.end_time = s.end_time;
+  sc.velocity_scale = 1;  // the reference velocity U of the dimensionless units
+  sc.length_scale = d;    // the reference length L: one particle diameter
+  return sc;
+}
+
+SlopeSetup slope_setup(const Config& cfg) {
+  SlopeSetup s;
+  s.length = static_cast<int>(cfg.int_value("slope.length"));
+  s.width = static_cast<int>(cfg.int_value("slope.width"));
+  s.layers = static_cast<int>(cfg.int_value("slope.layers"));
+  s.spacing = cfg.real_value("scene.spacing");
+  s.angle_deg = cfg.real_value("slope.angle");
+  s.periodic_y = cfg.bool_value("slope.periodic_y");
+  s.headwall = cfg.bool_value("walls.headwall");
+  s.side_walls = cfg.bool_value("walls.sides");
+  s.wall_layers = static_cast<int>(cfg.int_value("walls.layers"));
+  s.wall_height = static_cast<int>(cfg.int_value("walls.height"));
+  s.pillar = cfg.bool_value("pillar.enabled");
+  s.pillar_shape =
+      cfg.string_value("pillar.shape") == "cylinder" ? PillarShape::Cylinder : PillarShape::Square;
+  s.pillar_x = cfg.real_value("pillar.x");
+  s.pillar_y = cfg.real_value("pillar.y");
+  s.pillar_size = cfg.real_value("pillar.size");
+  s.pillar_height = cfg.real_value("pillar.height");
+  s.ice_layers = static_cast<int>(cfg.int_value("ice.layers"));
+  s.ice_length = static_cast<int>(cfg.int_value("ice.length"));
+  s.inflow = cfg.bool_value("inflow.enabled");
+  s.outflow = cfg.bool_value("outflow.enabled");
+  s.outflow_depth = cfg.real_value("outflow.depth");
+  s.h_factor = cfg.real_value("kernel.h_factor");
+  s.rho0 = cfg.real_value("physics.rho0");
+  const RunUnits units = run_units(cfg);
+  s.nu = units.nu;
+  s.gravity_mode =
+      cfg.string_value("slope.gravity") == "balance" ? SlopeGravity::Balance : SlopeGravity::Vector;
+  s.gravity = units.gravity;
+  s.dt = cfg.real_value("time.dt");
+  s.end_time = cfg.real_value("time.end");
+  return s;
+}
+
+}  // namespace glacier

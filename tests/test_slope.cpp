@@ -1,0 +1,328 @@
+// The obstacle-slope scene: inflow, outflow, the pillar, and the shipped config.
+#include <sys/wait.h>
+
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <set>
+
+#include "glacier/config.hpp"
+#include "glacier/error.hpp"
+#include "glacier/flow_boundaries.hpp"
+#include "glacier/kernel.hpp"
+#include "glacier/output.hpp"
+#include "glacier/run.hpp"
+#include "glacier/slope.hpp"
+
+using namespace glacier;
+
+namespace {
+
+InflowSpec small_inflow() {
+  InflowSpec in;
+  in.x_insert = 0.5;
+  in.y0 = 0.5;
+  in.z0 = 0.5;
+  in.ny = 3;
+  in.nz = 2;
+  in.spacing = 1;
+  in.mass = 1;
+  in.rho0 = 1;
+  return in;
+}
+
+// Every field has one entry per particle and ids are unique.
+void require_consistent(const Particles& p) {
+  const std::size_t n = p.x.size();
+  REQUIRE(p.v.size() == n);
+  REQUIRE(p.v_prev.size() == n);
+  REQUIRE(p.mass.size() == n);
+  REQUIRE(p.rho.size() == n);
+  REQUIRE(p.kind.size() == n);
+  REQUIRE(p.cluster.size() == n);
+  REQUIRE(p.cluster_size.size() == n);
+  REQUIRE(p.id.size() == n);
+  REQUIRE(std::set<std::uint64_t>(p.id.begin(), p.id.end()).size() == n);
+}
+
+// A small slope whose ice reaches a pillar within a few hundred steps.
+SlopeSetup small_slope() {
+  SlopeSetup s;
+  s.length = 40;
+  s.width = 20;
+  s.layers = 3;
+  s.wall_height = 8;
+  s.pillar_x = 15;
+  s.pillar_y = 10;
+  s.pillar_size = 3;
+  s.pillar_height = 10;
+  s.ice_layers = 4;
+  s.ice_length = 10;
+  s.nu = 0.05;
+  s.gravity_mode = SlopeGravity::Vector;
+  s.gravity = Vec3(0.002, 0, -0.01);
+  s.dt = 0.5;
+  s.end_time = 80;
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("inflow inserts one layer per spacing the last layer advances", "[slope][inflow]") {
+  Inflow inflow(small_inflow());
+  Particles p;
+  std::uint64_t next_id = 0;
+  REQUIRE(inflow.apply(p, next_id) == 6);  // nothing tracked yet: the first layer at once
+  REQUIRE(p.size() == 6);
+  // Move every particle by a quarter spacing per call, the upper row faster in
+  // velocity: the new layers must take the velocity of their row.
+  const real d = 0.25;
+  const int moves = 50;  // 12.5 spacings
+  for (int k = 0; k < moves; ++k) {
+    for (Index i = 0; i < p.size(); ++i) {
+      p.x[i].x() += d;
+      p.v[i] = Vec3(p.x[i].z() < 1 ? 1.0 : 2.0, 0.1, 0);
+    }
+    const Index before = p.size();
+    if (inflow.apply(p, next_id) == 0) continue;
+    // The new particles (appended) take their row's velocity, with no change to fluidize on.
+    for (Index i = before; i < p.size(); ++i) {
+      CHECK(p.v[i].x() == Approx(p.x[i].z() < 1 ? 1.0 : 2.0));
+      CHECK(p.v[i].y() == Approx(0.1));
+      CHECK(p.v_prev[i] == p.v[i]);
+      CHECK(p.cluster[i] == kNoCluster);
+    }
+  }
+  // floor(12.5) = 12 layers after the first, each of ny x nz particles.
+  CHECK(inflow.layers() == 13);
+  CHECK(inflow.inserted() == 13 * 6);
+  CHECK(p.size() == 13 * 6);
+  require_consistent(p);
+  // The layers sit exactly one spacing apart, the newest at or behind the
+  // first one's start + its advance.
+  std::set<long> columns;
+  for (Index i = 0; i < p.size(); ++i) {
+    const real x = p.x[i].x();
+    columns.insert(std::lround((x - 0.5) * 1000));
+    CHECK(x >= 0.5 - 1e-12);
+  }
+  REQUIRE(columns.size() == 13);
+  long prev = -1;
+  for (long c : columns) {
+    if (prev >= 0) CHECK(c - prev == 1000);
+    prev = c;
+  }
+}
+
+TEST_CASE("no layer is inserted while the last one has not advanced a spacing", "[slope][inflow]") {
+  Inflow inflow(small_inflow());
+  Particles p;
+  std::uint64_t next_id = 0;
+  inflow.apply(p, next_id);
+  for (int k = 0; k < 9; ++k) {
+    for (Index i = 0; i < p.size(); ++i) p.x[i].x() += 0.1;
+    CHECK(inflow.apply(p, next_id) == 0);
+  }
+  for (Index i = 0; i < p.size(); ++i) p.x[i].x() += 0.1 + 1e-9;
+  CHECK(inflow.apply(p, next_id) == 6);
+  // A tracked layer that has left entirely stops the inflow instead of crashing.
+  p = Particles();
+  CHECK(inflow.apply(p, next_id) == 0);
+}
+
+TEST_CASE("outflow removes ice past the end or below the floor, never solids", "[slope][outflow]") {
+  Particles p;
+  std::uint64_t id = 0;
+  p.add(Kind::Fluid, Vec3(5, 0, 1), 1, 1, id++);      // stays
+  p.add(Kind::Fluid, Vec3(10.5, 0, 1), 1, 1, id++);   // past the end
+  p.add(Kind::Boundary, Vec3(11, 0, 0), 1, 1, id++);  // a solid past the end stays
+  p.add(Kind::Fluid, Vec3(3, 0, -7), 1, 1, id++);     // below the floor
+  p.add(Kind::Fluid, Vec3(9.9, 0, -4), 1, 1, id++);   // stays
+  p.cluster[4] = 0;
+  p.cluster_size[4] = 3;
+  Outflow out;
+  out.x_end = 10;
+  out.z_floor = -5;
+  CHECK(out.apply(p) == 2);
+  CHECK(out.removed == 2);
+  require_consistent(p);
+  REQUIRE(p.size() == 3);
+  CHECK(p.id == std::vector<std::uint64_t>{0, 2, 4});
+  CHECK(p.cluster[2] == 0);  // the fields moved together
+  CHECK(p.cluster_size[2] == 3);
+  CHECK(out.apply(p) == 0);
+}
+
+TEST_CASE("ice overlapping a solid at the start is refused, naming the solid and the place",
+          "[slope][config]") {
+  SlopeSetup s = small_slope();
+  s.pillar_x = 4;  // inside the initial ice block (x from 0.5 to 9.5)
+  CHECK_THROWS_AS(make_obstacle_slope(s), ConfigError);
+  CHECK_THROWS_WITH(make_obstacle_slope(s), Catch::Contains("overlap") &&
+                                                Catch::Contains("pillar particle at (") &&
+                                                Catch::Contains("pillar.x"));
+  s = small_slope();
+  s.pillar_x = 39;  // pillar reaching past the end of the bed
+  CHECK_THROWS_WITH(make_obstacle_slope(s), Catch::Contains("off the bed"));
+  s = small_slope();
+  s.layers = 1;  // a bed thinner than the kernel support
+  CHECK_THROWS_WITH(make_obstacle_slope(s), Catch::Contains("slope.layers"));
+}
+
+TEST_CASE("the slope scene's geometry", "[slope]") {
+  const SlopeSetup s = small_slope();
+  const Scene sc = make_obstacle_slope(s);
+  const Particles& p = sc.particles;
+  Index bed = 0, pillar = 0;
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Boundary) continue;
+    const Vec3& x = p.x[i];
+    if (x.z() < 0 && x.x() > 0) ++bed;
+    const real r = std::hypot(x.x() - s.pillar_x, x.y() - s.pillar_y);
+    if (x.z() > 0 && x.x() > 0) {
+      ++pillar;
+      CHECK(r <= 0.5 * s.pillar_size + 1e-9);
+    }
+  }
+  CHECK(bed == s.length * s.width * s.layers);
+  // Lattice sites (i + 1/2, j + 1/2) within radius 1.5 of (15, 10): the four
+  // at distance 0.71; the next ring is at 1.58. Ten layers up to height 10.
+  CHECK(pillar == 4 * 10);
+  CHECK(p.count(Kind::Fluid) == s.ice_length * s.width * s.ice_layers);
+  CHECK(sc.solver.periodic == std::array<bool, 3>{false, true, false});
+  REQUIRE(sc.inflow);
+  REQUIRE(sc.outflow);
+  CHECK(sc.outflow->x_end == Approx(40));
+}
+
+TEST_CASE("balance gravity drives a laminar film of the ice thickness at mean speed 1", "[slope]") {
+  SlopeSetup s;
+  s.nu = 1.0 / 1585;
+  s.ice_layers = 6;
+  s.angle_deg = 10;
+  const Vec3 g = s.gravity_vector();
+  const real H = 6;
+  CHECK(g.x() * H * H / (3 * s.nu) == Approx(1).epsilon(1e-12));  // mean film speed
+  CHECK(std::atan2(g.x(), -g.z()) * 180 / 3.14159265358979323846 == Approx(10).epsilon(1e-12));
+}
+
+namespace {
+// The closest a converged density correction lets a lone ice particle come to
+// a solid particle facing it: at distance d its density is W(0) plus the sum of
+// W over the solids, and it reaches rho0 (= 1, unit masses) at d_min; any closer
+// and the solids alone over-compress it. Bisection along the direction `dir`
+// from the solid particle `at`.
+real closest_converged_approach(const Particles& p, const Vec3& at, const Vec3& dir) {
+  const CubicSpline W(1);
+  auto density = [&](real d) {
+    const Vec3 x = at + d * dir;
+    real rho = W.W(0);
+    for (Index i = 0; i < p.size(); ++i)
+      if (p.kind[i] == Kind::Boundary) rho += p.mass[i] * W.W((p.x[i] - x).norm());
+    return rho;
+  };
+  real lo = 0, hi = 1;
+  for (int k = 0; k < 50; ++k) (density(0.5 * (lo + hi)) > 1 ? lo : hi) = 0.5 * (lo + hi);
+  return hi;
+}
+}  // namespace
+
+TEST_CASE("the pillar deflects the ice around it and no ice enters it", "[slope][pillar]") {
+  SlopeSetup s = small_slope();
+  s.outflow = false;
+  Scene sc = make_obstacle_slope(s);
+  sc.solver.exec = Exec::Parallel;
+  // The approach bound in front of the pillar's upstream face and off its
+  // corner (a corner offers the fewest solid neighbours, so the least), at
+  // mid-height: the pillar is the 2 x 2 block of columns at x, y = 14.5, 15.5
+  // and 9.5, 10.5 (see the geometry test).
+  const real d_face =
+      closest_converged_approach(sc.particles, Vec3(14.5, 10.5, 2.5), Vec3(-1, 0, 0));
+  const real d_corner =
+      closest_converged_approach(sc.particles, Vec3(14.5, 9.5, 2.5), Vec3(-1, -1, 0).normalized());
+  const real d_min = std::min(d_face, d_corner);
+  INFO("closest converged approach to the pillar: face " << d_face << ", corner " << d_corner);
+  REQUIRE(d_min > 0.01);
+  REQUIRE(d_min < 0.5);
+
+  std::vector<Vec3> pillar;  // solids above the bed and downstream of the headwall
+  for (Index i = 0; i < sc.particles.size(); ++i)
+    if (sc.particles.kind[i] == Kind::Boundary && sc.particles.x[i].z() > 0 &&
+        sc.particles.x[i].x() > 0)
+      pillar.push_back(sc.particles.x[i]);
+  REQUIRE(!pillar.empty());
+  real closest = 1e9;
+  const RunSummary sum =
+      run_scene(sc, nullptr, 0, [&](const Solver&, const Particles& p, const StepStats&) {
+        for (Index i = 0; i < p.size(); ++i) {
+          if (p.kind[i] != Kind::Fluid) continue;
+          for (const Vec3& q : pillar) closest = std::min(closest, (p.x[i] - q).norm());
+        }
+      });
+  REQUIRE(sum.steps == 160);
+  const Particles& p = sc.particles;
+  // Lateral velocity beside the pillar: ice within 3 spacings of its surface
+  // and upstream of its far edge moves sideways, away from the axis, at a
+  // fraction of the downslope speed; ice halfway to the pillar's periodic
+  // image (|dy| > 7) barely moves sideways.
+  real near_vy = 0, near_vx = 0, far_vy = 0, far_vx = 0;
+  int near_n = 0, far_n = 0;
+  const real r = 0.5 * s.pillar_size;
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    const real dx = p.x[i].x() - s.pillar_x, dy = p.x[i].y() - s.pillar_y;
+    if (dx > -r - 3 && dx < r && std::abs(dy) < r + 3 && std::abs(dy) > 0.5) {
+      near_vy += (dy > 0 ? 1 : -1) * p.v[i].y();  // positive: away from the axis
+      near_vx += p.v[i].x();
+      ++near_n;
+    } else if (std::abs(dy) > 7 && dx > -r - 3 && dx < r) {
+      far_vy += std::abs(p.v[i].y());
+      far_vx += p.v[i].x();
+      ++far_n;
+    }
+  }
+  REQUIRE(near_n > 10);
+  REQUIRE(far_n > 10);
+  near_vy /= near_n, near_vx /= near_n, far_vy /= far_n, far_vx /= far_n;
+  INFO("beside the pillar: v_y away " << near_vy << ", v_x " << near_vx << "; far: |v_y| " << far_vy
+                                      << ", v_x " << far_vx << "; closest ice " << closest);
+  CHECK(near_vy > 0);           // deflected sideways, away from the pillar,
+  CHECK(near_vy > 5 * far_vy);  // well above the lateral motion far from it
+  CHECK(closest > d_min);       // no centre came closer than a converged correction allows,
+  CHECK(closest > 0.5);         // nor ever overlapped a pillar particle by half a diameter
+}
+
+TEST_CASE("a short run of the shipped obstacle_slope config forms clusters and fluid",
+          "[slope][app]") {
+  // The shipped config, shortened: the pillar moved up to the initial ice so
+  // that the ice meets it within a short run, and a shorter bed.
+  namespace fs = std::filesystem;
+  const fs::path out = fs::temp_directory_path() / "glacier_obstacle_slope_short";
+  fs::remove_all(out);
+  const std::string cmd = std::string(GLACIER_APP) + " " + GLACIER_SOURCE_DIR +
+                          "/configs/obstacle_slope.ini --quiet --overwrite --set time.end=400"
+                          " --set slope.length=30 --set pillar.x=15 --set output.interval=0"
+                          " --set \"output.dir=" +
+                          out.string() + "\" > " + (out.string() + ".log") + " 2>&1";
+  const int rc = std::system(cmd.c_str());
+  REQUIRE(WIFEXITED(rc));
+  REQUIRE(WEXITSTATUS(rc) == 0);
+  const SnapshotData last = read_snapshot((out / "snapshot_000001.h5").string());
+  CHECK(last.meta.time == Approx(400));
+  const Particles& p = last.particles;
+  Index fluid = 0, in_clusters = 0, largest = 0;
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    if (p.cluster[i] == kNoCluster) {
+      ++fluid;
+    } else {
+      ++in_clusters;
+      largest = std::max<Index>(largest, p.cluster_size[i]);
+    }
+  }
+  INFO("fluid " << fluid << ", in clusters " << in_clusters << ", largest " << largest);
+  CHECK(fluid > 0);
+  CHECK(largest > 1);
+  CHECK(in_clusters > fluid);  // most ice is still in clusters this early
+}
