@@ -7,4 +7,4 @@ scripts/install_deps.sh
 cmake --preset release
 cmake --build --preset release
 # --overwrite: running the quick start again replaces its own earlier output.
-./build/release/glacier_sph configs/film.ini --overwrite "$@"
+./build/release/glacier_sph configs/obstacle_slope.ini --overwrite "$@"

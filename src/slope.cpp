@@ -1,5 +1,6 @@
 #include "glacier/slope.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -197,8 +198,14 @@ Scene make_obstacle_slope(const SlopeSetup& s) {
   }
   sc.next_id = id;
   sc.end_time = s.end_time;
-  sc.velocity_scale = 1;  // the reference velocity U of the dimensionless units
-  sc.length_scale = d;    // the reference length L: one particle diameter
+  // The fastest the ice can go: no faster than sliding freely down the slope
+  // until the end time, nor than the surface of a laminar film of its
+  // thickness (1.5 with balance gravity). Used for the CFL estimate.
+  const real gx = std::abs(sp.gravity.x());
+  const real H = s.ice_thickness();
+  sc.velocity_scale =
+      gx > 0 ? std::min(gx * s.end_time, s.nu > 0 ? gx * H * H / (2 * s.nu) : gx * s.end_time) : 1;
+  sc.length_scale = d;  // the reference length L: one particle diameter
   return sc;
 }
 

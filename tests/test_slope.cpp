@@ -326,3 +326,30 @@ TEST_CASE("a short run of the shipped obstacle_slope config forms clusters and f
   CHECK(largest > 1);
   CHECK(in_clusters > fluid);  // most ice is still in clusters this early
 }
+
+TEST_CASE("the shipped config derives Re = 1585 from its scales", "[slope][config]") {
+  const Config cfg =
+      load_config(std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini", {});
+  const RunUnits u = run_units(cfg);
+  REQUIRE(u.scaled());
+  // Re = U L / nu = 3.17e-6 m/s x 1 m / 2.0e-9 m^2/s.
+  CHECK(u.reynolds() == Approx(3.17e-6 / 2.0e-9).epsilon(1e-12));
+  CHECK(std::lround(u.reynolds()) == 1585);
+  const Scene sc = make_scene(cfg);
+  CHECK(sc.solver.nu == Approx(2.0e-9 / 3.17e-6).epsilon(1e-12));
+  CHECK(sc.solver.periodic == std::array<bool, 3>{false, true, false});
+  CHECK(sc.solver.clusters);
+  CHECK(sc.particles.count(Kind::Fluid) == 26 * 6 * 10);  // the initial block
+}
+
+TEST_CASE("a key the scene does not use is an error naming it", "[slope][config]") {
+  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string film = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
+  CHECK_THROWS_WITH(make_scene(load_config(film, {"pillar.x=3"})),
+                    Catch::Contains("pillar.x = 3 is not used by scene.type = film"));
+  CHECK_THROWS_WITH(make_scene(load_config(slope, {"scene.layers=4"})),
+                    Catch::Contains("scene.layers = 4 is not used"));
+  CHECK_THROWS_WITH(make_scene(load_config(slope, {"physics.gravity=0 0 -1"})),
+                    Catch::Contains("slope.gravity = balance"));
+  CHECK_NOTHROW(make_scene(load_config(slope, {"slope.gravity=vector", "physics.gravity=0 0 -1"})));
+}
