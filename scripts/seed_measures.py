@@ -4,9 +4,10 @@
     python scripts/seed_measures.py out/obstacle_slope [-o DIR] [--times 2000,4000]
 
 For every snapshot: in x-bands upstream of, beside and downstream of the pillar,
-the number of clusters present, their mean size, the particle-weighted mean
-cluster size and the fraction of ice in clusters (observations 1 and 2: large
-clusters break up at the pillar and merge again downstream); and the fluid
+the number of clusters present, their mean size counted within the band, the
+share of the band's ice in its biggest piece, and the fluid fraction
+(observations 1 and 2: large clusters break up at the pillar and merge again
+downstream); and the fluid
 fraction of the lowest ice layer near the pillar and elsewhere downstream of
 its upstream edge (observation 3: seen from the bed, the region round the
 pillar stays fluid). Writes seed_measures.csv and seed_measures.png to DIR
@@ -29,7 +30,7 @@ from glacier_tools import read_snapshot, snapshot_files  # noqa: E402
 from glacier_tools.seed import Bands, SlopeGeometry, band_measures, bed_fluid_fraction  # noqa: E402
 
 BANDS = ("upstream", "beside", "downstream")
-MEASURES = ("ice", "clusters", "mean_cluster_size", "weighted_cluster_size", "cluster_fraction")
+MEASURES = ("ice", "clusters", "mean_cluster_size", "biggest_share", "fluid_fraction")
 
 
 def measure_run(folder, prefix="snapshot", near=4.0):
@@ -64,12 +65,12 @@ def plot(rows, bands, path, title):
         lo, hi = bands.edges[b]
         label = f"{b} (x {lo:g}-{hi:g})"
         ax[0].plot(t, [r[f"{b}_clusters"] for r in rows], "o-", ms=3, label=label)
-        ax[1].plot(t, [r[f"{b}_weighted_cluster_size"] for r in rows], "o-", ms=3, label=label)
-        ax[2].plot(t, [r[f"{b}_cluster_fraction"] for r in rows], "o-", ms=3, label=label)
+        ax[1].plot(t, [r[f"{b}_mean_cluster_size"] for r in rows], "o-", ms=3, label=label)
+        ax[2].plot(t, [r[f"{b}_fluid_fraction"] for r in rows], "o-", ms=3, label=label)
     ax[0].set_ylabel("clusters in band")
-    ax[1].set_ylabel("cluster size seen\nby an ice particle")
+    ax[1].set_ylabel("mean cluster size\nwithin the band")
     ax[1].set_yscale("log")
-    ax[2].set_ylabel("fraction of ice\nin clusters")
+    ax[2].set_ylabel("fluid fraction\nof the band's ice")
     ax[3].plot(t, [r["bed_fluid_near"] for r in rows], "o-", ms=3, label="near the pillar")
     ax[3].plot(t, [r["bed_fluid_elsewhere"] for r in rows], "o-", ms=3, label="elsewhere")
     ax[3].set_ylabel("fluid fraction of\nthe bed layer")
@@ -85,8 +86,8 @@ def plot(rows, bands, path, title):
 
 def markdown(rows, times):
     by_time = {round(r["time"], 6): r for r in rows}
-    out = ["| t | band | ice | clusters | mean cluster size | size seen by a particle "
-           "| in clusters | bed fluid near / elsewhere |",
+    out = ["| t | band | ice | clusters | mean cluster size in band | biggest piece's share "
+           "| fluid fraction | bed fluid near / elsewhere |",
            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for t in times:
         r = by_time.get(round(t, 6))
@@ -97,8 +98,8 @@ def markdown(rows, times):
                    if b == "beside" else "")
             out.append(f"| {t:g} | {b} | {r[f'{b}_ice']} | {r[f'{b}_clusters']} | "
                        f"{r[f'{b}_mean_cluster_size']:.1f} | "
-                       f"{r[f'{b}_weighted_cluster_size']:.1f} | "
-                       f"{r[f'{b}_cluster_fraction']:.2f} | {bed} |")
+                       f"{r[f'{b}_biggest_share']:.2f} | "
+                       f"{r[f'{b}_fluid_fraction']:.2f} | {bed} |")
     return "\n".join(out)
 
 

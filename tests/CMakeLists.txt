@@ -34,7 +34,11 @@ foreach(mode IN ITEMS h5py paraview)
 endforeach()
 
 # The paper's figures and measures, remade from a short obstacle-slope run.
-add_test(NAME seed_scene_scripts
-         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_seed_scripts.sh
-                 $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
-set_tests_properties(seed_scene_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+# Not in the sanitizer build: the run itself is covered there by test_slope,
+# and the scripts are Python.
+if(NOT GLACIER_SANITIZE)
+  add_test(NAME seed_scene_scripts
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_seed_scripts.sh
+                   $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(seed_scene_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+endif()

@@ -336,6 +336,10 @@ TEST_CASE("the diagnostics CSV has the header and one line per row", "[output]")
       r.max_density_error = 1.0 / 3.0;
       r.clusters = 2;
       r.largest_cluster = 50;
+      r.cluster_particles = 90;
+      r.fluidized = 3;
+      r.inserted = 7;
+      r.removed = 5;
       csv.write_row(r);
     }
     csv.flush();
@@ -350,7 +354,7 @@ TEST_CASE("the diagnostics CSV has the header and one line per row", "[output]")
           "removed,kinetic_energy,max_speed,wall_seconds");
   REQUIRE(lines[1] ==
           "1,0.10000000000000001,0.10000000000000001,fixed,100,20,4,"
-          "0.33333333333333331,0,2,50,0,0,0");
+          "0.33333333333333331,0,2,50,90,3,7,5,0,0,0");
   REQUIRE(lines[2].find(",\"viscous, capped\",") != std::string::npos);
   REQUIRE(lines[3].rfind("3,0.30000000000000004,", 0) == 0);
 }

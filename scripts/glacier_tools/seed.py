@@ -93,26 +93,27 @@ class Bands:
 
 
 def band_measures(snap, g: SlopeGeometry, bands: Bands) -> dict:
-    """Per band: ice particles, clusters with a member in the band, the mean size
-    of those clusters (whole-cluster size), the particle-weighted mean cluster
-    size (fluid counts as size 1) and the fraction of ice in clusters."""
+    """Per band, over the ice particles in it: their number; the clusters with
+    members there; the mean cluster size counted within the band (its members
+    in the band; a cluster that spans the band counts only its part in it);
+    the share of the band's ice held by the biggest such piece; and the fluid
+    fraction (ice in no cluster). Large clusters breaking up show as more,
+    smaller pieces, a smaller biggest share and more fluid."""
     ice = snap.fluid
     x = snap["position"][:, 0]
-    size = snap["cluster_size"].astype(np.int64)
     cid = snap["cluster_id"].astype(np.int64)
     out = {}
     for name, (lo, hi) in bands.edges.items():
         m = ice & (x >= lo) & (x < hi)
         n = int(m.sum())
-        in_cluster = m & (cid >= 0)
-        clusters = np.unique(cid[in_cluster])
-        sizes = np.array([size[cid == c][0] for c in clusters]) if len(clusters) else np.array([])
+        members = cid[m & (cid >= 0)]
+        _, local = np.unique(members, return_counts=True)
         out[name] = {
             "ice": n,
-            "clusters": int(len(clusters)),
-            "mean_cluster_size": float(sizes.mean()) if len(sizes) else 0.0,
-            "weighted_cluster_size": float(size[m].mean()) if n else 0.0,
-            "cluster_fraction": float(in_cluster.sum() / n) if n else 0.0,
+            "clusters": int(len(local)),
+            "mean_cluster_size": float(local.mean()) if len(local) else 0.0,
+            "biggest_share": float(local.max() / n) if len(local) else 0.0,
+            "fluid_fraction": float(1 - len(members) / n) if n else float("nan"),
         }
     return out
 

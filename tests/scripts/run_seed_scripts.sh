@@ -33,10 +33,14 @@ assert [float(r["time"]) for r in rows] == [0.0, 200.0, 400.0], rows
 for r in rows:
     assert int(r["ice"]) > 0, r
     for band in ("upstream", "beside", "downstream"):
-        f = float(r[f"{band}_cluster_fraction"])
+        if int(r[f"{band}_ice"]) == 0:
+            continue
+        f = float(r[f"{band}_fluid_fraction"])
         assert 0.0 <= f <= 1.0, (band, f)
-# At t = 0 the ice is one block at rest: one cluster holding every particle.
-assert float(rows[0]["upstream_cluster_fraction"]) in (0.0, 1.0)
+        assert 0.0 <= float(r[f"{band}_biggest_share"]) <= 1.0, r
+# At t = 0 the ice is one block at rest, upstream of the pillar and all fluid
+# (clusters form in the first step).
+assert int(rows[0]["beside_ice"]) == 0 and int(rows[0]["downstream_ice"]) == 0, rows[0]
 print("seed_measures.csv: ok")
 PY
 grep -q "| 400 | beside |" "$work/table.md"
