@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from glacier_tools import read_snapshot, snapshot_files  # noqa: E402
 from glacier_tools.seed import Bands, SlopeGeometry, band_measures, bed_fluid_fraction  # noqa: E402
 
-BANDS = ("upstream", "beside", "downstream")
+BANDS = ("upstream", "beside", "downstream", "far_downstream")
 MEASURES = ("ice", "clusters", "mean_cluster_size", "biggest_share", "fluid_fraction")
 
 

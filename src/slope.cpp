@@ -166,6 +166,7 @@ Scene make_obstacle_slope(const SlopeSetup& s) {
   in.spacing = d;
   in.mass = m;
   in.rho0 = s.rho0;
+  in.periodic_y = s.periodic_y;
   std::vector<std::uint64_t> layer_first;
   for (int ix = s.ice_length - 1; ix >= 0; --ix) {
     layer_first.push_back(id);

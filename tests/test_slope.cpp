@@ -99,8 +99,8 @@ TEST_CASE("inflow inserts one layer per spacing the last layer advances", "[slop
   CHECK(inflow.inserted() == 13 * 6);
   CHECK(p.size() == 13 * 6);
   require_consistent(p);
-  // The layers sit exactly one spacing apart, the newest at or behind the
-  // first one's start + its advance.
+  // The layers sit exactly one spacing apart (the ice moved rigidly), none
+  // upstream of the inflow position.
   std::set<long> columns;
   for (Index i = 0; i < p.size(); ++i) {
     const real x = p.x[i].x();
@@ -352,4 +352,30 @@ TEST_CASE("a key the scene does not use is an error naming it", "[slope][config]
   CHECK_THROWS_WITH(make_scene(load_config(slope, {"physics.gravity=0 0 -1"})),
                     Catch::Contains("slope.gravity = balance"));
   CHECK_NOTHROW(make_scene(load_config(slope, {"slope.gravity=vector", "physics.gravity=0 0 -1"})));
+}
+
+TEST_CASE("inflow leaves a site empty where a particle is in the way", "[slope][inflow]") {
+  Inflow inflow(small_inflow());
+  Particles p;
+  std::uint64_t next_id = 0;
+  inflow.apply(p, next_id);  // the first layer, at x = 0.5
+  for (Index i = 0; i < p.size(); ++i) p.x[i].x() += 1.0;
+  // A stray particle sitting on the next layer's site (iy = 1, iz = 0) and a
+  // solid 0.9 spacings from site (iy = 2, iz = 1): only the first is in the way.
+  p.add(Kind::Fluid, Vec3(0.55, 1.5, 0.5), 1, 1, 1000);
+  p.add(Kind::Boundary, Vec3(-0.4, 2.5, 1.5), 1, 1, 1001);
+  const Index n0 = p.size();
+  CHECK(inflow.apply(p, next_id) == 5);
+  CHECK(inflow.skipped() == 1);
+  CHECK(inflow.inserted() == 6 + 5);
+  CHECK(p.size() == n0 + 5);
+  require_consistent(p);
+  for (Index i = n0; i < p.size(); ++i) {
+    CHECK(p.x[i].x() == Approx(0.5));
+    CHECK((p.x[i] - Vec3(0.55, 1.5, 0.5)).norm() >= 0.8);
+  }
+  // The layer's ids keep their sites: site k has id 6 + k, so id 7 is missing.
+  std::set<std::uint64_t> ids(p.id.begin() + n0, p.id.end());
+  CHECK(ids == std::set<std::uint64_t>{6, 8, 9, 10, 11});
+  CHECK(next_id == 12);
 }

@@ -37,12 +37,14 @@ Index remove_particles_if(Particles& p, Pred pred) {
 
 /// Ice fed in at the top of a slope. A layer of ny x nz particles is inserted
 /// each time the last inserted layer has advanced one spacing past x_insert
-/// (the x of a new layer's particle centres). Each new particle continues the
-/// ice it joins: it sits one spacing upstream of its partner in the last layer
-/// (the particle inserted at the same lattice site), at the partner's y and z,
-/// with the partner's velocity, so the ice's lattice, density and flow carry on
-/// unbroken. A site whose partner has left gets its lattice position and the
-/// mean velocity of the partners at its height.
+/// (the x of a new layer's particle centres): on the lattice sites one spacing
+/// behind that layer's mean position, each particle with the velocity of its
+/// partner in the last layer (the particle inserted at the same site, while it
+/// is still at the inlet; else the mean of the partners at its height), so the
+/// new ice joins the flow at the speed of the ice it joins. A site where the
+/// new particle would come closer than 0.8 spacings to a particle already
+/// there is left empty this time (the density correction would undo such an
+/// overlap in one step, as a velocity kick).
 struct InflowSpec {
   real x_insert = 0.5;  ///< x of the particle centres of a new layer
   real y0 = 0.5;        ///< y of the first lattice site
@@ -51,6 +53,7 @@ struct InflowSpec {
   real spacing = 1;
   real mass = 1;  ///< per particle
   real rho0 = 1;
+  bool periodic_y = false;  ///< y periodic over the layer's width ny x spacing
 };
 
 class Inflow {
@@ -61,6 +64,7 @@ class Inflow {
   Index layer_size() const { return static_cast<Index>(spec_.ny) * spec_.nz; }
   long inserted() const { return inserted_; }  ///< particles inserted so far
   long layers() const { return layers_; }      ///< layers inserted so far
+  long skipped() const { return skipped_; }    ///< sites left empty (a particle was in the way)
 
   /// Declares the particles with ids [first_id, first_id + layer_size()), laid
   /// out z-major (y fastest) like an inserted layer, as the last inserted layer.
@@ -80,20 +84,23 @@ class Inflow {
   /// Inserts the layer when it is due. Returns the number of particles inserted.
   Index apply(Particles& p, std::uint64_t& next_id) {
     const Index m = layer_size();
+    const long before = inserted_;
     if (!tracking_) {
       partner_.assign(static_cast<std::size_t>(m), -1);
       insert(p, spec_.x_insert, next_id);
-      return m;
+      return static_cast<Index>(inserted_ - before);
     }
     if (!scan(p)) return 0;  // the tracked layer has left
     if (mean_x_ < spec_.x_insert + spec_.spacing) return 0;
     insert(p, mean_x_ - spec_.spacing, next_id);
-    return m;
+    return static_cast<Index>(inserted_ - before);
   }
 
  private:
-  // Finds the tracked layer's particles: partner_[k] is the index of site k's
-  // particle (or -1), mean_x_ their mean x.
+  // Finds the tracked layer's particles still at the inlet (within three
+  // spacings of x_insert; one thrown elsewhere by the flow is no template for
+  // a new particle): partner_[k] is the index of site k's particle (or -1),
+  // mean_x_ their mean x.
   bool scan(const Particles& p) {
     const Index m = layer_size();
     partner_.assign(static_cast<std::size_t>(m), -1);
@@ -103,6 +110,7 @@ class Inflow {
     for (Index i = 0; i < p.size(); ++i) {
       const std::uint64_t id = p.id[i];
       if (id < first || id >= end) continue;
+      if (p.x[i].x() >= spec_.x_insert + 3 * spec_.spacing) continue;
       partner_[id - first] = i;
       xsum += p.x[i].x();
       ++found;
@@ -112,8 +120,9 @@ class Inflow {
     return true;
   }
 
-  // A new layer behind the partners found by the last scan (lattice sites at
-  // x_lattice where a partner is missing).
+  // A new layer on the lattice sites at x_lattice, with the velocities of the
+  // partners found by the last scan. Site k always gets id first + k, so the
+  // ids of a layer with empty sites have gaps.
   void insert(Particles& p, real x_lattice, std::uint64_t& next_id) {
     const Index m = layer_size();
     std::vector<Vec3> row_v(spec_.nz, Vec3::Zero());
@@ -124,6 +133,13 @@ class Inflow {
       row_v[k / spec_.ny] += p.v[i];
       row_n[k / spec_.ny] += 1;
     }
+    // Everything near the inlet that a new particle could overlap.
+    const real reach = x_lattice + 2 * spec_.spacing;
+    near_.clear();
+    for (Index i = 0; i < p.size(); ++i)
+      if (p.x[i].x() < reach) near_.push_back(p.x[i]);
+    const real min_d2 = 0.64 * spec_.spacing * spec_.spacing;
+    const real period = spec_.ny * spec_.spacing;
     const std::uint64_t first = next_id;
     p.reserve(p.size() + m);
     for (Index k = 0; k < m; ++k) {
@@ -131,26 +147,41 @@ class Inflow {
       const Index i = partner_[k];
       Vec3 x(x_lattice, spec_.y0 + iy * spec_.spacing, spec_.z0 + iz * spec_.spacing);
       Vec3 v = row_n[iz] > 0 ? Vec3(row_v[iz] / row_n[iz]) : Vec3::Zero();
-      if (i >= 0) {
-        x = p.x[i] - Vec3(spec_.spacing, 0, 0);
-        v = p.v[i];
+      if (i >= 0) v = p.v[i];
+      bool clear = true;
+      for (const Vec3& q : near_) {
+        Vec3 d = x - q;
+        if (spec_.periodic_y) d.y() -= period * std::round(d.y() / period);
+        if (d.squaredNorm() < min_d2) {
+          clear = false;
+          break;
+        }
       }
-      p.add(Kind::Fluid, x, spec_.mass, spec_.rho0, next_id++);
+      const std::uint64_t id = first + static_cast<std::uint64_t>(k);
+      if (!clear) {
+        ++skipped_;
+        continue;
+      }
+      p.add(Kind::Fluid, x, spec_.mass, spec_.rho0, id);
       p.v.back() = v;
       p.v_prev.back() = v;  // a new particle has no velocity change to fluidize on
+      near_.push_back(x);
+      ++inserted_;
     }
+    next_id = first + static_cast<std::uint64_t>(m);
     track_layer(first);
-    inserted_ += m;
     ++layers_;
   }
 
   InflowSpec spec_;
   std::vector<Index> partner_;
+  std::vector<Vec3> near_;
   real mean_x_ = 0;
   std::uint64_t last_first_ = 0;
   bool tracking_ = false;
   long inserted_ = 0;
   long layers_ = 0;
+  long skipped_ = 0;
 };
 
 /// Ice particles past x_end (the end of the slope) or below z_floor leave the

@@ -80,7 +80,8 @@ def key_hue(keys) -> np.ndarray:
 
 @dataclass
 class Bands:
-    """x-bands upstream of, beside and downstream of the pillar."""
+    """x-bands upstream of the pillar, beside it, in its wake (downstream) and
+    beyond the wake to the end of the bed (far_downstream)."""
     edges: dict
 
     @classmethod
@@ -89,7 +90,9 @@ class Bands:
         up = (max(0.0, g.pillar_x - r - reach), g.pillar_x - r)
         beside = (g.pillar_x - r, g.pillar_x + r)
         down = (g.pillar_x + r, min(g.length, g.pillar_x + r + reach))
-        return cls(edges={"upstream": up, "beside": beside, "downstream": down})
+        far = (down[1], g.length)
+        return cls(edges={"upstream": up, "beside": beside, "downstream": down,
+                          "far_downstream": far})
 
 
 def band_measures(snap, g: SlopeGeometry, bands: Bands) -> dict:

@@ -32,7 +32,7 @@ rows = list(csv.DictReader(open(sys.argv[1])))
 assert [float(r["time"]) for r in rows] == [0.0, 200.0, 400.0], rows
 for r in rows:
     assert int(r["ice"]) > 0, r
-    for band in ("upstream", "beside", "downstream"):
+    for band in ("upstream", "beside", "downstream", "far_downstream"):
         if int(r[f"{band}_ice"]) == 0:
             continue
         f = float(r[f"{band}_fluid_fraction"])
