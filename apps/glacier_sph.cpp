@@ -243,7 +243,8 @@ int main(int argc, char** argv) {
     done << "\n";
     if (sc.inflow)
       done << "inflow inserted " << sc.inflow->inserted() << " particles (" << sc.inflow->layers()
-           << " layers)\n";
+           << " layers, " << sc.inflow->skipped()
+           << " sites left empty: a particle was in the way)\n";
     if (sc.outflow) done << "outflow removed " << sc.outflow->removed << " particles\n";
     if (sc.inflow || sc.outflow)
       done << "particles at the end " << sc.particles.size() << " ("

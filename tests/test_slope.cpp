@@ -302,7 +302,7 @@ TEST_CASE("a short run of the shipped obstacle_slope config forms clusters and f
   fs::remove_all(out);
   const std::string cmd = std::string(GLACIER_APP) + " " + GLACIER_SOURCE_DIR +
                           "/configs/obstacle_slope.ini --quiet --overwrite --set time.end=400"
-                          " --set slope.length=30 --set pillar.x=15 --set output.interval=0"
+                          " --set slope.length=30 --set pillar.x=14 --set output.interval=0"
                           " --set \"output.dir=" +
                           out.string() + "\" > " + (out.string() + ".log") + " 2>&1";
   const int rc = std::system(cmd.c_str());
