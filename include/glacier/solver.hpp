@@ -122,7 +122,8 @@ class Solver {
     });
     // A cluster moves as one body: its particles share the mass-weighted mean
     // of their provisional velocities (the cluster's momentum after the summed
-    // forces), before the correction, which keeps the last word on positions.
+    // forces). The correction then sees the cluster where it would go; after
+    // it, form_clusters moves cluster particles rigidly again.
     if (prm_.clusters) rigid_cluster_velocities(p);
     parallel_for(prm_.exec, n, [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] += dt * p.v[i];
