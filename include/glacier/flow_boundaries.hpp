@@ -73,14 +73,6 @@ class Inflow {
     tracking_ = true;
   }
 
-  /// The mean x of the tracked layer's particles that still exist (found by
-  /// id); false when none is left.
-  bool tracked_position(const Particles& p, real& mean_x) {
-    if (!scan(p)) return false;
-    mean_x = mean_x_;
-    return true;
-  }
-
   /// Inserts the layer when it is due. Returns the number of particles inserted.
   Index apply(Particles& p, std::uint64_t& next_id) {
     const Index m = layer_size();
