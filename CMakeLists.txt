@@ -58,6 +58,10 @@ endif()
 target_compile_definitions(glacier_sph PRIVATE GLACIER_VERSION="${PROJECT_VERSION}"
                            GLACIER_GIT_REVISION="${GLACIER_GIT_REVISION}")
 
+# The speed benchmark (docs/performance.md).
+add_executable(glacier_bench bench/glacier_bench.cpp)
+target_link_libraries(glacier_bench PRIVATE glacier::app CLI11::CLI11 glacier_warnings)
+
 if(GLACIER_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -57,26 +57,41 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   if (sc.outflow)
     os << "  outflow          ice past x = " << sc.outflow->x_end
        << " or below z = " << sc.outflow->z_floor << " is removed\n";
-  const DtLimits lim = dt_limits(sp, u);
+  const TimeStepping& ts = sc.time_stepping;
+  const bool adaptive = ts.policy == DtPolicy::Adaptive;
+  const DtLimits lim = dt_limits(sp, u, ts.cfl);
   const DtLimit* limits[] = {&lim.cfl, &lim.body_force, &lim.viscous};
-  const char* formula[] = {"CFL (0.25 h / U)", "body force (0.25 sqrt(h/|g|))",
-                           "explicit viscosity (0.125 h^2/nu)"};
-  os << "  dt               " << sp.dt << tu << "\n";
+  std::ostringstream cfl;
+  cfl << "CFL (" << ts.cfl << " h / U)";
+  const std::string formula[] = {cfl.str(), "body force (0.25 sqrt(h/|g|))",
+                                 "explicit viscosity (0.125 h^2/nu)"};
+  if (adaptive)
+    os << "  dt               adaptive: " << ts.safety << " x the smallest limit at the flow's "
+       << "maximum speed, at most " << sp.dt << tu << ", growth <= " << ts.growth
+       << " per step, floor " << ts.floor * sp.dt << tu << "\n";
+  else
+    os << "  dt               " << sp.dt << tu << " (fixed)\n";
   for (std::size_t k = 0; k < 3; ++k) {
     os << "  dt limit         " << std::setw(34) << std::left << formula[k] << std::right;
     if (std::isinf(limits[k]->dt))
       os << " none";
     else
       os << " " << limits[k]->dt << tu << (limits[k] == &lim.active() ? "   <- active" : "")
-         << (sp.dt > limits[k]->dt ? "   (dt ABOVE this limit)" : "");
+         << (!adaptive && sp.dt > limits[k]->dt ? "   (dt ABOVE this limit)" : "");
     os << "\n";
   }
   const real neighbours = 4.0 / 3.0 * M_PI * std::pow(2 * h * (1 + sp.skin) / s, 3);
   const real bytes = sc.particles.size() * (106.0 + 4.0 * neighbours + 48.0);
   os << "  neighbours       ~" << std::lround(neighbours) << " per particle in the lists\n";
   os << "  memory estimate  ~" << std::setprecision(3) << bytes / (1 << 20) << " MiB\n";
-  os << "  steps            " << std::lround(std::ceil(sc.end_time / sp.dt - 1e-9))
-     << " to t = " << sc.end_time << tu << "\n";
+  if (adaptive) {
+    const real first = std::min<real>(sp.dt, ts.safety * lim.active().dt);
+    os << "  steps            at least " << std::lround(std::ceil(sc.end_time / sp.dt - 1e-9))
+       << " to t = " << sc.end_time << tu << " (about " << std::lround(sc.end_time / first)
+       << " at the limits for speed U)\n";
+  } else {
+    os << "  steps            " << fixed_step_count(sc) << " to t = " << sc.end_time << tu << "\n";
+  }
 }
 
 // Progress on a terminal as one rewritten line, elsewhere (and in the log) as
@@ -212,15 +227,14 @@ int main(int argc, char** argv) {
     rec.start(sc.particles);
     Progress progress(quiet, progress_s, log, sc.end_time);
     const auto t0 = std::chrono::steady_clock::now();
-    const long nsteps = static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
     SolverMemory memory;
     const RunSummary sum =
         run_scene(sc, nullptr, 0, [&](const Solver& s, const Particles& p, const StepStats& st) {
           const double wall =
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-          rec.after_step(s, p, st, dt_limits(s.params(), st.max_speed).active().name, wall);
-          progress.update(s, st, p.size(), wall, s.step_count() == nsteps);
-          if (s.step_count() == nsteps) {
+          rec.after_step(s, p, st, st.dt_limit, wall);
+          progress.update(s, st, p.size(), wall, st.last);
+          if (st.last) {
             rec.finish(s, p);
             memory = s.memory();
           }

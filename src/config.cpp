@@ -216,10 +216,11 @@ std::string ParamSpec::range_text() const {
 const std::vector<ParamSpec>& parameter_specs() {
   // Immutable after first use: the one declaration of every key.
   static const std::vector<ParamSpec> specs = {
-      choice_param("scene.type", {"film", "column", "obstacle_slope"},
+      choice_param("scene.type", {"film", "column", "obstacle_slope", "dam_break"},
                    "built-in scene: a Newtonian film on an incline (periodic in x and y), a "
-                   "hydrostatic column in an open box, or the paper's slope with a pillar and "
-                   "an ice inflow (sections slope, walls, pillar, ice, inflow, outflow)"),
+                   "hydrostatic column in an open box, the paper's slope with a pillar and "
+                   "an ice inflow (sections slope, walls, pillar, ice, inflow, outflow), or a "
+                   "block of water released in a corner of an open tank (sections tank, dam)"),
       int_param("scene.layers", "10", 2, 1000,
                 "film and column: fluid particles across the film depth, or up the column"),
       int_param("scene.width", "6", 1, 1000, "film and column: fluid particles across x and y"),
@@ -227,6 +228,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                 "film and column: layers of boundary particles in a wall (at least the support, "
                 "2h)"),
       real_param("scene.spacing", "0.1", "m", 0, kInf, "particle spacing (diameter)", true),
+      vec3_param("tank.size", "4 3 1.5", "m",
+                 "dam_break: inside of the open tank (x, y, height); walls and floor are "
+                 "scene.wall_layers thick, outside it"),
+      vec3_param("dam.size", "1 1 1", "m",
+                 "dam_break: the water block in the tank's corner at the origin; round(size / "
+                 "spacing) - 1 particles along each axis (39 at 1 m and 0.025 m)"),
       int_param("slope.length", "100", 4, 100000, "bed particles along the slope (x)"),
       int_param("slope.width", "26", 1, 100000, "bed particles across the slope (y)"),
       int_param("slope.layers", "4", 1, 50,
@@ -281,7 +288,22 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "wall velocity seen by the viscous term: mirrored (no-slip on the interface) "
                    "or the particles' own (no-slip on the first boundary layer)"),
       real_param("time.dt", "0.001125", "s", 0, kInf,
-                 "fixed time step (with scales.velocity: in units of L / U)", true),
+                 "the time step of dt_policy = fixed; with adaptive, the largest step (with "
+                 "scales.velocity: in units of L / U)",
+                 true),
+      choice_param("time.dt_policy", {"fixed", "adaptive"},
+                   "fixed: every step is time.dt; adaptive: each step is time.safety x the "
+                   "smallest of the CFL, body-force and explicit-viscosity limits, grows by at "
+                   "most time.dt_growth per step, never exceeds time.dt, and the run ends at "
+                   "time.end exactly"),
+      real_param("time.cfl", "0.25", "", 0, 1, "CFL number C of the limit dt <= C h / v_max", true),
+      real_param("time.safety", "1", "", 0, 1, "adaptive: fraction of the smallest limit taken",
+                 true),
+      real_param("time.dt_growth", "1.2", "", 1, 100,
+                 "adaptive: largest ratio of a step's dt to the one before"),
+      real_param("time.dt_floor", "1e-4", "", 0, 1,
+                 "adaptive: a step below dt_floor x time.dt stops the run as a numerical failure "
+                 "(exit code 4)"),
       real_param("time.end", "2.5", "s", 0, kInf,
                  "simulated end time (with scales.velocity: in units of L / U)", true),
       bool_param("correction.enabled", "true", "density uniformization on or off"),

@@ -12,36 +12,65 @@ void apply_flow_boundaries(Scene& sc, StepStats& st) {
   st.inserted = sc.inflow ? sc.inflow->apply(sc.particles, sc.next_id) : 0;
 }
 
-RunSummary run_scene(
-    Scene& sc, std::ostream* log, long report_every,
-    const std::function<void(const Solver&, const Particles&, const StepStats&)>& on_step) {
+long fixed_step_count(const Scene& sc) {
+  return static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
+}
+
+RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const StepObserver& on_step,
+                     long max_steps) {
   RunSummary sum;
   const auto t0 = std::chrono::steady_clock::now();
-  const real dt = sc.solver.dt;
-  const long nsteps = static_cast<long>(std::ceil(sc.end_time / dt - 1e-9));
+  const TimeStepping& ts = sc.time_stepping;
+  const bool adaptive = ts.policy == DtPolicy::Adaptive;
+  const long nsteps = fixed_step_count(sc);
+  const real tiny = 1e-9 * sc.solver.dt;
+  DtController dt_control(ts);
   Solver solver(sc.solver);
-  for (long k = 0; k < nsteps; ++k) {
+  real max_speed = 0;
+  for (long k = 0;; ++k) {
+    if (adaptive ? solver.time() >= sc.end_time - tiny : k >= nsteps) break;
+    if (max_steps > 0 && k >= max_steps) break;
     StepStats flow;
     apply_flow_boundaries(sc, flow);
+    const char* reason = "fixed";
+    if (adaptive) {
+      // The inflow's new particles move at their partners' speed, so the
+      // last step's maximum still bounds the flow.
+      solver.set_dt(dt_control.next(solver.params(), max_speed, solver.time(), sc.end_time));
+      reason = dt_control.reason();
+    }
     StepStats st = solver.step(sc.particles);
+    max_speed = st.max_speed;
     st.inserted = flow.inserted;
     st.removed = flow.removed;
+    st.dt_limit = reason;
+    st.last = (adaptive ? solver.time() >= sc.end_time - tiny : k + 1 == nsteps) ||
+              (max_steps > 0 && k + 1 == max_steps);
     sum.particle_steps += sc.particles.size();
+    sum.fluid_particle_steps += sc.particles.count(Kind::Fluid);
     sum.inserted += st.inserted;
     sum.removed += st.removed;
     sum.last = st;
     sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
+    sum.mean_of_mean_density_error += st.mean_density_error;
     sum.most_iterations = std::max(sum.most_iterations, st.iterations);
+    sum.total_iterations += st.iterations;
     sum.unconverged_steps += st.converged ? 0 : 1;
+    sum.times.grid += st.times.grid;
+    sum.times.viscosity += st.times.viscosity;
+    sum.times.correction += st.times.correction;
+    sum.times.clusters += st.times.clusters;
+    sum.times.other += st.times.other;
     if (on_step) on_step(solver, sc.particles, st);
-    if (log && report_every > 0 && (k % report_every == 0 || k + 1 == nsteps)) {
-      *log << "step " << solver.step_count() << "  t " << solver.time() << "  iter "
-           << st.iterations << "  max_err " << st.max_density_error << "  mean_err "
+    if (log && report_every > 0 && (k % report_every == 0 || st.last)) {
+      *log << "step " << solver.step_count() << "  t " << solver.time() << "  dt " << st.dt
+           << "  iter " << st.iterations << "  max_err " << st.max_density_error << "  mean_err "
            << st.mean_density_error << "  v_max " << st.max_speed << "  E_kin " << st.kinetic_energy
            << "\n";
     }
   }
   sum.steps = solver.step_count();
+  if (sum.steps > 0) sum.mean_of_mean_density_error /= sum.steps;
   sum.time = solver.time();
   sum.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return sum;

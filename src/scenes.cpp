@@ -104,6 +104,82 @@ Scene make_column(const ColumnSetup& c) {
   return sc;
 }
 
+std::array<int, 3> dam_break_counts(const DamBreakSetup& d) {
+  std::array<int, 3> n{};
+  for (int k = 0; k < 3; ++k)
+    n[k] = std::max(0, static_cast<int>(std::lround(d.dam[k] / d.spacing)) - 1);
+  return n;
+}
+
+Scene make_dam_break(const DamBreakSetup& d) {
+  Scene sc;
+  sc.name = "dam_break";
+  const real s = d.spacing;
+  const real rho0 = 1;
+  std::uint64_t id = 0;
+  const std::array<int, 3> n = dam_break_counts(d);
+  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), n[0], n[1], n[2], s, rho0,
+              id);
+  // Lattice sites of the walls and floor: centres at (k + 1/2) s inside, the
+  // first wall layer half a spacing outside the tank's face.
+  std::array<int, 3> cells{};
+  for (int k = 0; k < 3; ++k) cells[k] = static_cast<int>(std::lround(d.tank[k] / s));
+  const int w = d.wall_layers;
+  const real m = rho0 * s * s * s;
+  for (int iz = -w; iz < cells[2]; ++iz)
+    for (int iy = -w; iy < cells[1] + w; ++iy)
+      for (int ix = -w; ix < cells[0] + w; ++ix) {
+        const bool inside = ix >= 0 && ix < cells[0] && iy >= 0 && iy < cells[1] && iz >= 0;
+        if (inside) continue;
+        sc.particles.add(Kind::Boundary, Vec3((ix + 0.5) * s, (iy + 0.5) * s, (iz + 0.5) * s), m,
+                         rho0, id++);
+      }
+  SolverParams& sp = sc.solver;
+  sp.h = d.h_factor * s;
+  sp.rho0 = rho0;
+  sp.gravity = d.gravity;
+  sp.viscosity = ViscosityMethod::Explicit;
+  sp.nu = d.nu;
+  sp.dt = d.dt;
+  sc.end_time = d.end_time;
+  sc.length_scale = d.dam.z();
+  sc.velocity_scale = std::sqrt(2 * d.gravity.norm() * d.dam.z());
+  sc.next_id = id;
+  return sc;
+}
+
+real surge_front(const Particles& p, real height) {
+  real front = 0;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid && p.x[i].z() < height) front = std::max(front, p.x[i].x());
+  return front;
+}
+
+DamBreakSetup dam_break_setup(const Config& cfg) {
+  const RunUnits units = run_units(cfg);
+  DamBreakSetup d;
+  d.tank = cfg.vec3_value("tank.size");
+  d.dam = cfg.vec3_value("dam.size");
+  d.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
+  d.spacing = cfg.real_value("scene.spacing");
+  d.h_factor = cfg.real_value("kernel.h_factor");
+  d.nu = units.nu;
+  d.gravity = units.gravity;
+  d.dt = cfg.real_value("time.dt");
+  d.end_time = cfg.real_value("time.end");
+  auto origin = [&](const char* key) { return cfg.setting(key).origin; };
+  for (int k = 0; k < 3; ++k) {
+    if (!(d.tank[k] > 0) || !(d.dam[k] > 0))
+      throw ConfigError(origin(d.tank[k] > 0 ? "dam.size" : "tank.size") + ": " +
+                        (d.tank[k] > 0 ? "dam.size" : "tank.size") +
+                        " must be positive on every axis");
+    if (d.dam[k] > d.tank[k])
+      throw ConfigError(origin("dam.size") + ": dam.size = " + cfg.setting("dam.size").value +
+                        " does not fit in tank.size = " + cfg.setting("tank.size").value);
+  }
+  return d;
+}
+
 RunUnits run_units(const Config& cfg) {
   RunUnits u;
   u.velocity = cfg.real_value("scales.velocity");
@@ -153,6 +229,7 @@ Scene make_scene(const Config& cfg) {
   const std::vector<std::string> slope_keys = {"slope.", "walls.",  "pillar.",
                                                "ice.",   "inflow.", "outflow."};
   if (type == "obstacle_slope") {
+    reject_unused(cfg, {"tank.", "dam."}, "by scene.type = obstacle_slope");
     reject_unused(cfg, {"scene.layers", "scene.width", "scene.wall_layers"},
                   "by scene.type = obstacle_slope (its sizes are in [slope], [walls] and [ice])");
     if (cfg.string_value("slope.gravity") == "balance")
@@ -161,9 +238,14 @@ Scene make_scene(const Config& cfg) {
     sc = make_obstacle_slope(slope_setup(cfg));
   } else {
     reject_unused(cfg, slope_keys, "by scene.type = " + type);
+    if (type != "dam_break") reject_unused(cfg, {"tank.", "dam."}, "by scene.type = " + type);
     const RunUnits units = run_units(cfg);
     if (type == "film") {
       sc = make_film(film_setup(cfg));
+    } else if (type == "dam_break") {
+      reject_unused(cfg, {"scene.layers", "scene.width"},
+                    "by scene.type = dam_break (its sizes are tank.size and dam.size)");
+      sc = make_dam_break(dam_break_setup(cfg));
     } else {
       ColumnSetup c;
       c.nx = c.ny = static_cast<int>(cfg.int_value("scene.width"));
@@ -222,6 +304,14 @@ Scene make_scene(const Config& cfg) {
   sp.fluidization = cfg.string_value("clusters.fluidization") == "any" ? FluidizationRule::Any
                                                                        : FluidizationRule::All;
   sp.skin = cfg.real_value("grid.skin");
+  TimeStepping& ts = sc.time_stepping;
+  ts.policy =
+      cfg.string_value("time.dt_policy") == "adaptive" ? DtPolicy::Adaptive : DtPolicy::Fixed;
+  ts.cfl = cfg.real_value("time.cfl");
+  ts.safety = cfg.real_value("time.safety");
+  ts.growth = cfg.real_value("time.dt_growth");
+  ts.floor = cfg.real_value("time.dt_floor");
+  ts.dt_max = sp.dt;
   return sc;
 }
 

@@ -13,6 +13,7 @@ set(GLACIER_TESTS
   test_output
   test_recorder
   test_slope
+  test_timestep
 )
 foreach(t IN LISTS GLACIER_TESTS)
   add_executable(${t} ${t}.cpp)

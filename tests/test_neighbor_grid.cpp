@@ -185,3 +185,43 @@ TEST_CASE("a periodic box shorter than two radii is refused", "[grid]") {
   spec.radius = -1;
   CHECK_THROWS_AS(NeighborGrid(spec), ConfigError);
 }
+
+TEST_CASE("three periodic cells: both seam images of a row are searched", "[grid]") {
+  GridSpec spec;
+  spec.radius = 1;
+  spec.periodic = {true, true, true};
+  spec.lo = Vec3(0, 0, 0);
+  spec.hi = Vec3(3, 3.2, 3.5);  // 3 cells on every axis
+  check_against_brute_force(random_points(400, Vec3(-0.5, -0.5, -0.5), Vec3(3.5, 3.7, 4), 7), spec);
+}
+
+TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[grid]") {
+  // Fluid in the lower half, boundary everywhere: boundary particles far from
+  // the fluid get empty lists without a search.
+  std::vector<Vec3> x = random_points(700, Vec3(0, 0, 0), Vec3(4, 3, 6), 11);
+  std::vector<Kind> kind(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i)
+    kind[i] = (x[i].z() < 2 && i % 3 != 0) ? Kind::Fluid : Kind::Boundary;
+  for (const bool periodic : {false, true}) {
+    GridSpec spec;
+    spec.radius = 0.6;
+    if (periodic) {
+      spec.periodic = {true, true, false};
+      spec.hi = Vec3(4, 3, 0);
+    }
+    for (Exec exec : {Exec::Serial, Exec::Parallel}) {
+      NeighborGrid g(spec);
+      g.build(x, exec);
+      PairSet expect;
+      for (const auto& [i, j] : brute_force(x, g))
+        if (kind[i] == Kind::Fluid || kind[j] == Kind::Fluid) expect.insert({i, j});
+      NeighborList nl;
+      g.build_list(x, nl, exec, &kind);
+      CHECK(from_list(nl) == expect);
+      Index empty_boundary = 0;
+      for (Index i = 0; i < nl.size(); ++i)
+        empty_boundary += kind[i] == Kind::Boundary && nl.count(i) == 0;
+      CHECK(empty_boundary > 100);  // the boundary above z = 2.6 sees no fluid
+    }
+  }
+}

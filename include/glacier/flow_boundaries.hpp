@@ -32,6 +32,7 @@ Index remove_particles_if(Particles& p, Pred pred) {
       if (!drop[r]) field[w++] = field[r];
     field.resize(w);
   });
+  ++p.layout;
   return removed;
 }
 

@@ -39,7 +39,8 @@ struct NeighborList {
 
 class NeighborGrid {
  public:
-  explicit NeighborGrid(const GridSpec& spec) : spec_(spec) {
+  explicit NeighborGrid(const GridSpec& spec)
+      : spec_(spec), any_periodic_(spec.periodic[0] || spec.periodic[1] || spec.periodic[2]) {
     if (!(spec_.radius > 0) || !std::isfinite(spec_.radius))
       throw ConfigError("neighbour grid: search radius must be positive and finite, got " +
                         std::to_string(spec_.radius));
@@ -63,14 +64,19 @@ class NeighborGrid {
   const std::vector<Index>& cell_start() const { return cell_start_; }
   const std::vector<Index>& cell_counts() const { return cell_count_; }
   std::size_t bytes() const {
-    return (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
-            cell_of_.capacity() + hist_.capacity()) *
-           sizeof(Index);
+    std::size_t b = (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
+                     cell_of_.capacity() + hist_.capacity()) *
+                        sizeof(Index) +
+                    cell_fluid_.capacity() +
+                    (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
+    for (const auto& buf : block_pairs_) b += buf.capacity() * sizeof(Index);
+    return b;
   }
 
   /// Minimum-image displacement x_i - x_j.
   Vec3 displacement(const Vec3& xi, const Vec3& xj) const {
     Vec3 d = xi - xj;
+    if (!any_periodic_) return d;
     for (int k = 0; k < 3; ++k) {
       if (spec_.periodic[k]) {
         const real len = spec_.hi[k] - spec_.lo[k];
@@ -99,8 +105,19 @@ class NeighborGrid {
     check_finite(x, exec);
     layout(x, exec);
     cell_of_.resize(static_cast<std::size_t>(n));
-    parallel_for(exec, n, [&](Index i) { cell_of_[i] = cell_index(x[i]); });
+    parallel_for(exec, n, [&](Index i) { cell_of_[i] = cell_index(wrap(x[i])); });
     counting_sort(n, exec);
+    // Positions in sorted order, wrapped into the periodic box: the list
+    // search reads each cell row as one contiguous run.
+    px_.resize(static_cast<std::size_t>(n));
+    py_.resize(static_cast<std::size_t>(n));
+    pz_.resize(static_cast<std::size_t>(n));
+    parallel_for(exec, n, [&](Index s) {
+      const Vec3 q = wrap(x[sorted_[s]]);
+      px_[s] = q.x();
+      py_[s] = q.y();
+      pz_[s] = q.z();
+    });
   }
 
   /// Particle indices in cell order (stable within a cell): the permutation that
@@ -137,20 +154,52 @@ class NeighborGrid {
   }
 
   /// Builds compressed neighbour lists of every particle from the binned state.
-  void build_list(const std::vector<Vec3>& x, NeighborList& out, Exec exec) const {
+  /// With `kind`, a boundary particle lists only its fluid neighbours (every
+  /// stage that reads a boundary particle's list averages fluid around it), and
+  /// one with no fluid in its 27 cells gets an empty list without a search;
+  /// fluid particles always list every neighbour. Each particle's
+  /// neighbourhood is searched once, in blocks handed out on demand, each block
+  /// writing to its own buffer before the buffers are joined in order.
+  void build_list(const std::vector<Vec3>& x, NeighborList& out, Exec exec,
+                  const std::vector<Kind>* kind = nullptr) {
     const Index n = static_cast<Index>(x.size());
     out.radius = spec_.radius;
     out.start.assign(static_cast<std::size_t>(n) + 1, 0);
-    parallel_for(exec, n, [&](Index i) {
-      Index c = 0;
-      for_each_neighbor(x, i, [&](Index, const Vec3&, real) { ++c; });
-      out.start[i + 1] = c;
-    });
+    if (kind) {
+      cell_fluid_.assign(cell_count_.size(), 0);
+      for (Index i = 0; i < n; ++i)
+        if ((*kind)[i] == Kind::Fluid) cell_fluid_[cell_of_[i]] = 1;
+    }
+    const Index nblocks = (n + kBlock - 1) / kBlock;
+    if (static_cast<Index>(block_pairs_.size()) < nblocks) block_pairs_.resize(nblocks);
+    auto search = [&](Index b) {
+      std::vector<Index>& buf = block_pairs_[b];
+      buf.clear();
+      const Index end = std::min<Index>(n, (b + 1) * kBlock);
+      for (Index i = b * kBlock; i < end; ++i) {
+        const std::size_t before = buf.size();
+        if (kind && (*kind)[i] != Kind::Fluid) {
+          if (stencil_has_fluid(cell_of_[i]))
+            search_rows(x, i, [&](Index j) {
+              if ((*kind)[j] == Kind::Fluid) buf.push_back(j);
+            });
+        } else {
+          search_rows(x, i, [&](Index j) { buf.push_back(j); });
+        }
+        out.start[i + 1] = static_cast<Index>(buf.size() - before);
+      }
+    };
+    if (exec == Exec::Parallel) {
+#pragma omp parallel for schedule(dynamic)
+      for (Index b = 0; b < nblocks; ++b) search(b);
+    } else {
+      for (Index b = 0; b < nblocks; ++b) search(b);
+    }
     for (Index i = 0; i < n; ++i) out.start[i + 1] += out.start[i];
     out.j.resize(static_cast<std::size_t>(out.start[n]));
-    parallel_for(exec, n, [&](Index i) {
-      Index w = out.start[i];
-      for_each_neighbor(x, i, [&](Index j, const Vec3&, real) { out.j[w++] = j; });
+    parallel_for(exec, nblocks, [&](Index b) {
+      const std::vector<Index>& buf = block_pairs_[b];
+      std::copy(buf.begin(), buf.end(), out.j.begin() + out.start[b * kBlock]);
     });
   }
 
@@ -225,21 +274,95 @@ class NeighborGrid {
     }
     origin_ = lo;
     for (int k = 0; k < 3; ++k) inv_cell_[k] = 1 / cell_size_[k];
+    small_periodic_ = false;
+    for (int k = 0; k < 3; ++k)
+      small_periodic_ = small_periodic_ || (spec_.periodic[k] && dims_[k] < 3);
   }
 
+  // The cell of a position (wrapped into the box on periodic axes).
   Index cell_index(const Vec3& p) const {
     std::array<long, 3> c{};
     for (int k = 0; k < 3; ++k) {
+      // p is wrapped into the box on periodic axes, so clamping only absorbs
+      // rounding at the far face, on every axis.
       long ck = static_cast<long>(std::floor((p[k] - origin_[k]) * inv_cell_[k]));
-      if (spec_.periodic[k]) {
-        ck %= dims_[k];
-        if (ck < 0) ck += dims_[k];
-      } else {
-        ck = std::clamp(ck, 0L, static_cast<long>(dims_[k] - 1));
-      }
+      ck = std::clamp(ck, 0L, static_cast<long>(dims_[k] - 1));
       c[k] = ck;
     }
     return static_cast<Index>((c[2] * dims_[1] + c[1]) * dims_[0] + c[0]);
+  }
+
+  // Calls f(j) for every j != i within the radius of x_i. The 3 x 3 rows of
+  // cells around i's cell are contiguous runs of the sorted positions (cells
+  // are numbered x fastest); a run that crosses a periodic seam is split, and
+  // each part carries the image shift of its cells, so the distance is a plain
+  // difference. An axis with fewer than three periodic cells falls back to the
+  // minimum-image search.
+  template <class F>
+  void search_rows(const std::vector<Vec3>& x, Index i, F&& f) const {
+    if (small_periodic_) {
+      for_each_neighbor(x, i, [&](Index j, const Vec3&, real) { f(j); });
+      return;
+    }
+    const real r2max = spec_.radius * spec_.radius;
+    const Vec3 xi = wrap(x[i]);
+    const Index cell = cell_of_[i];
+    const int c[3] = {static_cast<int>(cell % dims_[0]),
+                      static_cast<int>((cell / dims_[0]) % dims_[1]),
+                      static_cast<int>(cell / (dims_[0] * dims_[1]))};
+    auto scan = [&](Index first_cell, Index last_cell, real sx, real sy, real sz) {
+      const Index end = cell_start_[last_cell + 1];
+      const real ax = xi.x() - sx, ay = xi.y() - sy, az = xi.z() - sz;
+      for (Index s = cell_start_[first_cell]; s < end; ++s) {
+        const real dx = ax - px_[s], dy = ay - py_[s], dz = az - pz_[s];
+        if (dx * dx + dy * dy + dz * dz < r2max && sorted_[s] != i) f(sorted_[s]);
+      }
+    };
+    for (int oz = -1; oz <= 1; ++oz) {
+      int qz = c[2] + oz;
+      real sz = 0;
+      if (!wrap_axis(2, qz, sz)) continue;
+      for (int oy = -1; oy <= 1; ++oy) {
+        int qy = c[1] + oy;
+        real sy = 0;
+        if (!wrap_axis(1, qy, sy)) continue;
+        const Index row = (static_cast<Index>(qz) * dims_[1] + qy) * dims_[0];
+        const int x0 = c[0] - 1, x1 = c[0] + 1;
+        if (!spec_.periodic[0]) {
+          scan(row + std::max(x0, 0), row + std::min(x1, dims_[0] - 1), 0, sy, sz);
+        } else {
+          const real len = spec_.hi[0] - spec_.lo[0];
+          const int lo = std::max(x0, 0), hi = std::min(x1, dims_[0] - 1);
+          scan(row + lo, row + hi, 0, sy, sz);
+          if (x0 < 0) scan(row + dims_[0] - 1, row + dims_[0] - 1, -len, sy, sz);
+          if (x1 >= dims_[0]) scan(row, row, len, sy, sz);
+        }
+      }
+    }
+  }
+
+  // Maps a neighbour cell coordinate q on axis k into the grid. Returns false
+  // when it lies outside an open axis; on a periodic axis wraps it and sets
+  // `shift` to the image offset of that cell's particles.
+  bool wrap_axis(int k, int& q, real& shift) const {
+    shift = 0;
+    if (q >= 0 && q < dims_[k]) return true;
+    if (!spec_.periodic[k]) return false;
+    const real len = spec_.hi[k] - spec_.lo[k];
+    if (q < 0) {
+      q += dims_[k];
+      shift = -len;
+    } else {
+      q -= dims_[k];
+      shift = len;
+    }
+    return true;
+  }
+
+  bool stencil_has_fluid(Index cell) const {
+    bool any = false;
+    for_each_stencil_cell(cell, [&](Index c) { any = any || cell_fluid_[c] != 0; });
+    return any;
   }
 
   template <class F>
@@ -314,6 +437,8 @@ class NeighborGrid {
   }
 
   GridSpec spec_;
+  bool any_periodic_ = false;
+  bool small_periodic_ = false;  ///< a periodic axis with fewer than three cells
   std::array<int, 3> dims_{1, 1, 1};
   Vec3 origin_ = Vec3::Zero();
   Vec3 cell_size_ = Vec3::Ones();
@@ -323,6 +448,9 @@ class NeighborGrid {
   std::vector<Index> sorted_;
   std::vector<Index> cell_of_;
   std::vector<Index> hist_;
+  std::vector<real> px_, py_, pz_;               ///< wrapped positions in sorted order
+  std::vector<std::uint8_t> cell_fluid_;         ///< cells holding fluid (build_list with kinds)
+  std::vector<std::vector<Index>> block_pairs_;  ///< build_list's per-block buffers
 };
 
 }  // namespace glacier

@@ -1,9 +1,16 @@
 // One parallel driver for per-particle work. Every stage is written as "what
 // happens to particle i" and run through parallel_for, which can also run
 // serially (deterministic, and what single-threaded tests use).
+//
+// Work is handed out in blocks of kBlock particles on demand (OpenMP dynamic
+// schedule): the cost per particle is uneven -- a boundary particle far from
+// the fluid costs nothing, and in cell order such particles sit together -- so
+// equal static shares would leave one thread idle.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
+#include <vector>
 
 #include "glacier/types.hpp"
 
@@ -11,27 +18,39 @@ namespace glacier {
 
 enum class Exec { Serial, Parallel };
 
+inline constexpr int kBlock = 256;
+
 template <class F>
 void parallel_for(Exec exec, Index n, F&& f) {
   if (exec == Exec::Parallel) {
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(dynamic, kBlock)
     for (Index i = 0; i < n; ++i) f(i);
   } else {
     for (Index i = 0; i < n; ++i) f(i);
   }
 }
 
-/// Sum of f(i) over i in [0, n). The parallel path is an OpenMP reduction, so
-/// its rounding depends on the thread count; the serial path is in index order.
+/// Sum of f(i) over i in [0, n): partial sums over fixed blocks of kBlock
+/// indices, added in block order. The rounding is therefore the same serially
+/// and with any number of threads.
 template <class F>
 real parallel_sum(Exec exec, Index n, F&& f) {
-  real s = 0;
+  const Index nblocks = (n + kBlock - 1) / kBlock;
+  std::vector<real> partial(static_cast<std::size_t>(nblocks), 0);
+  auto block = [&](Index b) {
+    const Index end = std::min<Index>(n, (b + 1) * kBlock);
+    real s = 0;
+    for (Index i = b * kBlock; i < end; ++i) s += f(i);
+    partial[b] = s;
+  };
   if (exec == Exec::Parallel) {
-#pragma omp parallel for schedule(static) reduction(+ : s)
-    for (Index i = 0; i < n; ++i) s += f(i);
+#pragma omp parallel for schedule(dynamic)
+    for (Index b = 0; b < nblocks; ++b) block(b);
   } else {
-    for (Index i = 0; i < n; ++i) s += f(i);
+    for (Index b = 0; b < nblocks; ++b) block(b);
   }
+  real s = 0;
+  for (real q : partial) s += q;
   return s;
 }
 
@@ -40,7 +59,7 @@ template <class F>
 real parallel_max(Exec exec, Index n, real init, F&& f) {
   real m = init;
   if (exec == Exec::Parallel) {
-#pragma omp parallel for schedule(static) reduction(max : m)
+#pragma omp parallel for schedule(dynamic, kBlock) reduction(max : m)
     for (Index i = 0; i < n; ++i) {
       const real v = f(i);
       if (v > m) m = v;

@@ -24,6 +24,9 @@ struct Particles {
   std::vector<std::int32_t> cluster;       ///< compact cluster id, kNoCluster for fluid
   std::vector<std::int32_t> cluster_size;  ///< size of the particle's cluster (1 for fluid)
   std::vector<std::uint64_t> id;           ///< persistent identity, follows the particle
+  /// Changes whenever particles are added, removed or reordered: a neighbour
+  /// list built for another layout refers to the wrong particles.
+  std::uint64_t layout = 0;
 
   template <class F>
   void for_each_field(F&& f) {
@@ -56,6 +59,7 @@ struct Particles {
     cluster.push_back(kNoCluster);
     cluster_size.push_back(1);
     id.push_back(pid);
+    ++layout;
   }
 
   Index count(Kind k) const {
@@ -68,6 +72,7 @@ struct Particles {
   void permute(const std::vector<Index>& order) {
     assert(static_cast<Index>(order.size()) == size());
     for_each_field([&](auto& field) { permute_field(field, order); });
+    ++layout;
   }
 
   template <class T>

@@ -1,4 +1,4 @@
-// The run loop shared by the executable and the integration tests.
+// The run loop shared by the executable, the benchmark and the integration tests.
 #pragma once
 
 #include <functional>
@@ -11,25 +11,36 @@ namespace glacier {
 struct RunSummary {
   long steps = 0;
   real time = 0;
-  double particle_steps = 0;  ///< sum over steps of the particle count
+  double particle_steps = 0;        ///< sum over steps of the particle count
+  double fluid_particle_steps = 0;  ///< the same, fluid particles only
   double wall_seconds = 0;
+  StageTimes times;  ///< summed over the steps
   StepStats last;
-  real worst_density_error = 0;  ///< largest per-step max density error seen
+  real worst_density_error = 0;         ///< largest per-step max density error seen
+  real mean_of_mean_density_error = 0;  ///< per-step mean density error, averaged over the steps
   int most_iterations = 0;
+  long total_iterations = 0;   ///< correction iterations summed over the steps
   long unconverged_steps = 0;  ///< steps whose correction stopped at the cap
   long inserted = 0;           ///< particles the inflow added
   long removed = 0;            ///< particles the outflow removed
 };
 
+/// Sees the state after each step; st.last marks the run's last step.
+using StepObserver = std::function<void(const Solver&, const Particles&, const StepStats&)>;
+
 /// Applies the scene's outflow, then its inflow (between steps). Returns the
 /// counts in st.inserted and st.removed.
 void apply_flow_boundaries(Scene& sc, StepStats& st);
 
-/// Runs ceil(end_time / dt) steps of the scene's fixed dt, applying the scene's inflow and
-/// outflow before each step. Writes one line every `report_every`
-/// steps to `log` when given; `on_step` (optional) sees the state after each step.
-RunSummary run_scene(
-    Scene& sc, std::ostream* log, long report_every = 0,
-    const std::function<void(const Solver&, const Particles&, const StepStats&)>& on_step = {});
+/// Steps of a fixed-dt run: ceil(end_time / dt).
+long fixed_step_count(const Scene& sc);
+
+/// Runs the scene to its end time: ceil(end_time / dt) steps of the fixed dt,
+/// or adaptive steps (DtController) that end exactly at end_time. Applies the
+/// scene's inflow and outflow before each step. Writes one line every
+/// `report_every` steps to `log` when given. `max_steps` > 0 stops the run
+/// after that many steps (the last of them is then marked last).
+RunSummary run_scene(Scene& sc, std::ostream* log, long report_every = 0,
+                     const StepObserver& on_step = {}, long max_steps = 0);
 
 }  // namespace glacier

@@ -1,6 +1,7 @@
 // Built-in verification scenes (REFERENCE §2) and their analytic solutions.
 #pragma once
 
+#include <array>
 #include <optional>
 #include <string>
 #include <vector>
@@ -8,6 +9,7 @@
 #include "glacier/flow_boundaries.hpp"
 #include "glacier/particles.hpp"
 #include "glacier/solver.hpp"
+#include "glacier/timestep.hpp"
 
 namespace glacier {
 
@@ -17,6 +19,7 @@ struct Scene {
   std::string name;
   Particles particles;
   SolverParams solver;
+  TimeStepping time_stepping;  ///< fixed dt (solver.dt) or adaptive, with dt_max = solver.dt
   real end_time = 0;
   real velocity_scale = 1;       ///< expected flow speed (film: analytic u_s; column: sqrt(g H))
   real length_scale = 1;         ///< length of the Reynolds number (film depth, column height, ...)
@@ -71,6 +74,30 @@ struct ColumnSetup {
 
 Scene make_column(const ColumnSetup& c);
 
+/// A block of water released in a corner of an open tank (the dam break of
+/// the benchmark). The tank's inside is [0, tank] on each axis; walls and the
+/// floor lie outside it, wall_layers thick, up to the tank's height.
+struct DamBreakSetup {
+  Vec3 tank = Vec3(4, 3, 1.5);
+  Vec3 dam = Vec3(1, 1, 1);
+  int wall_layers = 2;
+  real spacing = 0.025;
+  real h_factor = 1;
+  real nu = 0.01;
+  Vec3 gravity = Vec3(0, 0, -9.81);
+  real dt = 0.005;
+  real end_time = 1;
+};
+
+Scene make_dam_break(const DamBreakSetup& d);
+
+/// Fluid particles along each axis of the block: round(size / spacing) - 1.
+std::array<int, 3> dam_break_counts(const DamBreakSetup& d);
+
+/// The surge front: the largest x of a fluid particle whose height is below
+/// `height` (the front along the floor).
+real surge_front(const Particles& p, real height);
+
 /// The viscosity and gravity a run uses: as given, or with [scales] set, made
 /// dimensionless with the reference velocity U and length L.
 struct RunUnits {
@@ -86,5 +113,6 @@ RunUnits run_units(const Config& cfg);
 /// The scene a config describes, with every solver switch set from it.
 Scene make_scene(const Config& cfg);
 FilmSetup film_setup(const Config& cfg);
+DamBreakSetup dam_break_setup(const Config& cfg);
 
 }  // namespace glacier

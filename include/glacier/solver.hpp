@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <sstream>
 #include <vector>
@@ -41,11 +42,23 @@ struct SolverParams {
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)
   Vec3 domain_hi = Vec3::Zero();
-  real skin = 0.1;  ///< neighbour-list skin as a fraction of the support
+  real skin = 0.1;         ///< neighbour-list skin as a fraction of the support
+  int sort_interval = 10;  ///< steps between reorderings of the particles by cell
   Exec exec = Exec::Parallel;
 };
 
+/// Wall seconds each stage of one step took (a stage that is off takes none).
+struct StageTimes {
+  double grid = 0;        ///< wrap, bin, reorder, neighbour lists
+  double viscosity = 0;   ///< density, wall velocity, viscous and body forces, provisional state
+  double correction = 0;  ///< density uniformization (list refreshes inside it included)
+  double clusters = 0;    ///< fluidization, union-find, rigid moves
+  double other = 0;       ///< velocity update, energy and speed reductions
+  double total() const { return grid + viscosity + correction + clusters + other; }
+};
+
 struct StepStats {
+  real dt = 0;         ///< the step's dt
   int iterations = 0;  ///< density-correction iterations
   real max_density_error = 0;
   real mean_density_error = 0;
@@ -57,8 +70,11 @@ struct StepStats {
   real kinetic_energy = 0;
   real max_speed = 0;
   int list_builds = 0;
+  StageTimes times;
   Index inserted = 0;  ///< particles the inflow added before this step (set by the run loop)
   Index removed = 0;   ///< particles the outflow removed before this step (set by the run loop)
+  const char* dt_limit = "fixed";  ///< what set dt (set by the run loop)
+  bool last = false;               ///< the run's last step (set by the run loop)
 };
 
 /// Heap bytes each stage of the solver holds (a stage that is off holds none).
@@ -80,6 +96,8 @@ class Solver {
   const NeighborGrid& grid() const { return grid_; }
   const NeighborList& neighbor_list() const { return list_; }
   real time() const { return time_; }
+  /// The dt of the following steps (an adaptive run sets it before each step).
+  void set_dt(real dt) { prm_.dt = dt; }
   long step_count() const { return steps_; }
 
   SolverMemory memory() const {
@@ -97,17 +115,29 @@ class Solver {
     StepStats st;
     const Index n = p.size();
     const real dt = prm_.dt;
+    st.dt = dt;
     builds_ = 0;
+    StageClock clock;
 
-    // Grid: wrap into the periodic box, bin, reorder every field by cell.
+    // Grid: wrap into the periodic box. The list of the last step (built where
+    // the correction left the particles) serves while it is valid; every
+    // sort_interval steps, and whenever particles were added, removed or
+    // reordered, the particles are binned afresh and every field is reordered
+    // by cell for locality.
     if (prm_.periodic[0] || prm_.periodic[1] || prm_.periodic[2])
       parallel_for(prm_.exec, n, [&](Index i) { p.x[i] = grid_.wrap(p.x[i]); });
-    grid_.build(p.x, prm_.exec);
-    p.permute(grid_.cell_order());
-    grid_.renumber_to_cell_order();
-    grid_.build_list(p.x, list_, prm_.exec);
-    x_list_ = p.x;
-    ++builds_;
+    if (p.layout != list_layout_ || list_.size() != n || since_sort_ >= prm_.sort_interval) {
+      grid_.build(p.x, prm_.exec);
+      p.permute(grid_.cell_order());
+      grid_.renumber_to_cell_order();
+      list_layout_ = p.layout;
+      since_sort_ = 0;
+      build_list(p);
+    } else {
+      refresh_list(p);
+    }
+    ++since_sort_;
+    st.times.grid = clock.lap();
 
     // Viscosity and gravity give the provisional velocity and position.
     acc_.assign(static_cast<std::size_t>(n), prm_.gravity);
@@ -129,6 +159,7 @@ class Solver {
       if (p.kind[i] == Kind::Fluid) p.x[i] += dt * p.v[i];
     });
     check_finite(p, "viscosity and gravity");
+    st.times.viscosity = clock.lap();
 
     // Density uniformization at fixed time.
     if (prm_.correction) {
@@ -141,17 +172,20 @@ class Solver {
       st.converged = cs.converged;
       check_finite(p, "density correction");
     }
+    st.times.correction = clock.lap();
 
     // The corrected position is the true one; the velocity follows from it.
     const real inv_dt = 1 / dt;
     parallel_for(prm_.exec, n, [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.v[i] = (p.x[i] - x_old_[i]) * inv_dt;
     });
+    st.times.other = clock.lap();
 
     if (prm_.clusters) {
       form_clusters(p, st);
       check_finite(p, "clusters");
     }
+    st.times.clusters = clock.lap();
 
     st.kinetic_energy = parallel_sum(prm_.exec, n, [&](Index i) {
       return p.kind[i] == Kind::Fluid ? real(0.5) * p.mass[i] * p.v[i].squaredNorm() : real(0);
@@ -163,10 +197,22 @@ class Solver {
     time_ += dt;
     ++steps_;
     st.list_builds = builds_;
+    st.times.other += clock.lap();
     return st;
   }
 
  private:
+  // Wall time between successive laps.
+  struct StageClock {
+    std::chrono::steady_clock::time_point t = std::chrono::steady_clock::now();
+    double lap() {
+      const auto now = std::chrono::steady_clock::now();
+      const double s = std::chrono::duration<double>(now - t).count();
+      t = now;
+      return s;
+    }
+  };
+
   static GridSpec grid_spec(const SolverParams& prm) {
     GridSpec g;
     g.radius = 2 * prm.h * (1 + prm.skin);
@@ -179,14 +225,25 @@ class Solver {
   // Verlet-list reuse: the list holds every pair within support + skin when
   // built, so it still holds every pair within the support while no particle
   // has moved more than half the skin since.
+  // Distances are minimum-image, so a wrap across a periodic seam is no move.
   void refresh_list(Particles& p) {
     const real half_skin = 0.5 * (grid_.radius() - kernel_.support());
     const real limit2 = half_skin * half_skin;
-    const real moved2 = parallel_max(prm_.exec, p.size(), 0,
-                                     [&](Index i) { return (p.x[i] - x_list_[i]).squaredNorm(); });
+    const real moved2 = parallel_max(prm_.exec, p.size(), 0, [&](Index i) {
+      return grid_.displacement(p.x[i], x_list_[i]).squaredNorm();
+    });
     if (moved2 <= limit2) return;
     grid_.build(p.x, prm_.exec);
-    grid_.build_list(p.x, list_, prm_.exec);
+    build_list(p);
+  }
+
+  // Boundary particles list only fluid neighbours, except for the paper's
+  // shift, which compares the densities of boundary particles too.
+  void build_list(Particles& p) {
+    const CorrectionParams& cp = prm_.correction_params;
+    const bool boundary_pairs = prm_.correction && cp.method == CorrectionMethod::GradientShift &&
+                                cp.shift_weight == ShiftWeight::Paper;
+    grid_.build_list(p.x, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind);
     x_list_ = p.x;
     ++builds_;
   }
@@ -276,6 +333,8 @@ class Solver {
   real time_ = 0;
   long steps_ = 0;
   int builds_ = 0;
+  std::uint64_t list_layout_ = ~std::uint64_t(0);  ///< p.layout the list was built for
+  int since_sort_ = 0;                             ///< steps since the last reordering
 };
 
 }  // namespace glacier

@@ -1,9 +1,15 @@
-// Time-step limits (REFERENCE §3): CFL, body force and explicit viscosity.
+// Time-step limits (REFERENCE §3) and the adaptive step controller.
+//   CFL          C h / v_max          (C = time.cfl, 0.25 by default)
+//   body force   0.25 sqrt(h / |g|)
+//   viscosity    0.125 h^2 / nu       (explicit viscosity only)
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
+#include <sstream>
 
+#include "glacier/error.hpp"
 #include "glacier/solver.hpp"
 #include "glacier/viscosity.hpp"
 
@@ -28,16 +34,76 @@ struct DtLimits {
   }
 };
 
-/// The limits for the solver's settings at flow speed `speed`:
-/// CFL 0.25 h / v, body force 0.25 sqrt(h / |g|), explicit viscosity 0.125 h^2 / nu.
-inline DtLimits dt_limits(const SolverParams& sp, real speed) {
+/// The limits for the solver's settings at flow speed `speed`.
+inline DtLimits dt_limits(const SolverParams& sp, real speed, real cfl = real(0.25)) {
   DtLimits l;
-  if (speed > 0) l.cfl.dt = real(0.25) * sp.h / speed;
+  if (speed > 0) l.cfl.dt = cfl * sp.h / speed;
   const real g = sp.gravity.norm();
   if (g > 0) l.body_force.dt = real(0.25) * std::sqrt(sp.h / g);
   if (sp.viscosity == ViscosityMethod::Explicit)
     l.viscous.dt = explicit_viscous_dt_limit(sp.h, sp.nu);
   return l;
 }
+
+enum class DtPolicy { Fixed, Adaptive };
+
+struct TimeStepping {
+  DtPolicy policy = DtPolicy::Fixed;
+  real cfl = 0.25;    ///< C of the CFL limit C h / v_max
+  real safety = 1;    ///< adaptive: dt = safety x the smallest limit
+  real growth = 1.2;  ///< adaptive: dt may grow by at most this factor per step
+  real dt_max = 0;    ///< adaptive: largest dt (time.dt); also the first step's bound
+  real floor = 1e-4;  ///< adaptive: a dt below floor x dt_max stops the run
+};
+
+/// Chooses each step's dt under DtPolicy::Adaptive: the smallest of the limits
+/// at the last step's maximum speed times the safety factor, no more than
+/// `growth` times the last dt, no more than dt_max, and clipped so the run ends
+/// at `end` exactly. `reason` names what set it.
+class DtController {
+ public:
+  explicit DtController(const TimeStepping& ts) : ts_(ts), last_(ts.dt_max) {}
+
+  real next(const SolverParams& sp, real max_speed, real time, real end) {
+    const DtLimits lim = dt_limits(sp, max_speed, ts_.cfl);
+    const DtLimit& a = lim.active();
+    real dt = ts_.safety * a.dt;
+    reason_ = a.name;
+    if (steps_ > 0 && dt > ts_.growth * last_) {
+      dt = ts_.growth * last_;
+      reason_ = "growth";
+    }
+    if (!(dt <= ts_.dt_max)) {
+      dt = ts_.dt_max;
+      reason_ = "dt_max";
+    }
+    if (!(dt >= ts_.floor * ts_.dt_max)) {
+      std::ostringstream os;
+      os << "the adaptive time step collapsed to " << dt << " at t = " << time << " (the " << a.name
+         << " limit at maximum speed " << max_speed << "), below the floor "
+         << ts_.floor * ts_.dt_max << " = time.dt_floor x time.dt; the flow is blowing up: "
+         << "check the scene, or lower time.dt_floor to go on";
+      throw NumericalError(os.str());
+    }
+    const real left = end - time;
+    if (left < dt * (1 + 1e-9)) {
+      dt = left;
+      reason_ = "end";
+    } else if (left < 2 * dt) {
+      dt = real(0.5) * left;  // two equal last steps rather than one sliver
+    }
+    last_ = dt;
+    ++steps_;
+    return dt;
+  }
+
+  const char* reason() const { return reason_; }
+
+ private:
+  TimeStepping ts_;
+  real last_;
+  long steps_ = 0;
+  const char* reason_ = "dt_max";
+};
 
 }  // namespace glacier

@@ -1,0 +1,368 @@
+// glacier_bench: the speed benchmark (docs/performance.md).
+//   glacier_bench scene CONFIG      whole runs of a scene, no output written:
+//                                   per-stage ms per step, particle-steps/s,
+//                                   iterations, density errors, memory
+//   glacier_bench neighbors         the neighbour search alone: bin + list
+// Each measurement is repeated; thread counts alternate within each repeat so
+// that the runs compared are measured side by side, and the speedup is the
+// median of the paired ratios. Every run is one CSV row; the table printed at
+// the end gives medians.
+#include <omp.h>
+#include <sys/resource.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <map>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "glacier/config.hpp"
+#include "glacier/error.hpp"
+#include "glacier/neighbor_grid.hpp"
+#include "glacier/run.hpp"
+#include "glacier/scenes.hpp"
+
+using namespace glacier;
+
+namespace {
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const std::size_t m = v.size() / 2;
+  return v.size() % 2 ? v[m] : 0.5 * (v[m - 1] + v[m]);
+}
+
+/// Peak resident set of the process so far [bytes] (Linux reports KiB).
+double peak_rss_bytes() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return static_cast<double>(ru.ru_maxrss) * 1024.0;
+}
+
+/// Current resident set [bytes], from /proc/self/statm.
+double current_rss_bytes() {
+  std::ifstream in("/proc/self/statm");
+  long pages = 0, resident = 0;
+  in >> pages >> resident;
+  return static_cast<double>(resident) * 4096.0;
+}
+
+using Row = std::map<std::string, double>;
+
+struct Table {
+  std::vector<std::string> columns;
+  std::vector<std::pair<std::string, Row>> rows;  // label, values
+
+  void write_csv(const std::string& path, const std::string& head_label) const {
+    std::ofstream out(path);
+    if (!out) throw IoError("cannot write the CSV file '" + path + "'");
+    out << head_label;
+    for (const auto& c : columns) out << "," << c;
+    out << "\n" << std::setprecision(8);
+    for (const auto& [label, row] : rows) {
+      out << label;
+      for (const auto& c : columns) {
+        const auto it = row.find(c);
+        out << ",";
+        if (it != row.end()) out << it->second;
+      }
+      out << "\n";
+    }
+    if (!out) throw IoError("writing the CSV file '" + path + "' failed");
+  }
+};
+
+std::vector<double> column(const std::vector<Row>& runs, const std::string& key) {
+  std::vector<double> v;
+  for (const Row& r : runs) v.push_back(r.at(key));
+  return v;
+}
+
+// ---------------------------------------------------------------- scene ---
+
+Row run_scene_once(const Config& cfg, int threads, long max_steps) {
+  omp_set_num_threads(threads);
+  Scene sc = make_scene(cfg);
+  sc.solver.exec = Exec::Parallel;
+  const Index n0 = sc.particles.size();
+  const RunSummary s = run_scene(sc, nullptr, 0, {}, max_steps);
+  const double steps = std::max<long>(1, s.steps);
+  Row r;
+  r["threads"] = threads;
+  r["particles"] = n0;
+  r["fluid"] = sc.particles.count(Kind::Fluid);
+  r["steps"] = s.steps;
+  r["sim_time"] = s.time;
+  r["wall_s"] = s.wall_seconds;
+  r["particle_steps_per_s"] = s.particle_steps / s.wall_seconds;
+  r["fluid_particle_steps_per_s"] = s.fluid_particle_steps / s.wall_seconds;
+  r["ms_per_step"] = 1e3 * s.wall_seconds / steps;
+  r["grid_ms"] = 1e3 * s.times.grid / steps;
+  r["viscosity_ms"] = 1e3 * s.times.viscosity / steps;
+  r["correction_ms"] = 1e3 * s.times.correction / steps;
+  r["correction_ms_per_iteration"] =
+      s.total_iterations > 0 ? 1e3 * s.times.correction / s.total_iterations : 0;
+  r["clusters_ms"] = 1e3 * s.times.clusters / steps;
+  r["other_ms"] = 1e3 * s.times.other / steps;
+  r["iterations_per_step"] = s.total_iterations / steps;
+  r["max_density_error"] = s.worst_density_error;
+  r["mean_density_error"] = s.mean_of_mean_density_error;
+  r["steps_at_cap"] = s.unconverged_steps;
+  return r;
+}
+
+int bench_scene(const std::string& path, const std::vector<std::string>& sets,
+                const std::vector<int>& threads, int repeats, long max_steps, double end,
+                const std::string& csv) {
+  std::vector<std::string> all = sets;
+  all.push_back("output.snapshots=false");
+  all.push_back("output.diagnostics=false");
+  if (end > 0) all.push_back("time.end=" + std::to_string(end));
+  const Config cfg = load_config(path, all);
+  const double base_rss = current_rss_bytes();
+  std::map<int, std::vector<Row>> runs;
+  Table table;
+  for (int rep = 0; rep < repeats; ++rep) {
+    for (int t : threads) {
+      Row r = run_scene_once(cfg, t, max_steps);
+      r["repeat"] = rep;
+      r["peak_rss_bytes"] = peak_rss_bytes();
+      r["rss_bytes_per_particle"] = (peak_rss_bytes() - base_rss) / r["particles"];
+      std::cerr << "  repeat " << rep << ", " << t << " thread(s): " << std::fixed
+                << std::setprecision(2) << r["wall_s"] << " s, " << std::scientific
+                << std::setprecision(3) << r["fluid_particle_steps_per_s"]
+                << " fluid particle-steps/s\n";
+      runs[t].push_back(r);
+      table.rows.emplace_back(path, r);
+    }
+  }
+  table.columns = {"repeat",
+                   "threads",
+                   "particles",
+                   "fluid",
+                   "steps",
+                   "sim_time",
+                   "wall_s",
+                   "particle_steps_per_s",
+                   "fluid_particle_steps_per_s",
+                   "ms_per_step",
+                   "grid_ms",
+                   "viscosity_ms",
+                   "correction_ms",
+                   "correction_ms_per_iteration",
+                   "clusters_ms",
+                   "other_ms",
+                   "iterations_per_step",
+                   "max_density_error",
+                   "mean_density_error",
+                   "steps_at_cap",
+                   "peak_rss_bytes",
+                   "rss_bytes_per_particle"};
+  if (!csv.empty()) table.write_csv(csv, "config");
+
+  const Row& any = runs.begin()->second.front();
+  std::cout << "scene " << path << ": " << static_cast<long>(any.at("particles")) << " particles ("
+            << static_cast<long>(any.at("fluid")) << " fluid), "
+            << static_cast<long>(any.at("steps")) << " steps to t = " << any.at("sim_time")
+            << ", medians of " << repeats << " runs\n";
+  const char* keys[] = {"wall_s",
+                        "fluid_particle_steps_per_s",
+                        "particle_steps_per_s",
+                        "ms_per_step",
+                        "grid_ms",
+                        "viscosity_ms",
+                        "correction_ms",
+                        "correction_ms_per_iteration",
+                        "clusters_ms",
+                        "other_ms",
+                        "iterations_per_step",
+                        "max_density_error",
+                        "mean_density_error",
+                        "rss_bytes_per_particle"};
+  std::cout << std::left << std::setw(30) << "threads";
+  for (int t : threads) std::cout << std::right << std::setw(14) << t;
+  std::cout << "\n";
+  for (const char* k : keys) {
+    std::cout << std::left << std::setw(30) << k;
+    for (int t : threads)
+      std::cout << std::right << std::setw(14) << std::setprecision(4) << std::defaultfloat
+                << median(column(runs[t], k));
+    std::cout << "\n";
+  }
+  if (threads.size() >= 2) {
+    const int t0 = threads.front(), t1 = threads.back();
+    std::vector<double> ratios;
+    for (int rep = 0; rep < repeats; ++rep)
+      ratios.push_back(runs[t0][rep].at("wall_s") / runs[t1][rep].at("wall_s"));
+    std::cout << "speedup " << t1 << " threads over " << t0
+              << " (median of paired ratios): " << std::setprecision(3) << median(ratios) << "\n";
+  }
+  return kExitOk;
+}
+
+// ------------------------------------------------------------ neighbors ---
+
+int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, int repeats,
+                    const std::string& csv) {
+  // A jittered cubic lattice of spacing 1 (fluid at rest is close to one),
+  // search radius r with (4/3) pi r^3 = the neighbours wanted.
+  const int side = static_cast<int>(std::ceil(std::cbrt(static_cast<double>(n))));
+  std::vector<Vec3> x;
+  x.reserve(static_cast<std::size_t>(n));
+  std::mt19937_64 rng(12345);
+  std::uniform_real_distribution<real> jitter(-0.1, 0.1);
+  for (int k = 0; k < side && static_cast<long>(x.size()) < n; ++k)
+    for (int j = 0; j < side && static_cast<long>(x.size()) < n; ++j)
+      for (int i = 0; i < side && static_cast<long>(x.size()) < n; ++i)
+        x.emplace_back(i + jitter(rng), j + jitter(rng), k + jitter(rng));
+  // Shuffle once: the first binning starts from no order, as after a restart.
+  std::shuffle(x.begin(), x.end(), rng);
+  // The radius for the mean wanted: the lattice's surface particles have
+  // fewer neighbours, so the estimate from the density is corrected twice by
+  // the count found.
+  GridSpec spec;
+  spec.radius = std::cbrt(3 * neighbours / (4 * M_PI));
+  for (int pass = 0; pass < 2; ++pass) {
+    NeighborGrid g(spec);
+    NeighborList l;
+    std::vector<Vec3> y = x;
+    g.build(y, Exec::Parallel);
+    g.build_list(y, l, Exec::Parallel);
+    const double mean = static_cast<double>(l.j.size()) / y.size();
+    spec.radius *= std::cbrt(neighbours / mean);
+  }
+  std::map<int, std::vector<Row>> runs;
+  Table table;
+  for (int rep = 0; rep < repeats; ++rep) {
+    for (int t : threads) {
+      omp_set_num_threads(t);
+      NeighborGrid grid(spec);
+      NeighborList nl;
+      std::vector<Vec3> y = x;
+      // Binning and reordering once puts the particles in cell order, as the
+      // solver keeps them; the timed pass then bins and searches that state.
+      grid.build(y, Exec::Parallel);
+      std::vector<Vec3> sorted(y.size());
+      for (std::size_t m = 0; m < y.size(); ++m) sorted[m] = y[grid.cell_order()[m]];
+      y.swap(sorted);
+      const auto t0 = std::chrono::steady_clock::now();
+      grid.build(y, Exec::Parallel);
+      const auto t1 = std::chrono::steady_clock::now();
+      grid.build_list(y, nl, Exec::Parallel);
+      const auto t2 = std::chrono::steady_clock::now();
+      Row r;
+      r["repeat"] = rep;
+      r["threads"] = t;
+      r["particles"] = static_cast<double>(y.size());
+      r["radius"] = spec.radius;
+      r["mean_neighbours"] = static_cast<double>(nl.j.size()) / y.size();
+      r["build_us_per_particle"] = 1e6 * std::chrono::duration<double>(t1 - t0).count() / y.size();
+      r["query_us_per_particle"] = 1e6 * std::chrono::duration<double>(t2 - t1).count() / y.size();
+      r["total_us_per_particle"] = r["build_us_per_particle"] + r["query_us_per_particle"];
+      runs[t].push_back(r);
+      table.rows.emplace_back("neighbors", r);
+    }
+  }
+  table.columns = {"repeat",
+                   "threads",
+                   "particles",
+                   "radius",
+                   "mean_neighbours",
+                   "build_us_per_particle",
+                   "query_us_per_particle",
+                   "total_us_per_particle"};
+  if (!csv.empty()) table.write_csv(csv, "bench");
+  const Row& any = runs.begin()->second.front();
+  std::cout << "neighbour search: " << static_cast<long>(any.at("particles")) << " particles, "
+            << std::setprecision(3) << any.at("mean_neighbours")
+            << " neighbours each on average, medians of " << repeats << " runs\n";
+  std::cout << std::left << std::setw(30) << "threads";
+  for (int t : threads) std::cout << std::right << std::setw(14) << t;
+  std::cout << "\n";
+  for (const char* k :
+       {"build_us_per_particle", "query_us_per_particle", "total_us_per_particle"}) {
+    std::cout << std::left << std::setw(30) << k;
+    for (int t : threads)
+      std::cout << std::right << std::setw(14) << std::setprecision(4)
+                << median(column(runs[t], k));
+    std::cout << "\n";
+  }
+  if (threads.size() >= 2) {
+    const int t0 = threads.front(), t1 = threads.back();
+    std::vector<double> ratios;
+    for (int rep = 0; rep < repeats; ++rep)
+      ratios.push_back(runs[t0][rep].at("total_us_per_particle") /
+                       runs[t1][rep].at("total_us_per_particle"));
+    std::cout << "speedup " << t1 << " threads over " << t0
+              << " (median of paired ratios): " << std::setprecision(3) << median(ratios) << "\n";
+  }
+  return kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"glacier_bench -- the speed benchmark of glacier_sph (docs/performance.md)"};
+  app.require_subcommand(1);
+  app.fallthrough();  // --threads, --repeats and --csv may follow the subcommand
+  std::vector<int> threads{1, 2};
+  int repeats = 3;
+  std::string csv;
+  app.add_option("--threads", threads, "thread counts, measured side by side in each repeat")
+      ->capture_default_str();
+  app.add_option("--repeats", repeats, "runs of each thread count (medians are reported)")
+      ->check(CLI::Range(1, 1000))
+      ->capture_default_str();
+  app.add_option("--csv", csv, "write one row per run to FILE");
+
+  auto* scene = app.add_subcommand("scene", "whole runs of a scene, no output written");
+  std::string config;
+  std::vector<std::string> sets;
+  long max_steps = 0;
+  double end = 0;
+  scene->add_option("config", config, "scene file (INI)")->required();
+  scene->add_option("--set", sets, "override a key: --set section.key=value (repeatable)");
+  scene->add_option("--steps", max_steps, "stop after this many steps (0: run to time.end)")
+      ->check(CLI::Range(0L, 1000000000L));
+  scene->add_option("--end", end, "simulated end time (overrides time.end)")
+      ->check(CLI::Range(0.0, 1e30));
+
+  auto* nb = app.add_subcommand("neighbors", "the neighbour search alone: bin + list");
+  long particles = 64000;
+  double neighbours = 30;
+  nb->add_option("--particles", particles, "particles on a jittered lattice")
+      ->check(CLI::Range(1L, 100000000L))
+      ->capture_default_str();
+  nb->add_option("--neighbours", neighbours, "mean neighbours within the search radius")
+      ->check(CLI::Range(1.0, 1000.0))
+      ->capture_default_str();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kExitOk : kExitUsage;
+  }
+  for (int t : threads)
+    if (t < 1) {
+      std::cerr << "glacier_bench: error: --threads takes counts of at least 1\n";
+      return kExitUsage;
+    }
+  try {
+    if (*scene) return bench_scene(config, sets, threads, repeats, max_steps, end, csv);
+    return bench_neighbors(particles, neighbours, threads, repeats, csv);
+  } catch (const Error& e) {
+    std::cerr << "glacier_bench: error: " << e.what() << "\n";
+    return e.exit_code();
+  } catch (const std::exception& e) {
+    std::cerr << "glacier_bench: internal error: " << e.what() << "\n";
+    return kExitInternal;
+  }
+}
