@@ -320,6 +320,9 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "under-relaxation of the position-based Jacobi update", true),
       real_param("correction.relaxation", "1e-3", "", 0, 1e3,
                  "constraint relaxation eps_r h^2 of the position-based method"),
+      real_param("correction.chebyshev", "0", "", 0, 0.9999,
+                 "Chebyshev acceleration of the correction's Jacobi iteration: the estimated "
+                 "spectral radius rho (0: plain Jacobi; not with shift_weight = paper)"),
       real_param("correction.shift_step", "1.0", "", 0, 10,
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},

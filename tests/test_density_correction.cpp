@@ -132,3 +132,23 @@ TEST_CASE("boundary particles never move and compression only is corrected", "[c
   for (Index i = 0; i < f.p.size(); ++i)
     if (f.p.kind[i] == Kind::Fluid) CHECK(f.p.rho[i] < 1.0 + 1e-3);
 }
+
+TEST_CASE("Chebyshev acceleration reaches the tolerance in far fewer iterations", "[correction]") {
+  CorrectionParams prm;
+  prm.clamp = false;
+  prm.tolerance = 1e-3;
+  prm.max_iterations = 1000;
+  BoxFixture plain(0.1);
+  DensityCorrector dc;
+  const CorrectionStats jacobi =
+      dc.apply(plain.p, plain.nl, plain.grid, plain.kernel, 1.0, prm, Exec::Serial);
+  prm.chebyshev_rho = 0.95;
+  BoxFixture fast(0.1);
+  const CorrectionStats cheb =
+      dc.apply(fast.p, fast.nl, fast.grid, fast.kernel, 1.0, prm, Exec::Serial);
+  INFO("Jacobi " << jacobi.iterations << ", Chebyshev " << cheb.iterations << " iterations");
+  CHECK(jacobi.converged);
+  CHECK(cheb.converged);
+  CHECK(cheb.max_error < 1e-3);
+  CHECK(cheb.iterations * 3 < jacobi.iterations);
+}

@@ -56,6 +56,13 @@ struct CorrectionParams {
   real omega = 0.6;        ///< under-relaxation of the position-based Jacobi update
   real shift_step = 1.0;   ///< alpha of the gradient shift (dimensionless)
   ShiftWeight shift_weight = ShiftWeight::Kernel;
+  /// Chebyshev semi-iterative acceleration of the Jacobi update (Wang 2015,
+  /// "A Chebyshev semi-iterative approach for accelerating projective and
+  /// position-based dynamics"): the estimated spectral radius rho of the
+  /// iteration, 0 for plain Jacobi. Each update becomes
+  /// x_{k+1} = w_{k+1} (x_jacobi - x_{k-1}) + x_{k-1}, w from rho.
+  real chebyshev_rho = 0;
+  int chebyshev_delay = 2;  ///< plain iterations before the acceleration starts
 };
 
 struct CorrectionStats {
@@ -69,6 +76,7 @@ struct CorrectionStats {
 struct CorrectionScratch {
   std::vector<real> lambda;
   std::vector<Vec3> dx;
+  std::vector<Vec3> x_prev;  ///< positions one iteration back (Chebyshev acceleration)
 };
 
 class DensityCorrector {
@@ -83,10 +91,13 @@ class DensityCorrector {
     scratch_.dx.assign(static_cast<std::size_t>(n), Vec3::Zero());
     const Index nfluid = p.count(Kind::Fluid);
     CorrectionStats st;
+    const bool paper_shift =
+        prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
+    const bool cheb = prm.chebyshev_rho > 0 && !paper_shift;
+    real w = 1;
+    if (cheb) scratch_.x_prev = p.x;
     for (int it = 0;; ++it) {
       if (refresh) refresh();
-      const bool paper_shift =
-          prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
       if (paper_shift)
         evaluate_density_all(p, nl, grid, kernel, rho0, prm, exec);
       else
@@ -99,8 +110,20 @@ class DensityCorrector {
         displace_paper_shift(p, nl, grid, kernel, rho0, prm, exec);
       else
         displace_lambda(p, nl, grid, kernel, rho0, exec);
+      if (cheb && it >= prm.chebyshev_delay) {
+        const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
+        w = it == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
+      }
       parallel_for(exec, n, [&](Index i) {
-        if (p.kind[i] == Kind::Fluid) p.x[i] += scratch_.dx[i];
+        if (p.kind[i] != Kind::Fluid) return;
+        if (!cheb) {
+          p.x[i] += scratch_.dx[i];
+          return;
+        }
+        const Vec3 jacobi = p.x[i] + scratch_.dx[i];
+        const Vec3 next = w * (jacobi - scratch_.x_prev[i]) + scratch_.x_prev[i];
+        scratch_.x_prev[i] = p.x[i];
+        p.x[i] = next;
       });
       st.iterations = it + 1;
     }
@@ -108,7 +131,8 @@ class DensityCorrector {
   }
 
   std::size_t bytes() const {
-    return scratch_.lambda.capacity() * sizeof(real) + scratch_.dx.capacity() * sizeof(Vec3);
+    return scratch_.lambda.capacity() * sizeof(real) +
+           (scratch_.dx.capacity() + scratch_.x_prev.capacity()) * sizeof(Vec3);
   }
 
  private:
@@ -184,7 +208,7 @@ class DensityCorrector {
         const real lj = p.kind[j] == Kind::Fluid ? scratch_.lambda[j]
                         : li == 0                ? real(0)
                                                  : scratch_.lambda[j];
-        d += (p.mass[j] * (li + lj)) * kernel.gradW(rij, std::sqrt(r2));
+        d += (p.mass[j] * (li + lj) * kernel.dWdr_over_r(std::sqrt(r2))) * rij;
       });
       scratch_.dx[i] = d / rho0;
     });
