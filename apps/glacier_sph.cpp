@@ -27,7 +27,7 @@ namespace {
 void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const real h = sp.h;
-  const real s = cfg.real_value("scene.spacing");
+  const real s = sp.h / cfg.real_value("kernel.h_factor");  // the spacing, after scene.resolution
   const real u = sc.velocity_scale;
   const RunUnits units = run_units(cfg);
   const char* tu = units.scaled() ? " L/U" : " s";
@@ -246,6 +246,11 @@ int main(int argc, char** argv) {
          << " particle-steps/s), worst density error " << std::scientific << std::setprecision(3)
          << sum.worst_density_error << ", most iterations " << sum.most_iterations
          << ", steps at the iteration cap " << sum.unconverged_steps << "\n"
+         << "mean iterations per step " << std::defaultfloat << std::setprecision(4)
+         << (sum.steps > 0 ? double(sum.total_iterations) / sum.steps : 0.0)
+         << ", mean density error " << std::scientific << std::setprecision(3)
+         << sum.mean_of_mean_density_error << " (per step, averaged), peak speed " << sum.peak_speed
+         << "\n"
          << "solver memory " << std::fixed << std::setprecision(2) << memory.total() / 1048576.0
          << " MiB (grid and lists " << memory.grid / 1048576.0 << ", step "
          << memory.step / 1048576.0 << ", viscosity " << memory.viscosity / 1048576.0
@@ -263,6 +268,12 @@ int main(int argc, char** argv) {
     if (sc.inflow || sc.outflow)
       done << "particles at the end " << sc.particles.size() << " ("
            << sc.particles.count(Kind::Fluid) << " ice)\n";
+    if (sc.name == "dam_break") {
+      const DamBreakSetup d = dam_break_setup(cfg);
+      done << std::defaultfloat << std::setprecision(5)
+           << "dam break surge front (fluid below z = " << 0.1 * d.dam.z()
+           << ") at x = " << surge_front(sc.particles, 0.1 * d.dam.z()) << "\n";
+    }
     if (sc.name == "film") {
       const FilmSetup film = film_setup(cfg);
       const FilmProfile prof = measure_film(sc.particles, film);

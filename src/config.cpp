@@ -228,6 +228,16 @@ const std::vector<ParamSpec>& parameter_specs() {
                 "film and column: layers of boundary particles in a wall (at least the support, "
                 "2h)"),
       real_param("scene.spacing", "0.1", "m", 0, kInf, "particle spacing (diameter)", true),
+      choice_param("scene.accuracy", {"custom", "draft", "standard", "precise"},
+                   "accuracy preset: sets correction.tolerance, correction.max_iterations, "
+                   "correction.chebyshev, time.cfl and scene.resolution where the file and the "
+                   "command line leave them at their defaults (docs/performance.md gives each "
+                   "preset's values, measured cost and error); custom: no preset"),
+      real_param("scene.resolution", "1", "", 0.25, 8,
+                 "resolution multiplier of the film, column and dam break: the spacing is "
+                 "divided by it, the film's and column's particle counts multiplied by it, and "
+                 "time.dt divided by its square (the explicit viscous limit goes with h^2); the "
+                 "obstacle slope counts its sizes in particles and takes 1 only"),
       vec3_param("tank.size", "4 3 1.5", "m",
                  "dam_break: inside of the open tank (x, y, height); walls and floor are "
                  "scene.wall_layers thick, outside it"),
@@ -495,7 +505,49 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
   if (!unknown.empty()) throw ConfigError("unknown config keys:" + unknown);
   for (const IniEntry& e : entries) cfg.set(e.key, e.value, path + ":" + std::to_string(e.line));
   for (const auto& [key, value] : sets) cfg.set(key, value, "command line");
+  apply_accuracy_preset(cfg);
   return cfg;
+}
+
+const std::vector<AccuracyPreset>& accuracy_presets() {
+  // Chosen from the sweeps of scripts/tradeoff.py (docs/tradeoff.md); the
+  // measured cost and error of each are in docs/performance.md.
+  static const std::vector<AccuracyPreset> presets = {
+      {"draft",
+       {{"correction.tolerance", "1e-2"},
+        {"correction.max_iterations", "10"},
+        {"correction.chebyshev", "0.9"},
+        {"time.cfl", "0.5"},
+        {"scene.resolution", "1"}}},
+      {"standard",
+       {{"correction.tolerance", "1e-3"},
+        {"correction.max_iterations", "100"},
+        {"correction.chebyshev", "0.9"},
+        {"time.cfl", "0.4"},
+        {"scene.resolution", "1"}}},
+      {"precise",
+       {{"correction.tolerance", "1e-4"},
+        {"correction.max_iterations", "1000"},
+        {"correction.chebyshev", "0.95"},
+        {"time.cfl", "0.2"},
+        {"scene.resolution", "1.5"}}},
+  };
+  return presets;
+}
+
+void apply_accuracy_preset(Config& cfg) {
+  const std::string name = cfg.string_value("scene.accuracy");
+  if (name == "custom") return;
+  const std::string origin =
+      "scene.accuracy = " + name + " (" + cfg.setting("scene.accuracy").origin + ")";
+  for (const AccuracyPreset& p : accuracy_presets()) {
+    if (p.name != name) continue;
+    for (const auto& [key, value] : p.values) {
+      // The slope counts its sizes in particles: a preset leaves its resolution.
+      if (key == "scene.resolution" && cfg.string_value("scene.type") == "obstacle_slope") continue;
+      if (cfg.setting(key).origin == "default") cfg.set(key, value, origin);
+    }
+  }
 }
 
 std::string config_reference_markdown() {

@@ -54,6 +54,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
     sum.mean_of_mean_density_error += st.mean_density_error;
     sum.most_iterations = std::max(sum.most_iterations, st.iterations);
+    sum.peak_speed = std::max(sum.peak_speed, st.max_speed);
     sum.total_iterations += st.iterations;
     sum.unconverged_steps += st.converged ? 0 : 1;
     sum.times.grid += st.times.grid;

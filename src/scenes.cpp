@@ -104,6 +104,23 @@ Scene make_column(const ColumnSetup& c) {
   return sc;
 }
 
+namespace {
+// scene.resolution r: spacing / r, particle counts x r, time.dt / r^2.
+real resolution(const Config& cfg) {
+  return cfg.real_value("scene.resolution");
+}
+real scaled_spacing(const Config& cfg) {
+  return cfg.real_value("scene.spacing") / resolution(cfg);
+}
+int scaled_count(const Config& cfg, const char* key) {
+  return std::max(1, static_cast<int>(std::lround(cfg.int_value(key) * resolution(cfg))));
+}
+real scaled_dt(const Config& cfg) {
+  const real r = resolution(cfg);
+  return cfg.real_value("time.dt") / (r * r);
+}
+}  // namespace
+
 std::array<int, 3> dam_break_counts(const DamBreakSetup& d) {
   std::array<int, 3> n{};
   for (int k = 0; k < 3; ++k)
@@ -161,11 +178,11 @@ DamBreakSetup dam_break_setup(const Config& cfg) {
   d.tank = cfg.vec3_value("tank.size");
   d.dam = cfg.vec3_value("dam.size");
   d.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
-  d.spacing = cfg.real_value("scene.spacing");
+  d.spacing = scaled_spacing(cfg);
   d.h_factor = cfg.real_value("kernel.h_factor");
   d.nu = units.nu;
   d.gravity = units.gravity;
-  d.dt = cfg.real_value("time.dt");
+  d.dt = scaled_dt(cfg);
   d.end_time = cfg.real_value("time.end");
   auto origin = [&](const char* key) { return cfg.setting(key).origin; };
   for (int k = 0; k < 3; ++k) {
@@ -196,14 +213,14 @@ RunUnits run_units(const Config& cfg) {
 FilmSetup film_setup(const Config& cfg) {
   const RunUnits units = run_units(cfg);
   FilmSetup f;
-  f.layers = static_cast<int>(cfg.int_value("scene.layers"));
-  f.width = static_cast<int>(cfg.int_value("scene.width"));
+  f.layers = scaled_count(cfg, "scene.layers");
+  f.width = scaled_count(cfg, "scene.width");
   f.bed_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
-  f.spacing = cfg.real_value("scene.spacing");
+  f.spacing = scaled_spacing(cfg);
   f.h_factor = cfg.real_value("kernel.h_factor");
   f.nu = units.nu;
   f.gravity = units.gravity;
-  f.dt = cfg.real_value("time.dt");
+  f.dt = scaled_dt(cfg);
   f.end_time = cfg.real_value("time.end");
   return f;
 }
@@ -230,6 +247,11 @@ Scene make_scene(const Config& cfg) {
                                                "ice.",   "inflow.", "outflow."};
   if (type == "obstacle_slope") {
     reject_unused(cfg, {"tank.", "dam."}, "by scene.type = obstacle_slope");
+    if (resolution(cfg) != 1)
+      throw ConfigError(cfg.setting("scene.resolution").origin +
+                        ": scene.resolution = " + cfg.setting("scene.resolution").value +
+                        " is not allowed for scene.type = obstacle_slope (its sizes are counted "
+                        "in particles of diameter scene.spacing); the only value is 1");
     reject_unused(cfg, {"scene.layers", "scene.width", "scene.wall_layers"},
                   "by scene.type = obstacle_slope (its sizes are in [slope], [walls] and [ice])");
     if (cfg.string_value("slope.gravity") == "balance")
@@ -248,13 +270,13 @@ Scene make_scene(const Config& cfg) {
       sc = make_dam_break(dam_break_setup(cfg));
     } else {
       ColumnSetup c;
-      c.nx = c.ny = static_cast<int>(cfg.int_value("scene.width"));
-      c.nz = static_cast<int>(cfg.int_value("scene.layers"));
+      c.nx = c.ny = scaled_count(cfg, "scene.width");
+      c.nz = scaled_count(cfg, "scene.layers");
       c.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
-      c.spacing = cfg.real_value("scene.spacing");
+      c.spacing = scaled_spacing(cfg);
       c.h_factor = cfg.real_value("kernel.h_factor");
       c.nu = units.nu;
-      c.dt = cfg.real_value("time.dt");
+      c.dt = scaled_dt(cfg);
       sc = make_column(c);
       sc.solver.gravity = units.gravity;
       sc.end_time = cfg.real_value("time.end");
@@ -262,15 +284,14 @@ Scene make_scene(const Config& cfg) {
     }
     // A wall thinner than the kernel support lets fluid see through it.
     const real support = 2 * sc.solver.h;
-    const real wall = cfg.int_value("scene.wall_layers") * cfg.real_value("scene.spacing");
+    const real wall = cfg.int_value("scene.wall_layers") * scaled_spacing(cfg);
     if (wall < support)
-      throw ConfigError(cfg.setting("scene.wall_layers").origin +
-                        ": scene.wall_layers = " + cfg.setting("scene.wall_layers").value +
-                        " gives walls " + std::to_string(wall) +
-                        " thick, thinner than the kernel support 2h = " + std::to_string(support) +
-                        "; use at least " +
-                        std::to_string(static_cast<int>(
-                            std::ceil(support / cfg.real_value("scene.spacing") - 1e-9))));
+      throw ConfigError(
+          cfg.setting("scene.wall_layers").origin + ": scene.wall_layers = " +
+          cfg.setting("scene.wall_layers").value + " gives walls " + std::to_string(wall) +
+          " thick, thinner than the kernel support 2h = " + std::to_string(support) +
+          "; use at least " +
+          std::to_string(static_cast<int>(std::ceil(support / scaled_spacing(cfg) - 1e-9))));
     // Particle masses follow rho0 (the slope scene builds them with it).
     const real rho0 = cfg.real_value("physics.rho0");
     for (Index i = 0; i < sc.particles.size(); ++i) {

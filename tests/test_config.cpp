@@ -176,3 +176,50 @@ TEST_CASE("the executable's exit codes", "[config][app]") {
   CHECK(run(run_args + " --overwrite") == kExitOk);
   CHECK(run(cfg + " --dry-run --log /nonexistent/dir/log.txt") == kExitIo);
 }
+
+TEST_CASE("an accuracy preset fills the keys left at their defaults; explicit keys win",
+          "[config][preset]") {
+  const std::string path = write_temp("preset.ini",
+                                      "[scene]\ntype = film\naccuracy = draft\n"
+                                      "[correction]\nmax_iterations = 7\n");
+  const Config cfg = load_config(path, {});
+  CHECK(cfg.real_value("correction.tolerance") == Approx(1e-2));
+  CHECK(cfg.setting("correction.tolerance").origin.find("scene.accuracy = draft") == 0);
+  CHECK(cfg.int_value("correction.max_iterations") == 7);  // the file wins
+  CHECK(cfg.setting("correction.max_iterations").origin == path + ":5");
+  // The command line wins too, over the preset and the file.
+  const Config cli = load_config(path, {"time.cfl=0.3", "scene.accuracy=precise"});
+  CHECK(cli.real_value("time.cfl") == Approx(0.3));
+  CHECK(cli.real_value("correction.tolerance") == Approx(1e-4));
+  // custom sets nothing.
+  const Config custom = load_config(path, {"scene.accuracy=custom"});
+  CHECK(custom.setting("correction.tolerance").origin == "default");
+  // Every preset names declared keys with values that pass their checks.
+  for (const AccuracyPreset& p : accuracy_presets()) {
+    Config c;
+    for (const auto& [key, value] : p.values) CHECK_NOTHROW(c.set(key, value, "preset"));
+  }
+}
+
+TEST_CASE("scene.resolution refines the film, the column and the dam break", "[config][preset]") {
+  const std::string path = write_temp("res.ini",
+                                      "[scene]\ntype = film\nlayers = 10\nwidth = 6\n"
+                                      "spacing = 0.1\n[time]\ndt = 0.001\n");
+  const FilmSetup f = film_setup(load_config(path, {"scene.resolution=2"}));
+  CHECK(f.layers == 20);
+  CHECK(f.width == 12);
+  CHECK(f.spacing == Approx(0.05));
+  CHECK(f.dt == Approx(0.00025));
+  CHECK(f.depth() == Approx(1.0));  // the same film, twice as fine
+  const Config dam =
+      load_config(GLACIER_SOURCE_DIR "/configs/dam_break_coarse.ini", {"scene.resolution=2"});
+  CHECK(dam_break_setup(dam).spacing == Approx(0.025));
+  // The slope counts its sizes in particles: only 1 is allowed, and a preset leaves it.
+  const std::string slope = GLACIER_SOURCE_DIR "/configs/obstacle_slope.ini";
+  CHECK_THROWS_WITH(make_scene(load_config(slope, {"scene.resolution=2"})),
+                    Catch::Contains("scene.resolution = 2") && Catch::Contains("obstacle_slope"));
+  const Config precise = load_config(slope, {"scene.accuracy=precise"});
+  CHECK(precise.real_value("scene.resolution") == 1);
+  CHECK(precise.real_value("correction.chebyshev") == Approx(0.95));
+  CHECK(precise.real_value("correction.tolerance") == Approx(1e-3));  // set in the file
+}

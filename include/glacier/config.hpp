@@ -78,6 +78,18 @@ std::vector<IniEntry> read_ini(const std::string& path);
 /// its file:line and the nearest valid key.
 Config load_config(const std::string& path, const std::vector<std::string>& overrides);
 
+/// A named set of key values (scene.accuracy).
+struct AccuracyPreset {
+  std::string name;
+  std::vector<std::pair<std::string, std::string>> values;
+};
+const std::vector<AccuracyPreset>& accuracy_presets();
+
+/// Sets the keys of the preset named by scene.accuracy that are still at their
+/// defaults (explicit keys win), with the preset as their origin. load_config
+/// calls it last.
+void apply_accuracy_preset(Config& cfg);
+
 /// The nearest declared key by edit distance.
 std::string nearest_key(const std::string& key);
 

@@ -18,6 +18,7 @@ struct RunSummary {
   StepStats last;
   real worst_density_error = 0;         ///< largest per-step max density error seen
   real mean_of_mean_density_error = 0;  ///< per-step mean density error, averaged over the steps
+  real peak_speed = 0;                  ///< largest fluid speed at the end of any step
   int most_iterations = 0;
   long total_iterations = 0;   ///< correction iterations summed over the steps
   long unconverged_steps = 0;  ///< steps whose correction stopped at the cap
