@@ -3,17 +3,20 @@
 //                                   per-stage ms per step, particle-steps/s,
 //                                   iterations, density errors, memory
 //   glacier_bench neighbors         the neighbour search alone: bin + list
+// The output stage is timed apart: one snapshot of the final state per run.
 // Each measurement is repeated; thread counts alternate within each repeat so
 // that the runs compared are measured side by side, and the speedup is the
 // median of the paired ratios. Every run is one CSV row; the table printed at
 // the end gives medians.
 #include <omp.h>
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iomanip>
 #include <iostream>
@@ -26,6 +29,7 @@
 #include "glacier/config.hpp"
 #include "glacier/error.hpp"
 #include "glacier/neighbor_grid.hpp"
+#include "glacier/output.hpp"
 #include "glacier/run.hpp"
 #include "glacier/scenes.hpp"
 
@@ -95,6 +99,20 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   const Index n0 = sc.particles.size();
   const RunSummary s = run_scene(sc, nullptr, 0, {}, max_steps);
   const double steps = std::max<long>(1, s.steps);
+  // The output stage, timed apart from the run: one snapshot of the final
+  // state (HDF5, temporary name, flush, rename), into the system's temp folder.
+  const std::string snap = (std::filesystem::temp_directory_path() /
+                            ("glacier_bench_" + std::to_string(getpid()) + ".h5"))
+                               .string();
+  SnapshotMeta meta;
+  meta.config_text = cfg.to_ini();
+  meta.time = s.time;
+  meta.step = s.steps;
+  const auto w0 = std::chrono::steady_clock::now();
+  write_snapshot(snap, sc.particles, meta);
+  const double output_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
+  std::filesystem::remove(snap);
   Row r;
   r["threads"] = threads;
   r["particles"] = n0;
@@ -112,6 +130,7 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
       s.total_iterations > 0 ? 1e3 * s.times.correction / s.total_iterations : 0;
   r["clusters_ms"] = 1e3 * s.times.clusters / steps;
   r["other_ms"] = 1e3 * s.times.other / steps;
+  r["output_ms_per_snapshot"] = 1e3 * output_s;
   r["iterations_per_step"] = s.total_iterations / steps;
   r["max_density_error"] = s.worst_density_error;
   r["mean_density_error"] = s.mean_of_mean_density_error;
@@ -160,6 +179,7 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
                    "correction_ms_per_iteration",
                    "clusters_ms",
                    "other_ms",
+                   "output_ms_per_snapshot",
                    "iterations_per_step",
                    "max_density_error",
                    "mean_density_error",
@@ -183,6 +203,7 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
                         "correction_ms_per_iteration",
                         "clusters_ms",
                         "other_ms",
+                        "output_ms_per_snapshot",
                         "iterations_per_step",
                         "max_density_error",
                         "mean_density_error",
