@@ -42,4 +42,9 @@ if(NOT GLACIER_SANITIZE)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_seed_scripts.sh
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
   set_tests_properties(seed_scene_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  # The benchmark and the trade-off sweep run and write complete results.
+  add_test(NAME bench_and_tradeoff_scripts
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_bench_scripts.sh
+                   $<TARGET_FILE:glacier_bench> $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(bench_and_tradeoff_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
 endif()

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The speed tools run and write what they promise: glacier_bench (scene and
+# neighbors, 1 and 2 threads, CSV rows with every column), and
+# scripts/tradeoff.py on one quick sweep of the column (markdown, CSV, plot).
+#   run_bench_scripts.sh GLACIER_BENCH GLACIER_SPH SOURCE_DIR
+# The tradeoff part exits 77 (CTest: skipped) when there is no .venv with
+# matplotlib; glacier_bench is checked first either way.
+set -euo pipefail
+bench=$1 app=$2 src=$3
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+"$bench" scene "$src/configs/dam_break_coarse.ini" --steps 3 --repeats 2 --threads 1 2 \
+  --csv "$work/scene.csv" > "$work/scene.txt"
+cat "$work/scene.txt"
+grep -q "speedup 2 threads over 1" "$work/scene.txt"
+"$bench" neighbors --particles 4000 --neighbours 30 --repeats 2 --threads 1 2 \
+  --csv "$work/nb.csv" > "$work/nb.txt"
+cat "$work/nb.txt"
+python3 - "$work/scene.csv" "$work/nb.csv" <<'PY'
+import csv, sys
+scene = list(csv.DictReader(open(sys.argv[1])))
+assert len(scene) == 4, f"expected 2 repeats x 2 thread counts, got {len(scene)} rows"
+for r in scene:
+    for key in ("wall_s", "fluid_particle_steps_per_s", "grid_ms", "correction_ms",
+                "correction_ms_per_iteration", "output_ms_per_snapshot", "rss_bytes_per_particle"):
+        assert float(r[key]) > 0, (key, r[key])
+    assert int(float(r["steps"])) == 3 and int(float(r["fluid"])) == 6859
+# The same arithmetic with 1 and 2 threads: identical iterations and errors.
+for a, b in zip(scene[0::2], scene[1::2]):
+    assert a["iterations_per_step"] == b["iterations_per_step"]
+    assert a["max_density_error"] == b["max_density_error"]
+nb = list(csv.DictReader(open(sys.argv[2])))
+assert len(nb) == 4
+for r in nb:
+    assert 27 < float(r["mean_neighbours"]) < 33, r["mean_neighbours"]
+    assert float(r["total_us_per_particle"]) > 0
+print("glacier_bench: CSV rows complete")
+PY
+py="$src/.venv/bin/python"
+if [ ! -x "$py" ] || ! "$py" -c "import matplotlib" 2>/dev/null; then
+  echo "SKIP tradeoff.py: no $src/.venv with matplotlib"
+  exit 77
+fi
+"$py" "$src/scripts/tradeoff.py" --app "$app" --quick --only column --threads 1 \
+  --markdown "$work/tradeoff.md" --img "$work/img" --csv "$work/tradeoff.csv"
+test -s "$work/img/column.png"
+grep -q "Pareto" "$work/tradeoff.md"
+"$py" - "$work/tradeoff.csv" <<'PY'
+import csv, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+sweeps = {r["sweep"] for r in rows}
+assert {"tolerance", "cap", "method", "cfl (adaptive)", "preset"} <= sweeps, sweeps
+assert all(r["failed"] == "" for r in rows), [r for r in rows if r["failed"]]
+assert any(r["pareto"] == "1" for r in rows)
+print("tradeoff.py: quick column sweep complete")
+PY
