@@ -81,9 +81,18 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
     os << "\n";
   }
   const real neighbours = 4.0 / 3.0 * M_PI * std::pow(2 * h * (1 + sp.skin) / s, 3);
-  const real bytes = sc.particles.size() * (106.0 + 4.0 * neighbours + 48.0);
+  // Per particle: the fields (105 bytes), the grid's sorted copies (32), the
+  // solver's step buffers (96), the correction's (56), a field's copy while
+  // reordering (24). Per fluid particle, and as many boundary particles beside
+  // it: 4 bytes per listed pair, twice (the search's block buffers). Then 40 %
+  // for the allocator and transients, which brings it above the measured peak
+  // (docs/performance.md: 510-670 bytes per particle in the dam break).
+  const real listed = 1.5 * sc.particles.count(Kind::Fluid);
+  const real bytes =
+      1.4 * (sc.particles.size() * (105.0 + 32.0 + 96.0 + 56.0 + 24.0) + listed * 8.0 * neighbours);
   os << "  neighbours       ~" << std::lround(neighbours) << " per particle in the lists\n";
-  os << "  memory estimate  ~" << std::setprecision(3) << bytes / (1 << 20) << " MiB\n";
+  os << "  memory estimate  ~" << std::setprecision(3) << bytes / (1 << 20)
+     << " MiB for the particles at the start\n";
   if (adaptive) {
     const real first = std::min<real>(sp.dt, ts.safety * lim.active().dt);
     os << "  steps            at least " << std::lround(std::ceil(sc.end_time / sp.dt - 1e-9))
