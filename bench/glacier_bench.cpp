@@ -257,7 +257,7 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
     std::vector<Vec3> y = x;
     g.build(y, Exec::Parallel);
     g.build_list(y, l, Exec::Parallel);
-    const double mean = static_cast<double>(l.j.size()) / y.size();
+    const double mean = static_cast<double>(l.pairs()) / y.size();
     spec.radius *= std::cbrt(neighbours / mean);
   }
   std::map<int, std::vector<Row>> runs;
@@ -284,7 +284,7 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
       r["threads"] = t;
       r["particles"] = static_cast<double>(y.size());
       r["radius"] = spec.radius;
-      r["mean_neighbours"] = static_cast<double>(nl.j.size()) / y.size();
+      r["mean_neighbours"] = static_cast<double>(nl.pairs()) / y.size();
       r["build_us_per_particle"] = 1e6 * std::chrono::duration<double>(t1 - t0).count() / y.size();
       r["query_us_per_particle"] = 1e6 * std::chrono::duration<double>(t2 - t1).count() / y.size();
       r["total_us_per_particle"] = r["build_us_per_particle"] + r["query_us_per_particle"];

@@ -334,6 +334,9 @@ Scene make_scene(const Config& cfg) {
   ts.growth = cfg.real_value("time.dt_growth");
   ts.floor = cfg.real_value("time.dt_floor");
   ts.dt_max = sp.dt;
+  // The builders append particle by particle, which leaves up to half of every
+  // field's capacity spare; the run does not need it.
+  sc.particles.for_each_field([](auto& field) { field.shrink_to_fit(); });
   return sc;
 }
 

@@ -34,7 +34,7 @@ PairSet from_query(const std::vector<Vec3>& x, const NeighborGrid& g) {
 PairSet from_list(const NeighborList& nl) {
   PairSet s;
   for (Index i = 0; i < nl.size(); ++i)
-    for (Index k = nl.start[i]; k < nl.start[i + 1]; ++k) CHECK(s.insert({i, nl.j[k]}).second);
+    for (Index k = 0; k < nl.count(i); ++k) CHECK(s.insert({i, nl.neighbors(i)[k]}).second);
   return s;
 }
 
@@ -126,7 +126,7 @@ TEST_CASE("empty set and single particle", "[grid]") {
   NeighborList nl;
   g.build_list(none, nl, Exec::Parallel);
   CHECK(nl.size() == 0);
-  CHECK(nl.j.empty());
+  CHECK(nl.pairs() == 0);
   std::vector<Vec3> one{Vec3(5, -5, 0.5)};
   g.build(one, Exec::Parallel);
   g.build_list(one, nl, Exec::Parallel);

@@ -25,16 +25,30 @@ struct GridSpec {
   Vec3 hi = Vec3::Zero();
 };
 
-/// Compressed neighbour lists: the neighbours of i are j[start[i] .. start[i+1]),
-/// self excluded, all at distance < radius when the list was built.
+/// Neighbour lists, self excluded, all at distance < radius when built. They
+/// are stored by blocks of kBlock particles, as the search wrote them: block
+/// b holds the neighbours of particles [b kBlock, (b + 1) kBlock), those of i
+/// at first[i] .. first[i] + counts[i] in it. Each pair is held once.
 struct NeighborList {
-  std::vector<Index> start;
-  std::vector<Index> j;
+  std::vector<std::vector<Index>> blocks;
+  std::vector<Index> first;   ///< offset of i's neighbours in its block
+  std::vector<Index> counts;  ///< number of i's neighbours
   real radius = 0;
 
-  Index size() const { return start.empty() ? 0 : static_cast<Index>(start.size()) - 1; }
-  Index count(Index i) const { return start[i + 1] - start[i]; }
-  std::size_t bytes() const { return (start.capacity() + j.capacity()) * sizeof(Index); }
+  Index size() const { return static_cast<Index>(counts.size()); }
+  Index count(Index i) const { return counts[i]; }
+  const Index* neighbors(Index i) const { return blocks[i / kBlock].data() + first[i]; }
+  /// Listed (i, j) entries in all.
+  std::size_t pairs() const {
+    std::size_t n = 0;
+    for (Index c : counts) n += static_cast<std::size_t>(c);
+    return n;
+  }
+  std::size_t bytes() const {
+    std::size_t b = (first.capacity() + counts.capacity()) * sizeof(Index);
+    for (const auto& blk : blocks) b += blk.capacity() * sizeof(Index);
+    return b;
+  }
 };
 
 class NeighborGrid {
@@ -69,7 +83,6 @@ class NeighborGrid {
                         sizeof(Index) +
                     cell_fluid_.capacity() +
                     (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
-    for (const auto& buf : block_pairs_) b += buf.capacity() * sizeof(Index);
     return b;
   }
 
@@ -153,27 +166,28 @@ class NeighborGrid {
     });
   }
 
-  /// Builds compressed neighbour lists of every particle from the binned state.
+  /// Builds the neighbour lists of every particle from the binned state.
   /// With `kind`, a boundary particle lists only its fluid neighbours (every
   /// stage that reads a boundary particle's list averages fluid around it), and
   /// one with no fluid in its 27 cells gets an empty list without a search;
   /// fluid particles always list every neighbour. Each particle's
   /// neighbourhood is searched once, in blocks handed out on demand, each block
-  /// writing to its own buffer before the buffers are joined in order.
+  /// writing to its own buffer, which the list keeps (no join, no copy).
   void build_list(const std::vector<Vec3>& x, NeighborList& out, Exec exec,
                   const std::vector<Kind>* kind = nullptr) {
     const Index n = static_cast<Index>(x.size());
     out.radius = spec_.radius;
-    out.start.assign(static_cast<std::size_t>(n) + 1, 0);
+    out.first.resize(static_cast<std::size_t>(n));
+    out.counts.resize(static_cast<std::size_t>(n));
     if (kind) {
       cell_fluid_.assign(cell_count_.size(), 0);
       for (Index i = 0; i < n; ++i)
         if ((*kind)[i] == Kind::Fluid) cell_fluid_[cell_of_[i]] = 1;
     }
     const Index nblocks = (n + kBlock - 1) / kBlock;
-    if (static_cast<Index>(block_pairs_.size()) < nblocks) block_pairs_.resize(nblocks);
+    out.blocks.resize(static_cast<std::size_t>(nblocks));
     auto search = [&](Index b) {
-      std::vector<Index>& buf = block_pairs_[b];
+      std::vector<Index>& buf = out.blocks[b];
       buf.clear();
       const Index end = std::min<Index>(n, (b + 1) * kBlock);
       for (Index i = b * kBlock; i < end; ++i) {
@@ -186,8 +200,13 @@ class NeighborGrid {
         } else {
           search_rows(x, i, [&](Index j) { buf.push_back(j); });
         }
-        out.start[i + 1] = static_cast<Index>(buf.size() - before);
+        out.first[i] = static_cast<Index>(before);
+        out.counts[i] = static_cast<Index>(buf.size() - before);
       }
+      // Particles change blocks when they are reordered, so a block's buffer
+      // would keep the largest size it ever had; the list's memory would creep
+      // towards the sum of those high-water marks.
+      if (buf.capacity() > 2 * buf.size() + kBlock) buf.shrink_to_fit();
     };
     if (exec == Exec::Parallel) {
 #pragma omp parallel for schedule(dynamic)
@@ -195,12 +214,6 @@ class NeighborGrid {
     } else {
       for (Index b = 0; b < nblocks; ++b) search(b);
     }
-    for (Index i = 0; i < n; ++i) out.start[i + 1] += out.start[i];
-    out.j.resize(static_cast<std::size_t>(out.start[n]));
-    parallel_for(exec, nblocks, [&](Index b) {
-      const std::vector<Index>& buf = block_pairs_[b];
-      std::copy(buf.begin(), buf.end(), out.j.begin() + out.start[b * kBlock]);
-    });
   }
 
  private:
@@ -448,9 +461,8 @@ class NeighborGrid {
   std::vector<Index> sorted_;
   std::vector<Index> cell_of_;
   std::vector<Index> hist_;
-  std::vector<real> px_, py_, pz_;               ///< wrapped positions in sorted order
-  std::vector<std::uint8_t> cell_fluid_;         ///< cells holding fluid (build_list with kinds)
-  std::vector<std::vector<Index>> block_pairs_;  ///< build_list's per-block buffers
+  std::vector<real> px_, py_, pz_;        ///< wrapped positions in sorted order
+  std::vector<std::uint8_t> cell_fluid_;  ///< cells holding fluid (build_list with kinds)
 };
 
 }  // namespace glacier
@@ -464,9 +476,10 @@ template <class F>
 inline void for_each_listed_neighbor(const NeighborList& nl, const NeighborGrid& grid,
                                      const std::vector<Vec3>& x, Index i, F&& f) {
   const Vec3& xi = x[i];
-  const Index end = nl.start[i + 1];
-  for (Index s = nl.start[i]; s < end; ++s) {
-    const Index j = nl.j[s];
+  const Index* js = nl.neighbors(i);
+  const Index count = nl.counts[i];
+  for (Index k = 0; k < count; ++k) {
+    const Index j = js[k];
     const Vec3 d = grid.displacement(xi, x[j]);
     f(j, d, d.squaredNorm());
   }
