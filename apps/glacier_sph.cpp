@@ -84,9 +84,9 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   // Per particle: the fields (105 bytes), the grid's sorted copies (32), the
   // solver's step buffers (96), the correction's (56), a field's copy while
   // reordering (24). Per fluid particle, and as many boundary particles beside
-  // it: 4 bytes per listed pair, twice (the search's block buffers). Then 40 %
-  // for the allocator and transients, which brings it above the measured peak
-  // (docs/performance.md: 510-670 bytes per particle in the dam break).
+  // it: 4 bytes per listed pair, and up to as much again spare in the list's
+  // blocks. Then 40 % for the allocator and transients, which brings it above
+  // the peaks measured in the dam break (docs/performance.md).
   const real listed = 1.5 * sc.particles.count(Kind::Fluid);
   const real bytes =
       1.4 * (sc.particles.size() * (105.0 + 32.0 + 96.0 + 56.0 + 24.0) + listed * 8.0 * neighbours);
