@@ -90,6 +90,30 @@ std::vector<double> column(const std::vector<Row>& runs, const std::string& key)
   return v;
 }
 
+// The median of each key for each thread count, as a table, and the speedup
+// of the last thread count over the first: the median of the per-repeat
+// ratios of `time_key` (runs measured side by side).
+void print_medians(std::map<int, std::vector<Row>>& runs, const std::vector<int>& threads,
+                   const std::vector<std::string>& keys, const std::string& time_key) {
+  std::cout << std::left << std::setw(30) << "threads";
+  for (int t : threads) std::cout << std::right << std::setw(14) << t;
+  std::cout << "\n";
+  for (const std::string& k : keys) {
+    std::cout << std::left << std::setw(30) << k;
+    for (int t : threads)
+      std::cout << std::right << std::setw(14) << std::setprecision(4) << std::defaultfloat
+                << median(column(runs[t], k));
+    std::cout << "\n";
+  }
+  if (threads.size() < 2) return;
+  const int t0 = threads.front(), t1 = threads.back();
+  std::vector<double> ratios;
+  for (std::size_t rep = 0; rep < runs[t0].size() && rep < runs[t1].size(); ++rep)
+    ratios.push_back(runs[t0][rep].at(time_key) / runs[t1][rep].at(time_key));
+  std::cout << "speedup " << t1 << " threads over " << t0
+            << " (median of paired ratios): " << std::setprecision(3) << median(ratios) << "\n";
+}
+
 // ---------------------------------------------------------------- scene ---
 
 Row run_scene_once(const Config& cfg, int threads, long max_steps) {
@@ -193,39 +217,12 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
             << static_cast<long>(any.at("fluid")) << " fluid), "
             << static_cast<long>(any.at("steps")) << " steps to t = " << any.at("sim_time")
             << ", medians of " << repeats << " runs\n";
-  const char* keys[] = {"wall_s",
-                        "fluid_particle_steps_per_s",
-                        "particle_steps_per_s",
-                        "ms_per_step",
-                        "grid_ms",
-                        "viscosity_ms",
-                        "correction_ms",
-                        "correction_ms_per_iteration",
-                        "clusters_ms",
-                        "other_ms",
-                        "output_ms_per_snapshot",
-                        "iterations_per_step",
-                        "max_density_error",
-                        "mean_density_error",
-                        "rss_bytes_per_particle"};
-  std::cout << std::left << std::setw(30) << "threads";
-  for (int t : threads) std::cout << std::right << std::setw(14) << t;
-  std::cout << "\n";
-  for (const char* k : keys) {
-    std::cout << std::left << std::setw(30) << k;
-    for (int t : threads)
-      std::cout << std::right << std::setw(14) << std::setprecision(4) << std::defaultfloat
-                << median(column(runs[t], k));
-    std::cout << "\n";
-  }
-  if (threads.size() >= 2) {
-    const int t0 = threads.front(), t1 = threads.back();
-    std::vector<double> ratios;
-    for (int rep = 0; rep < repeats; ++rep)
-      ratios.push_back(runs[t0][rep].at("wall_s") / runs[t1][rep].at("wall_s"));
-    std::cout << "speedup " << t1 << " threads over " << t0
-              << " (median of paired ratios): " << std::setprecision(3) << median(ratios) << "\n";
-  }
+  print_medians(runs, threads,
+                {"wall_s", "fluid_particle_steps_per_s", "particle_steps_per_s", "ms_per_step",
+                 "grid_ms", "viscosity_ms", "correction_ms", "correction_ms_per_iteration",
+                 "clusters_ms", "other_ms", "output_ms_per_snapshot", "iterations_per_step",
+                 "max_density_error", "mean_density_error", "rss_bytes_per_particle"},
+                "wall_s");
   return kExitOk;
 }
 
@@ -305,26 +302,9 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
   std::cout << "neighbour search: " << static_cast<long>(any.at("particles")) << " particles, "
             << std::setprecision(3) << any.at("mean_neighbours")
             << " neighbours each on average, medians of " << repeats << " runs\n";
-  std::cout << std::left << std::setw(30) << "threads";
-  for (int t : threads) std::cout << std::right << std::setw(14) << t;
-  std::cout << "\n";
-  for (const char* k :
-       {"build_us_per_particle", "query_us_per_particle", "total_us_per_particle"}) {
-    std::cout << std::left << std::setw(30) << k;
-    for (int t : threads)
-      std::cout << std::right << std::setw(14) << std::setprecision(4)
-                << median(column(runs[t], k));
-    std::cout << "\n";
-  }
-  if (threads.size() >= 2) {
-    const int t0 = threads.front(), t1 = threads.back();
-    std::vector<double> ratios;
-    for (int rep = 0; rep < repeats; ++rep)
-      ratios.push_back(runs[t0][rep].at("total_us_per_particle") /
-                       runs[t1][rep].at("total_us_per_particle"));
-    std::cout << "speedup " << t1 << " threads over " << t0
-              << " (median of paired ratios): " << std::setprecision(3) << median(ratios) << "\n";
-  }
+  print_medians(runs, threads,
+                {"build_us_per_particle", "query_us_per_particle", "total_us_per_particle"},
+                "total_us_per_particle");
   return kExitOk;
 }
 
