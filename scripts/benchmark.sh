@@ -4,7 +4,7 @@
 # measured side by side in every repeat. Prints the median tables and writes
 # one CSV row per run to docs/data/bench/ (or to $BENCH_OUT).
 #
-#   scripts/benchmark.sh            # everything: ~25 min on 2 cores
+#   scripts/benchmark.sh            # everything: 20-30 min on 2 cores
 #   FINE_END=0.2 scripts/benchmark.sh   # the fine dam break to t = 0.2 s only
 #   REPEATS=5 scripts/benchmark.sh
 set -euo pipefail

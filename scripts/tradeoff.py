@@ -16,7 +16,7 @@ Sweeps: density tolerance, iteration cap, correction method and Chebyshev
 acceleration, time step (CFL number; for the film, the fraction of the explicit
 viscous limit), resolution, and the accuracy presets.
 
-    .venv/bin/python scripts/tradeoff.py                  # every sweep, ~15 min on 2 cores
+    .venv/bin/python scripts/tradeoff.py                  # every sweep, ~7 min on 2 cores (--repeats 3: ~20)
     .venv/bin/python scripts/tradeoff.py --only film      # one problem
     .venv/bin/python scripts/tradeoff.py --quick          # one point per sweep, for testing
 

@@ -75,21 +75,12 @@ Scene make_column(const ColumnSetup& c) {
   sc.name = "column";
   const real s = c.spacing;
   const real rho0 = 1;
-  const int w = c.wall_layers;
   std::uint64_t id = 0;
   add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), c.nx, c.ny, c.nz, s, rho0,
               id);
   // Open box: a floor under the whole footprint, side walls up to 1.5 x the
   // column height.
-  const int tx = c.nx + 2 * w, ty = c.ny + 2 * w, tz = c.nz + c.nz / 2;
-  for (int iz = -w; iz < tz; ++iz)
-    for (int iy = -w; iy < ty - w; ++iy)
-      for (int ix = -w; ix < tx - w; ++ix) {
-        const bool inside = ix >= 0 && ix < c.nx && iy >= 0 && iy < c.ny && iz >= 0;
-        if (inside) continue;
-        sc.particles.add(Kind::Boundary, Vec3((ix + 0.5) * s, (iy + 0.5) * s, (iz + 0.5) * s),
-                         rho0 * s * s * s, rho0, id++);
-      }
+  add_open_box(sc.particles, c.nx, c.ny, c.nz + c.nz / 2, c.wall_layers, s, rho0, id);
   SolverParams& sp = sc.solver;
   sp.h = c.h_factor * s;
   sp.rho0 = rho0;
@@ -137,20 +128,10 @@ Scene make_dam_break(const DamBreakSetup& d) {
   const std::array<int, 3> n = dam_break_counts(d);
   add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), n[0], n[1], n[2], s, rho0,
               id);
-  // Lattice sites of the walls and floor: centres at (k + 1/2) s inside, the
-  // first wall layer half a spacing outside the tank's face.
+  // The tank: its inside is [0, tank] on each axis, in whole spacings.
   std::array<int, 3> cells{};
   for (int k = 0; k < 3; ++k) cells[k] = static_cast<int>(std::lround(d.tank[k] / s));
-  const int w = d.wall_layers;
-  const real m = rho0 * s * s * s;
-  for (int iz = -w; iz < cells[2]; ++iz)
-    for (int iy = -w; iy < cells[1] + w; ++iy)
-      for (int ix = -w; ix < cells[0] + w; ++ix) {
-        const bool inside = ix >= 0 && ix < cells[0] && iy >= 0 && iy < cells[1] && iz >= 0;
-        if (inside) continue;
-        sc.particles.add(Kind::Boundary, Vec3((ix + 0.5) * s, (iy + 0.5) * s, (iz + 0.5) * s), m,
-                         rho0, id++);
-      }
+  add_open_box(sc.particles, cells[0], cells[1], cells[2], d.wall_layers, s, rho0, id);
   SolverParams& sp = sc.solver;
   sp.h = d.h_factor * s;
   sp.rho0 = rho0;

@@ -18,4 +18,22 @@ inline void add_lattice(Particles& p, Kind k, const Vec3& first, int nx, int ny,
       for (int ix = 0; ix < nx; ++ix) p.add(k, first + s * Vec3(ix, iy, iz), m, rho0, next_id++);
 }
 
+/// Adds an open box of boundary particles around the cells [0, nx) x [0, ny) x
+/// [0, nz) of spacing s: a floor and four walls `w` layers thick outside them,
+/// the walls as high as the box, no lid. Sites at ((i + 1/2) s, ...), so each
+/// face lies half a spacing outside the nearest particle of a fluid lattice
+/// started at (s/2, s/2, s/2).
+inline void add_open_box(Particles& p, int nx, int ny, int nz, int w, real s, real rho0,
+                         std::uint64_t& next_id) {
+  const real m = rho0 * s * s * s;
+  for (int iz = -w; iz < nz; ++iz)
+    for (int iy = -w; iy < ny + w; ++iy)
+      for (int ix = -w; ix < nx + w; ++ix) {
+        const bool inside = ix >= 0 && ix < nx && iy >= 0 && iy < ny && iz >= 0;
+        if (inside) continue;
+        p.add(Kind::Boundary, Vec3((ix + 0.5) * s, (iy + 0.5) * s, (iz + 0.5) * s), m, rho0,
+              next_id++);
+      }
+}
+
 }  // namespace glacier
