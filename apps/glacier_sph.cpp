@@ -103,6 +103,49 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   }
 }
 
+// Why a fixed dt above the stability limits `over` is refused, and what to change.
+std::string dt_limit_message(const Config& cfg, const Scene& sc, const std::vector<DtLimit>& over) {
+  const SolverParams& sp = sc.solver;
+  std::ostringstream os;
+  os << std::setprecision(4) << cfg.setting("time.dt").origin << ": time.dt = " << sp.dt
+     << " (fixed) is above ";
+  for (std::size_t k = 0; k < over.size(); ++k) {
+    const std::string name = over[k].name;
+    os << (k == 0 ? "" : k + 1 == over.size() ? " and " : ", ");
+    if (name == "viscous")
+      os << "the explicit viscous limit 0.125 h^2 / nu = " << over[k].dt << " (h = " << sp.h
+         << ", nu = " << sp.nu << ")";
+    else if (name == "cfl")
+      os << "the CFL limit " << sc.time_stepping.cfl << " h / U = " << over[k].dt
+         << " (time.cfl, at the scene's velocity scale U = " << sc.velocity_scale << ")";
+    else
+      os << "the body-force limit 0.25 sqrt(h / |g|) = " << over[k].dt
+         << " (|g| = " << sp.gravity.norm() << ")";
+  }
+  real smallest = over.front().dt;
+  bool viscous = false;
+  for (const DtLimit& l : over) {
+    smallest = std::min(smallest, l.dt);
+    viscous = viscous || std::string(l.name) == "viscous";
+  }
+  os << "; lower time.dt to at most " << smallest;
+  if (viscous) os << ", set viscosity.method = implicit (no viscous limit)";
+  os << ", or set time.dt_policy = adaptive (which keeps every step within the limits)";
+  return os.str();
+}
+
+// The implicit viscosity's solver statistics, one line.
+std::string viscosity_line(const RunSummary& sum) {
+  std::ostringstream os;
+  os << "implicit viscosity: mean " << std::setprecision(4)
+     << (sum.steps > 0 ? double(sum.viscosity_iterations) / sum.steps : 0.0)
+     << " conjugate-gradient iterations per step, most " << sum.most_viscosity_iterations
+     << ", worst residual " << std::scientific << std::setprecision(3)
+     << sum.worst_viscosity_residual << ", steps at the iteration cap "
+     << sum.viscosity_unconverged_steps << "\n";
+  return os.str();
+}
+
 // Progress on a terminal as one rewritten line, elsewhere (and in the log) as
 // a plain line every `every_s` seconds.
 class Progress {
@@ -158,7 +201,8 @@ int main(int argc, char** argv) {
   std::vector<std::string> sets;
   int threads = 0;
   double progress_s = 10;
-  bool serial = false, quiet = false, dry_run = false, print_doc = false, overwrite = false;
+  bool serial = false, quiet = false, dry_run = false, print_doc = false, overwrite = false,
+       allow_unstable = false;
   app.add_option("config", config_path, "scene file (INI)");
   app.add_option("--set", sets, "override a key: --set section.key=value (repeatable)");
   app.add_flag("--dry-run", dry_run,
@@ -166,6 +210,9 @@ int main(int argc, char** argv) {
   app.add_option("--threads", threads, "OpenMP threads (default: OMP_NUM_THREADS or all cores)")
       ->check(CLI::Range(1, 1024));
   app.add_flag("--serial", serial, "run every stage serially");
+  app.add_flag("--allow-unstable", allow_unstable,
+               "run a fixed time.dt above a stability limit (a warning instead of exit code 2; for "
+               "experiments)");
   app.add_flag("--overwrite", overwrite, "replace snapshots an earlier run left in output.dir");
   app.add_option("--progress-seconds", progress_s,
                  "seconds between plain progress lines when stdout is not a terminal")
@@ -220,6 +267,12 @@ int main(int argc, char** argv) {
     print_summary(banner, cfg, sc);
     std::cout << banner.str();
     if (log) *log << banner.str();
+    if (const std::vector<DtLimit> over = exceeded_dt_limits(sc); !over.empty()) {
+      const std::string what = dt_limit_message(cfg, sc, over);
+      if (!allow_unstable) throw ConfigError(what + "; --allow-unstable runs it anyway");
+      std::cerr << "glacier_sph: warning (--allow-unstable): " << what << "\n";
+      if (log) *log << "warning (--allow-unstable): " << what << "\n";
+    }
     if (dry_run) return kExitOk;
 
     RecorderOptions ro;
@@ -260,6 +313,7 @@ int main(int argc, char** argv) {
          << ", mean density error " << std::scientific << std::setprecision(3)
          << sum.mean_of_mean_density_error << " (per step, averaged), peak speed " << sum.peak_speed
          << "\n"
+         << (sc.solver.viscosity == ViscosityMethod::Implicit ? viscosity_line(sum) : std::string())
          << "solver memory " << std::fixed << std::setprecision(2) << memory.total() / 1048576.0
          << " MiB (grid and lists " << memory.grid / 1048576.0 << ", step "
          << memory.step / 1048576.0 << ", viscosity " << memory.viscosity / 1048576.0

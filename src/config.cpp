@@ -292,11 +292,21 @@ const std::vector<ParamSpec>& parameter_specs() {
       vec3_param(
           "physics.gravity", "2 0 -11.3426", "m/s^2",
           "body force per unit mass; for the film, x is down the slope and z normal to the bed"),
-      choice_param("physics.viscosity", {"explicit", "off"},
-                   "viscosity: explicit Morris Laplacian, or none"),
       choice_param("physics.wall_velocity", {"mirrored", "own"},
                    "wall velocity seen by the viscous term: mirrored (no-slip on the interface) "
                    "or the particles' own (no-slip on the first boundary layer)"),
+      choice_param("viscosity.method", {"explicit", "implicit", "off"},
+                   "viscous term (Morris SPH Laplacian): explicit (limits dt to 0.125 h^2 / nu), "
+                   "implicit (backward Euler, solved by a Jacobi-preconditioned conjugate "
+                   "gradient; no dt limit), or off"),
+      real_param("viscosity.tolerance", "1e-6", "", 0, 1,
+                 "implicit: stop the conjugate gradient when the mass-weighted residual is below "
+                 "this fraction of the right-hand side's norm"),
+      int_param("viscosity.max_iterations", "200", 1, 1e6,
+                "implicit: conjugate-gradient iteration cap (a step that reaches it is counted "
+                "and reported)"),
+      bool_param("viscosity.warm_start", "true",
+                 "implicit: start each solve from the last step's viscous increment"),
       real_param("time.dt", "0.001125", "s", 0, kInf,
                  "the time step of dt_policy = fixed; with adaptive, the largest step (with "
                  "scales.velocity: in units of L / U)",
@@ -464,6 +474,8 @@ std::vector<IniEntry> read_ini(const std::string& path) {
 }
 
 std::string nearest_key(const std::string& key) {
+  // A key that moved to another section: its new name.
+  if (key == "physics.viscosity") return "viscosity.method";
   std::string best;
   std::size_t dist = std::numeric_limits<std::size_t>::max();
   for (const ParamSpec& p : parameter_specs()) {

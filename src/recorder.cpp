@@ -79,6 +79,8 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
     row.iterations = st.iterations;
     row.max_density_error = st.max_density_error;
     row.mean_density_error = st.mean_density_error;
+    row.viscosity_iterations = st.viscosity_iterations;
+    row.viscosity_residual = st.viscosity_residual;
     row.clusters = st.clusters;
     row.largest_cluster = st.largest_cluster;
     row.cluster_particles = st.cluster_particles;

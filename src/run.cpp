@@ -12,6 +12,15 @@ void apply_flow_boundaries(Scene& sc, StepStats& st) {
   st.inserted = sc.inflow ? sc.inflow->apply(sc.particles, sc.next_id) : 0;
 }
 
+std::vector<DtLimit> exceeded_dt_limits(const Scene& sc) {
+  std::vector<DtLimit> out;
+  if (sc.time_stepping.policy != DtPolicy::Fixed) return out;
+  const DtLimits lim = dt_limits(sc.solver, sc.velocity_scale, sc.time_stepping.cfl);
+  for (const DtLimit& l : {lim.cfl, lim.body_force, lim.viscous})
+    if (sc.solver.dt > l.dt) out.push_back(l);
+  return out;
+}
+
 long fixed_step_count(const Scene& sc) {
   return static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
 }
@@ -57,6 +66,11 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     sum.peak_speed = std::max(sum.peak_speed, st.max_speed);
     sum.total_iterations += st.iterations;
     sum.unconverged_steps += st.converged ? 0 : 1;
+    sum.viscosity_iterations += st.viscosity_iterations;
+    sum.most_viscosity_iterations =
+        std::max(sum.most_viscosity_iterations, st.viscosity_iterations);
+    sum.worst_viscosity_residual = std::max(sum.worst_viscosity_residual, st.viscosity_residual);
+    sum.viscosity_unconverged_steps += st.viscosity_converged ? 0 : 1;
     sum.times.grid += st.times.grid;
     sum.times.viscosity += st.times.viscosity;
     sum.times.correction += st.times.correction;

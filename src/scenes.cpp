@@ -282,8 +282,13 @@ Scene make_scene(const Config& cfg) {
   }
   SolverParams& sp = sc.solver;
   sp.rho0 = cfg.real_value("physics.rho0");
-  sp.viscosity = cfg.string_value("physics.viscosity") == "explicit" ? ViscosityMethod::Explicit
-                                                                     : ViscosityMethod::Off;
+  const std::string visc = cfg.string_value("viscosity.method");
+  sp.viscosity = visc == "explicit"   ? ViscosityMethod::Explicit
+                 : visc == "implicit" ? ViscosityMethod::Implicit
+                                      : ViscosityMethod::Off;
+  sp.implicit.tolerance = cfg.real_value("viscosity.tolerance");
+  sp.implicit.max_iterations = static_cast<int>(cfg.int_value("viscosity.max_iterations"));
+  sp.implicit.warm_start = cfg.bool_value("viscosity.warm_start");
   sp.wall_velocity = cfg.string_value("physics.wall_velocity") == "mirrored"
                          ? WallVelocity::Mirrored
                          : WallVelocity::Own;

@@ -49,7 +49,7 @@ TEST_CASE("every key of every shipped config reaches its setting", "[config]") {
 
 TEST_CASE("unknown keys are all listed with the nearest valid name", "[config]") {
   const std::string path = write_temp("unknown.ini",
-                                      "[physics]\nnu = 1\nviscosityy = explicit\n"
+                                      "[physics]\nnu = 1\nviscosity = explicit\n"
                                       "[correction]\ntolerence = 1e-3\n[scene]\ndepth = 3\n");
   try {
     load_config(path, {"clusters.epsilom=1"});
@@ -57,7 +57,7 @@ TEST_CASE("unknown keys are all listed with the nearest valid name", "[config]")
   } catch (const ConfigError& e) {
     const std::string m = e.what();
     CHECK_THAT(
-        m, Catch::Contains(path + ":3: 'physics.viscosityy' (did you mean 'physics.viscosity'?)"));
+        m, Catch::Contains(path + ":3: 'physics.viscosity' (did you mean 'viscosity.method'?)"));
     CHECK_THAT(m, Catch::Contains(
                       path + ":5: 'correction.tolerence' (did you mean 'correction.tolerance'?)"));
     CHECK_THAT(m, Catch::Contains(path + ":7: 'scene.depth'"));

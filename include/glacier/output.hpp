@@ -80,6 +80,8 @@ struct DiagnosticsRow {
   int iterations = 0;
   double max_density_error = 0;
   double mean_density_error = 0;
+  int viscosity_iterations = 0;   ///< implicit viscosity: conjugate-gradient iterations
+  double viscosity_residual = 0;  ///< implicit viscosity: final relative residual
   long clusters = 0;
   long largest_cluster = 0;
   long cluster_particles = 0;  ///< ice particles in a cluster

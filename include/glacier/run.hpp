@@ -3,6 +3,7 @@
 
 #include <functional>
 #include <iosfwd>
+#include <vector>
 
 #include "glacier/scenes.hpp"
 
@@ -20,10 +21,14 @@ struct RunSummary {
   real mean_of_mean_density_error = 0;  ///< per-step mean density error, averaged over the steps
   real peak_speed = 0;                  ///< largest fluid speed at the end of any step
   int most_iterations = 0;
-  long total_iterations = 0;   ///< correction iterations summed over the steps
-  long unconverged_steps = 0;  ///< steps whose correction stopped at the cap
-  long inserted = 0;           ///< particles the inflow added
-  long removed = 0;            ///< particles the outflow removed
+  long total_iterations = 0;             ///< correction iterations summed over the steps
+  long unconverged_steps = 0;            ///< steps whose correction stopped at the cap
+  long viscosity_iterations = 0;         ///< implicit viscosity: CG iterations summed
+  int most_viscosity_iterations = 0;     ///< implicit viscosity: most CG iterations in a step
+  real worst_viscosity_residual = 0;     ///< implicit viscosity: largest final residual
+  long viscosity_unconverged_steps = 0;  ///< implicit viscosity: steps that hit the CG cap
+  long inserted = 0;                     ///< particles the inflow added
+  long removed = 0;                      ///< particles the outflow removed
 };
 
 /// Sees the state after each step; st.last marks the run's last step.
@@ -32,6 +37,10 @@ using StepObserver = std::function<void(const Solver&, const Particles&, const S
 /// Applies the scene's outflow, then its inflow (between steps). Returns the
 /// counts in st.inserted and st.removed.
 void apply_flow_boundaries(Scene& sc, StepStats& st);
+
+/// The limits (at the scene's velocity scale) that a fixed time step exceeds;
+/// none under the adaptive policy, whose time.dt is only the largest step.
+std::vector<DtLimit> exceeded_dt_limits(const Scene& sc);
 
 /// Steps of a fixed-dt run: ceil(end_time / dt).
 long fixed_step_count(const Scene& sc);

@@ -16,6 +16,7 @@
 #include "glacier/density.hpp"
 #include "glacier/density_correction.hpp"
 #include "glacier/error.hpp"
+#include "glacier/implicit_viscosity.hpp"
 #include "glacier/kernel.hpp"
 #include "glacier/neighbor_grid.hpp"
 #include "glacier/parallel.hpp"
@@ -24,7 +25,7 @@
 
 namespace glacier {
 
-enum class ViscosityMethod { Off, Explicit };
+enum class ViscosityMethod { Off, Explicit, Implicit };
 
 struct SolverParams {
   real h = 1;      ///< smoothing length [length]; kernel support 2h
@@ -32,7 +33,8 @@ struct SolverParams {
   real dt = 0.01;  ///< time step [time]
   Vec3 gravity = Vec3(0, 0, -1);
   ViscosityMethod viscosity = ViscosityMethod::Explicit;
-  real nu = 0;  ///< kinematic viscosity [length^2/time]
+  real nu = 0;                       ///< kinematic viscosity [length^2/time]
+  ImplicitViscosityParams implicit;  ///< conjugate-gradient settings of ViscosityMethod::Implicit
   WallVelocity wall_velocity = WallVelocity::Mirrored;
   bool correction = true;  ///< density uniformization on/off
   CorrectionParams correction_params;
@@ -58,8 +60,11 @@ struct StageTimes {
 };
 
 struct StepStats {
-  real dt = 0;         ///< the step's dt
-  int iterations = 0;  ///< density-correction iterations
+  real dt = 0;                   ///< the step's dt
+  int iterations = 0;            ///< density-correction iterations
+  int viscosity_iterations = 0;  ///< implicit viscosity: conjugate-gradient iterations
+  real viscosity_residual = 0;   ///< implicit viscosity: final relative residual
+  bool viscosity_converged = true;
   real max_density_error = 0;
   real mean_density_error = 0;
   bool converged = true;
@@ -104,7 +109,7 @@ class Solver {
     SolverMemory m;
     m.grid = grid_.bytes() + list_.bytes() + x_list_.capacity() * sizeof(Vec3);
     m.step = (acc_.capacity() + x_old_.capacity()) * sizeof(Vec3);
-    m.viscosity = u_visc_.capacity() * sizeof(Vec3);
+    m.viscosity = u_visc_.capacity() * sizeof(Vec3) + implicit_.bytes();
     m.correction = corrector_.bytes();
     m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
                  rigid_momentum_.capacity() * sizeof(Vec3) + rigid_mass_.capacity() * sizeof(real);
@@ -128,7 +133,9 @@ class Solver {
       parallel_for(prm_.exec, n, [&](Index i) { p.x[i] = grid_.wrap(p.x[i]); });
     if (p.layout != list_layout_ || list_.size() != n || since_sort_ >= prm_.sort_interval) {
       grid_.build(p.x, prm_.exec);
+      const std::uint64_t before = p.layout;
       p.permute(grid_.cell_order());
+      implicit_.permute(grid_.cell_order(), before, p.layout);
       grid_.renumber_to_cell_order();
       list_layout_ = p.layout;
       since_sort_ = 0;
@@ -150,6 +157,14 @@ class Solver {
     parallel_for(prm_.exec, n, [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.v[i] += dt * acc_[i];
     });
+    if (prm_.viscosity == ViscosityMethod::Implicit && prm_.nu > 0) {
+      compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
+      const ImplicitViscosityStats vs = implicit_.solve(
+          p, list_, grid_, kernel_, prm_.nu, dt, prm_.wall_velocity, prm_.implicit, prm_.exec);
+      st.viscosity_iterations = vs.iterations;
+      st.viscosity_residual = vs.residual;
+      st.viscosity_converged = vs.converged;
+    }
     // A cluster moves as one body: its particles share the mass-weighted mean
     // of their provisional velocities (the cluster's momentum after the summed
     // forces). The correction then sees the cluster where it would go; after
@@ -324,6 +339,7 @@ class Solver {
   NeighborGrid grid_;
   NeighborList list_;
   DensityCorrector corrector_;
+  ImplicitViscosity implicit_;
   UnionFind uf_;
   ClusterSet clusters_;
   std::vector<Vec3> acc_, x_old_, x_list_, u_visc_;

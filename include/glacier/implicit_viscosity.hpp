@@ -1,0 +1,187 @@
+// Implicit (backward-Euler) viscosity: the provisional velocity solves
+//   (I - dt nu L) v = v*,   v* = v^n + dt g,
+// with L the Morris SPH Laplacian of the explicit step (viscosity.hpp), for
+// every fluid particle at once. It has no time-step limit, which is what a
+// viscosity 10^4 times above the explicit limit needs.
+//
+// Boundary neighbours j enter L with a velocity of their own, known before the
+// solve, so each contributes only to the diagonal and the right-hand side:
+//   Own      u_j = v_j                 -> c_ij (v_i - v_j)
+//   Mirrored u_j = 2 v_j - v_i         -> 2 c_ij (v_i - v_j)
+// (the pairwise mirror: for the pair i, j, the no-slip plane lies midway
+// between them; on a lattice wall at h = spacing it is Adami's mirror of the
+// explicit step, whose Shepard average sees only the first fluid layer).
+//
+// With c_ij = -w_ij >= 0 the Morris pair weight, m_i c_ij is symmetric, so the
+// operator is symmetric positive definite in the mass-weighted inner product
+// <x, y> = sum_i m_i x_i . y_i, and the conjugate gradient applies. The
+// operator acts on each velocity component alike, so its 3x3 diagonal blocks
+// are multiples of the identity: the block-Jacobi preconditioner is the
+// Jacobi one. The solve starts from v* plus the viscous increment of the last
+// step (warm start), which is the solution itself once the flow is steady.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "glacier/kernel.hpp"
+#include "glacier/neighbor_grid.hpp"
+#include "glacier/parallel.hpp"
+#include "glacier/particles.hpp"
+#include "glacier/viscosity.hpp"
+
+namespace glacier {
+
+struct ImplicitViscosityParams {
+  real tolerance = 1e-6;     ///< stop at |r|_M <= tolerance |b|_M
+  int max_iterations = 200;  ///< conjugate-gradient iteration cap
+  bool warm_start = true;    ///< start from v* + the last step's increment
+};
+
+struct ImplicitViscosityStats {
+  int iterations = 0;
+  real residual = 0;  ///< final |r|_M / |b|_M
+  bool converged = true;
+};
+
+class ImplicitViscosity {
+ public:
+  /// Solves for the provisional velocity of every fluid particle: on entry
+  /// p.v holds v*, on return the solution. Boundary particles are unchanged.
+  /// The list must hold each fluid particle's neighbours within the support,
+  /// and p.rho the current densities.
+  ImplicitViscosityStats solve(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                               const CubicSpline& kernel, real nu, real dt, WallVelocity mode,
+                               const ImplicitViscosityParams& prm, Exec exec) {
+    ImplicitViscosityStats st;
+    const Index n = p.size();
+    const auto sn = static_cast<std::size_t>(n);
+    const real a = dt * nu;
+    const real kappa = mode == WallVelocity::Mirrored ? real(2) : real(1);
+    const real eta2 = real(0.01) * kernel.h * kernel.h;
+    b_.resize(sn);
+    diag_.resize(sn);
+    x_.resize(sn);
+    r_.resize(sn);
+    z_.resize(sn);
+    d_.resize(sn);
+    q_.resize(sn);
+    const bool warm = prm.warm_start && warm_layout_ == p.layout && dv_.size() == sn;
+
+    // c_ij = -(Morris weight) >= 0 for the pair i, j at squared distance r2.
+    auto coeff = [&](Index i, Index j, real r2) {
+      const real rdotgrad = kernel.dWdr_over_r(std::sqrt(r2)) * r2;
+      const real rho_i = p.rho[i], rho_j = p.rho[j];
+      return -p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * rdotgrad / (r2 + eta2);
+    };
+    // Right-hand side, diagonal and first guess.
+    parallel_for(exec, n, [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) {
+        b_[i] = x_[i] = Vec3::Zero();
+        diag_[i] = 1;
+        return;
+      }
+      Vec3 rhs = p.v[i];
+      real dsum = 0;
+      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
+        const real c = coeff(i, j, r2);
+        if (p.kind[j] == Kind::Fluid) {
+          dsum += c;
+        } else {
+          dsum += kappa * c;
+          rhs += a * kappa * c * p.v[j];
+        }
+      });
+      b_[i] = rhs;
+      diag_[i] = 1 + a * dsum;
+      x_[i] = warm ? Vec3(p.v[i] + dv_[i]) : p.v[i];
+    });
+    // q = A x over fluid particles (boundary entries stay zero).
+    auto apply = [&](const std::vector<Vec3>& x, std::vector<Vec3>& q) {
+      parallel_for(exec, n, [&](Index i) {
+        if (p.kind[i] != Kind::Fluid) {
+          q[i] = Vec3::Zero();
+          return;
+        }
+        Vec3 off = Vec3::Zero();
+        for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
+          if (p.kind[j] == Kind::Fluid) off += coeff(i, j, r2) * x[j];
+        });
+        q[i] = diag_[i] * x[i] - a * off;
+      });
+    };
+    auto dot = [&](const std::vector<Vec3>& u, const std::vector<Vec3>& w) {
+      return parallel_sum(exec, n, [&](Index i) {
+        return p.kind[i] == Kind::Fluid ? p.mass[i] * u[i].dot(w[i]) : real(0);
+      });
+    };
+
+    const real bnorm = std::sqrt(dot(b_, b_));
+    apply(x_, q_);
+    parallel_for(exec, n, [&](Index i) {
+      r_[i] = b_[i] - q_[i];
+      z_[i] = r_[i] / diag_[i];
+      d_[i] = z_[i];
+    });
+    real rz = dot(r_, z_);
+    real rnorm = std::sqrt(dot(r_, r_));
+    const real target = prm.tolerance * bnorm;
+    int k = 0;
+    while (rnorm > target && k < prm.max_iterations) {
+      apply(d_, q_);
+      const real dq = dot(d_, q_);
+      if (!(dq > 0)) break;  // d = 0 (exact solution) or a lost direction
+      const real alpha = rz / dq;
+      parallel_for(exec, n, [&](Index i) {
+        x_[i] += alpha * d_[i];
+        r_[i] -= alpha * q_[i];
+        z_[i] = r_[i] / diag_[i];
+      });
+      const real rz_new = dot(r_, z_);
+      const real beta = rz_new / rz;
+      rz = rz_new;
+      parallel_for(exec, n, [&](Index i) { d_[i] = z_[i] + beta * d_[i]; });
+      rnorm = std::sqrt(dot(r_, r_));
+      ++k;
+    }
+    st.iterations = k;
+    st.residual = bnorm > 0 ? rnorm / bnorm : rnorm;
+    st.converged = rnorm <= target;
+
+    // The increment over v* seeds the next step's solve.
+    dv_.resize(sn);
+    parallel_for(exec, n, [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) {
+        dv_[i] = Vec3::Zero();
+        return;
+      }
+      dv_[i] = x_[i] - p.v[i];
+      p.v[i] = x_[i];
+    });
+    warm_layout_ = p.layout;
+    return st;
+  }
+
+  /// Keeps the warm start through a reordering of the particles (new index k
+  /// holds old index order[k]); `before` and `after` are p.layout around it.
+  void permute(const std::vector<Index>& order, std::uint64_t before, std::uint64_t after) {
+    if (warm_layout_ != before || dv_.size() != order.size()) return;
+    Particles::permute_field(dv_, order);
+    warm_layout_ = after;
+  }
+
+  std::size_t bytes() const {
+    return (b_.capacity() + x_.capacity() + r_.capacity() + z_.capacity() + d_.capacity() +
+            q_.capacity() + dv_.capacity()) *
+               sizeof(Vec3) +
+           diag_.capacity() * sizeof(real);
+  }
+
+ private:
+  std::vector<Vec3> b_, x_, r_, z_, d_, q_, dv_;
+  std::vector<real> diag_;
+  std::uint64_t warm_layout_ = ~std::uint64_t(0);
+};
+
+}  // namespace glacier
