@@ -207,7 +207,7 @@ TEST_CASE("the film 100x and 1e4x above the explicit viscous limit reaches the a
   }
 }
 
-TEST_CASE("--allow-unstable runs a fixed dt above a limit, with a warning", "[viscosity][app]") {
+TEST_CASE("allow-unstable runs a fixed dt above a limit, with a warning", "[viscosity][app]") {
   const fs::path out = fs::temp_directory_path() / "glacier_allow_unstable";
   fs::remove_all(out);
   std::string err;
