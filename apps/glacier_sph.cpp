@@ -80,6 +80,11 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
          << (!adaptive && sp.dt > limits[k]->dt ? "   (dt ABOVE this limit)" : "");
     os << "\n";
   }
+  if (sp.max_speed > 0)
+    os << "  watchdog         a fluid speed above " << sp.max_speed
+       << " (watchdog.speed_factor x U) or a non-finite value stops the run\n";
+  else
+    os << "  watchdog         a non-finite value stops the run (no speed limit)\n";
   const real neighbours = 4.0 / 3.0 * M_PI * std::pow(2 * h * (1 + sp.skin) / s, 3);
   // Per particle: the fields (105 bytes), the grid's sorted copies (32), the
   // solver's step buffers (96), the correction's (56), a field's copy while
@@ -290,17 +295,34 @@ int main(int argc, char** argv) {
     Progress progress(quiet, progress_s, log, sc.end_time);
     const auto t0 = std::chrono::steady_clock::now();
     SolverMemory memory;
-    const RunSummary sum =
-        run_scene(sc, nullptr, 0, [&](const Solver& s, const Particles& p, const StepStats& st) {
-          const double wall =
-              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-          rec.after_step(s, p, st, st.dt_limit, wall);
-          progress.update(s, st, p.size(), wall, st.last);
-          if (st.last) {
-            rec.finish(s, p);
-            memory = s.memory();
-          }
-        });
+    RunSummary sum;
+    try {
+      sum =
+          run_scene(sc, nullptr, 0, [&](const Solver& s, const Particles& p, const StepStats& st) {
+            const double wall =
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            rec.after_step(s, p, st, st.dt_limit, wall);
+            progress.update(s, st, p.size(), wall, st.last);
+            if (st.last) {
+              rec.finish(s, p);
+              memory = s.memory();
+            }
+          });
+    } catch (const NumericalError& e) {
+      // Keep what the run had: the diagnostics so far, the snapshots already
+      // written, and the failing state beside them.
+      std::string what = e.what();
+      try {
+        const std::string path = rec.write_failure(sc.particles, e.time(), e.step());
+        what += path.empty() ? "\n  no failure snapshot (output.snapshots = false)"
+                             : "\n  the failing state is in " + path;
+      } catch (const Error& w) {
+        what += std::string("\n  the failure snapshot could not be written: ") + w.what();
+      }
+      if (!rec.written().empty()) what += "; the last good snapshot is " + rec.written().back();
+      if (log) *log << "error: " << what << "\n" << std::flush;
+      throw NumericalError(what, e.step(), e.time());
+    }
     std::ostringstream done;
     done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
          << sum.wall_seconds << " s (" << std::setprecision(0)

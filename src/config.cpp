@@ -326,6 +326,10 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "(exit code 4)"),
       real_param("time.end", "2.5", "s", 0, kInf,
                  "simulated end time (with scales.velocity: in units of L / U)", true),
+      real_param("watchdog.speed_factor", "50", "", 0, kInf,
+                 "a fluid speed above this multiple of the scene's velocity scale (printed by "
+                 "--dry-run), or any non-finite value, stops the run with exit code 4 and a "
+                 "snapshot of the failing state; 0 checks non-finite values only"),
       bool_param("correction.enabled", "true", "density uniformization on or off"),
       choice_param("correction.method", {"pbf", "gradient_shift"},
                    "position-based density constraint, or the paper's density-gradient shift"),

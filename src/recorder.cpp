@@ -100,6 +100,17 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
   }
 }
 
+std::string Recorder::write_failure(const Particles& p, real time, long step) {
+  if (csv_) csv_->flush();
+  if (!opt_.snapshots) return "";
+  SnapshotMeta meta = opt_.meta;
+  meta.time = time;
+  meta.step = step;
+  const std::string path = (fs::path(opt_.dir) / (opt_.prefix + "_failure.h5")).string();
+  write_snapshot(path, p, meta);
+  return path;
+}
+
 void Recorder::finish(const Solver& s, const Particles& p) {
   if (last_snapshot_step_ != s.step_count()) snapshot(p, s.time(), s.step_count());
   if (csv_) csv_->flush();

@@ -32,7 +32,10 @@ Scene make_film(const FilmSetup& f) {
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(f.width * s, f.width * s, 0);
   sc.end_time = f.end_time;
-  sc.velocity_scale = std::abs(film_velocity(f, f.depth()));
+  // The analytic surface speed; without viscosity there is none, and the
+  // free-fall speed over the depth stands in.
+  sc.velocity_scale =
+      f.nu > 0 ? std::abs(film_velocity(f, f.depth())) : std::sqrt(f.gravity.norm() * f.depth());
   sc.length_scale = f.depth();
   sc.next_id = id;
   return sc;
@@ -320,6 +323,7 @@ Scene make_scene(const Config& cfg) {
   ts.growth = cfg.real_value("time.dt_growth");
   ts.floor = cfg.real_value("time.dt_floor");
   ts.dt_max = sp.dt;
+  sp.max_speed = cfg.real_value("watchdog.speed_factor") * sc.velocity_scale;
   // The builders append particle by particle, which leaves up to half of every
   // field's capacity spare; the run does not need it.
   sc.particles.for_each_field([](auto& field) { field.shrink_to_fit(); });

@@ -26,6 +26,7 @@ endforeach()
 add_dependencies(test_config glacier_sph)
 add_dependencies(test_slope glacier_sph)
 add_dependencies(test_implicit_viscosity glacier_sph)
+add_dependencies(test_solver glacier_sph)
 
 # The output as users open it: h5py through scripts/glacier_tools, and ParaView's
 # default XDMF reader. Each is skipped (exit 77) when its tool is not installed.

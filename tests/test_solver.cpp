@@ -1,15 +1,22 @@
 // One time step and the two physics checks of REFERENCE §2: a hydrostatic
 // column and a Newtonian film on an incline.
+#include <sys/wait.h>
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
 
 #include "glacier/kernel.hpp"
 #include "glacier/lattice.hpp"
+#include "glacier/output.hpp"
 #include "glacier/run.hpp"
 #include "glacier/scenes.hpp"
 #include "glacier/solver.hpp"
 
 using namespace glacier;
+namespace fs = std::filesystem;
 
 TEST_CASE("one particle falls exactly as the integrator says", "[solver]") {
   // No neighbours: the density correction finds nothing to do, viscosity has no
@@ -49,6 +56,74 @@ TEST_CASE("a non-finite velocity stops the step, naming particle and stage", "[s
   Solver s(sp);
   CHECK_THROWS_WITH(s.step(p),
                     Catch::Contains("particle id 42") && Catch::Contains("viscosity and gravity"));
+}
+
+TEST_CASE("the speed watchdog stops the step, naming particle, stage, step and fix",
+          "[solver][watchdog]") {
+  // Free fall at g = 1 from rest: after step k the speed is k dt. A limit of
+  // 2.5 dt lets two steps through and stops the third.
+  Particles p;
+  p.add(Kind::Fluid, Vec3(0, 0, 0), 1, 1, 7);
+  SolverParams sp;
+  sp.correction = false;
+  sp.viscosity = ViscosityMethod::Off;
+  sp.dt = 0.01;
+  sp.max_speed = 2.5 * sp.dt;
+  Solver s(sp);
+  s.step(p);
+  s.step(p);
+  try {
+    s.step(p);
+    FAIL("no watchdog");
+  } catch (const NumericalError& e) {
+    const std::string m = e.what();
+    CHECK_THAT(m, Catch::Contains("particle id 7 moves at speed 0.03"));
+    CHECK_THAT(m, Catch::Contains("after the viscosity and gravity stage of step 3"));
+    CHECK_THAT(m, Catch::Contains("watchdog.speed_factor"));
+    CHECK_THAT(m, Catch::Contains("likely fix: lower time.dt"));
+    CHECK(e.step() == 3);
+    CHECK(e.time() == Approx(0.03));
+    CHECK(e.exit_code() == kExitNumerical);
+  }
+  // Off (0): only non-finite values stop it.
+  sp.max_speed = 0;
+  Solver free(sp);
+  for (int k = 0; k < 100; ++k) free.step(p);
+  CHECK(p.v[0].norm() > 1);
+}
+
+TEST_CASE("a watchdog stop writes the failing state beside the last good snapshot",
+          "[solver][watchdog][app]") {
+  // The film without viscosity or correction falls through its bed and
+  // speeds up; at speed_factor 2 (2 u_s) the watchdog stops it at step 155.
+  const fs::path out = fs::temp_directory_path() / "glacier_watchdog";
+  fs::remove_all(out);
+  const std::string cmd = std::string(GLACIER_APP) + " " + GLACIER_SOURCE_DIR +
+                          "/configs/film.ini --quiet --set correction.enabled=false "
+                          "--set viscosity.method=off --set time.end=0.5 "
+                          "--set watchdog.speed_factor=2 --set output.dir=" +
+                          out.string() + " > /dev/null 2> " + (out.string() + ".err");
+  const int rc = std::system(cmd.c_str());
+  REQUIRE(WIFEXITED(rc));
+  CHECK(WEXITSTATUS(rc) == kExitNumerical);
+  std::ifstream err(out.string() + ".err");
+  const std::string msg((std::istreambuf_iterator<char>(err)), std::istreambuf_iterator<char>());
+  CHECK_THAT(msg, Catch::Contains("watchdog: particle id"));
+  CHECK_THAT(msg, Catch::Contains("snapshot_failure.h5"));
+  CHECK_THAT(msg, Catch::Contains("the last good snapshot is"));
+  const SnapshotData bad = read_snapshot((out / "snapshot_failure.h5").string());
+  const SnapshotData good = read_snapshot((out / "snapshot_000000.h5").string());
+  CHECK(bad.meta.step > 1);
+  CHECK(bad.particles.size() == good.particles.size());
+  real fastest = 0;
+  for (Index i = 0; i < bad.particles.size(); ++i)
+    fastest = std::max(fastest, bad.particles.v[i].norm());
+  CHECK(fastest > 2);  // the state that tripped it
+  // The diagnostics hold every step before the failing one.
+  std::ifstream csv(out / "diagnostics.csv");
+  long rows = -1;
+  for (std::string line; std::getline(csv, line);) ++rows;
+  CHECK(rows == bad.meta.step - 1);
 }
 
 TEST_CASE("stages that are off leave their state untouched", "[solver]") {

@@ -39,9 +39,18 @@ class IoError : public Error {
 };
 
 /// The state of the simulation stopped being meaningful (NaN, blow-up, ...).
+/// `step` and `time` say where the run was: the step that failed, and the
+/// time it was advancing to (-1 and 0 when not known).
 class NumericalError : public Error {
  public:
-  explicit NumericalError(const std::string& what) : Error(what, kExitNumerical) {}
+  explicit NumericalError(const std::string& what, long step = -1, double time = 0)
+      : Error(what, kExitNumerical), step_(step), time_(time) {}
+  long step() const noexcept { return step_; }
+  double time() const noexcept { return time_; }
+
+ private:
+  long step_;
+  double time_;
 };
 
 }  // namespace glacier

@@ -39,6 +39,11 @@ class Recorder {
   /// The final state (written unless the last step already wrote it); flushes.
   void finish(const Solver& s, const Particles& p);
 
+  /// The state a numerical failure left, as PREFIX_failure.h5 beside the
+  /// snapshots (not in the series); flushes the diagnostics. Returns the
+  /// path, or "" when snapshots are off.
+  std::string write_failure(const Particles& p, real time, long step);
+
   const std::vector<std::string>& written() const { return written_; }
   std::string snapshot_path(int index) const;
   std::string xmf_path() const;

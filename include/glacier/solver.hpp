@@ -46,6 +46,9 @@ struct SolverParams {
   Vec3 domain_hi = Vec3::Zero();
   real skin = 0.1;         ///< neighbour-list skin as a fraction of the support
   int sort_interval = 10;  ///< steps between reorderings of the particles by cell
+  /// Watchdog: a fluid speed above this after any stage stops the run (0: no
+  /// speed check; non-finite values are always checked).
+  real max_speed = 0;
   Exec exec = Exec::Parallel;
 };
 
@@ -173,7 +176,7 @@ class Solver {
     parallel_for(prm_.exec, n, [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] += dt * p.v[i];
     });
-    check_finite(p, "viscosity and gravity");
+    check_state(p, Stage::Viscosity);
     st.times.viscosity = clock.lap();
 
     // Density uniformization at fixed time.
@@ -185,7 +188,6 @@ class Solver {
       st.max_density_error = cs.max_error;
       st.mean_density_error = cs.mean_error;
       st.converged = cs.converged;
-      check_finite(p, "density correction");
     }
     st.times.correction = clock.lap();
 
@@ -194,11 +196,12 @@ class Solver {
     parallel_for(prm_.exec, n, [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.v[i] = (p.x[i] - x_old_[i]) * inv_dt;
     });
+    check_state(p, prm_.correction ? Stage::Correction : Stage::Velocity);
     st.times.other = clock.lap();
 
     if (prm_.clusters) {
       form_clusters(p, st);
-      check_finite(p, "clusters");
+      check_state(p, Stage::Clusters);
     }
     st.times.clusters = clock.lap();
 
@@ -320,18 +323,51 @@ class Solver {
     st.fluidized = fluidized;
   }
 
-  void check_finite(const Particles& p, const char* stage) const {
+  enum class Stage { Viscosity, Correction, Velocity, Clusters };
+
+  // The watchdog: every position and velocity finite, and no fluid particle
+  // faster than prm_.max_speed. Names the first offending particle (lowest
+  // index, so the message is the same with any number of threads), the stage,
+  // step, time and dt, and what to change.
+  void check_state(const Particles& p, Stage stage) const {
     const Index n = p.size();
-    for (Index i = 0; i < n; ++i) {
-      if (p.x[i].allFinite() && p.v[i].allFinite()) continue;
-      std::ostringstream os;
-      os << "non-finite state after the " << stage << " stage at step " << steps_
-         << " (t = " << time_ << ", dt = " << prm_.dt << "): particle id " << p.id[i] << " at ("
-         << p.x[i].x() << ", " << p.x[i].y() << ", " << p.x[i].z() << ") with velocity ("
-         << p.v[i].x() << ", " << p.v[i].y() << ", " << p.v[i].z()
-         << "); reduce dt or check the scene";
-      throw NumericalError(os.str());
-    }
+    const real vmax = prm_.max_speed;
+    auto bad = [&](Index i) {
+      if (!p.x[i].allFinite() || !p.v[i].allFinite()) return true;
+      return vmax > 0 && p.kind[i] == Kind::Fluid && p.v[i].squaredNorm() > vmax * vmax;
+    };
+    // The lowest bad index i scores n - i; none scores 0.
+    const real score = parallel_max(
+        prm_.exec, n, 0, [&](Index i) { return bad(i) ? static_cast<real>(n - i) : real(0); });
+    if (score == 0) return;
+    const Index i = n - static_cast<Index>(score);
+    const bool finite = p.x[i].allFinite() && p.v[i].allFinite();
+    static const char* const names[] = {"viscosity and gravity", "density correction",
+                                        "velocity update", "clusters"};
+    const char* const fixes[] = {
+        prm_.viscosity == ViscosityMethod::Explicit
+            ? "lower time.dt, set time.dt_policy = adaptive, or set viscosity.method = implicit "
+              "(no viscous limit)"
+            : "lower time.dt or set time.dt_policy = adaptive",
+        "the correction moved the particle too far in one step: lower time.dt or time.cfl, "
+        "raise correction.max_iterations, or lower correction.omega or correction.chebyshev",
+        "lower time.dt or set time.dt_policy = adaptive",
+        "a cluster's mean velocity ran away: lower time.dt, or raise clusters.epsilon"};
+    const int k = static_cast<int>(stage);
+    std::ostringstream os;
+    os << "watchdog: ";
+    if (finite)
+      os << "particle id " << p.id[i] << " moves at speed " << p.v[i].norm()
+         << ", above the watchdog's limit " << vmax
+         << " (watchdog.speed_factor x the scene's velocity scale),";
+    else
+      os << "non-finite state: particle id " << p.id[i] << ",";
+    os << " after the " << names[k] << " stage of step " << steps_ + 1 << " (t = " << time_
+       << " to " << time_ + prm_.dt << ", dt = " << prm_.dt << "), at (" << p.x[i].x() << ", "
+       << p.x[i].y() << ", " << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", "
+       << p.v[i].y() << ", " << p.v[i].z() << "); likely fix: " << fixes[k];
+    if (finite) os << " (or raise watchdog.speed_factor if such speeds are real)";
+    throw NumericalError(os.str(), steps_ + 1, time_ + prm_.dt);
   }
 
   SolverParams prm_;
