@@ -350,6 +350,10 @@ int main(int argc, char** argv) {
            << " layers, " << sc.inflow->skipped()
            << " sites left empty: a particle was in the way)\n";
     if (sc.outflow) done << "outflow removed " << sc.outflow->removed << " particles\n";
+    if (sum.escaped > 0)
+      done << "WARNING: " << sum.escaped << " fluid particles left the scene's region ["
+           << sc.escape->lo.transpose() << "] to [" << sc.escape->hi.transpose()
+           << "] and were removed (the diagnostics' removed column has them by step)\n";
     if (sc.inflow || sc.outflow)
       done << "particles at the end " << sc.particles.size() << " ("
            << sc.particles.count(Kind::Fluid) << " ice)\n";

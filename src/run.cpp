@@ -9,6 +9,8 @@ namespace glacier {
 
 void apply_flow_boundaries(Scene& sc, StepStats& st) {
   st.removed = sc.outflow ? sc.outflow->apply(sc.particles) : 0;
+  st.escaped = sc.escape ? sc.escape->apply(sc.particles) : 0;
+  st.removed += st.escaped;
   st.inserted = sc.inflow ? sc.inflow->apply(sc.particles, sc.next_id) : 0;
 }
 
@@ -52,6 +54,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     max_speed = st.max_speed;
     st.inserted = flow.inserted;
     st.removed = flow.removed;
+    st.escaped = flow.escaped;
     st.dt_limit = reason;
     st.last = (adaptive ? solver.time() >= sc.end_time - tiny : k + 1 == nsteps) ||
               (max_steps > 0 && k + 1 == max_steps);
@@ -59,6 +62,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     sum.fluid_particle_steps += sc.particles.count(Kind::Fluid);
     sum.inserted += st.inserted;
     sum.removed += st.removed;
+    sum.escaped += st.escaped;
     sum.last = st;
     sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
     sum.mean_of_mean_density_error += st.mean_density_error;

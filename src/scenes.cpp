@@ -324,6 +324,7 @@ Scene make_scene(const Config& cfg) {
   ts.floor = cfg.real_value("time.dt_floor");
   ts.dt_max = sp.dt;
   sp.max_speed = cfg.real_value("watchdog.speed_factor") * sc.velocity_scale;
+  sc.escape = EscapeBound::around(sc.particles, sp.periodic);
   // The builders append particle by particle, which leaves up to half of every
   // field's capacity spare; the run does not need it.
   sc.particles.for_each_field([](auto& field) { field.shrink_to_fit(); });

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -188,6 +189,47 @@ struct Outflow {
     const Index r = remove_particles_if(p, [&](Index i) {
       return p.kind[i] == Kind::Fluid && (p.x[i].x() > x_end || p.x[i].z() < z_floor);
     });
+    removed += r;
+    return r;
+  }
+};
+
+/// The region a run may use: the scene's initial bounding box grown by its
+/// largest extent on every side (open axes only; periodic axes wrap). A fluid
+/// particle outside it has escaped -- thrown by a blow-up, or falling with
+/// nothing below -- and is removed, so one stray particle can neither stretch
+/// the neighbour grid nor end the run; the count is reported.
+struct EscapeBound {
+  Vec3 lo = Vec3::Zero(), hi = Vec3::Zero();
+  std::array<bool, 3> periodic{false, false, false};
+  long removed = 0;  ///< particles that left so far
+
+  /// The bound around the particles' bounding box (an empty set: none).
+  static EscapeBound around(const Particles& p, const std::array<bool, 3>& periodic) {
+    EscapeBound b;
+    b.periodic = periodic;
+    if (p.size() == 0) {
+      b.lo = Vec3::Constant(-std::numeric_limits<real>::infinity());
+      b.hi = -b.lo;
+      return b;
+    }
+    Vec3 lo = p.x[0], hi = p.x[0];
+    for (const Vec3& x : p.x) lo = lo.cwiseMin(x), hi = hi.cwiseMax(x);
+    const real margin = std::max<real>((hi - lo).maxCoeff(), 1e-12);
+    b.lo = lo - Vec3::Constant(margin);
+    b.hi = hi + Vec3::Constant(margin);
+    return b;
+  }
+
+  bool outside(const Vec3& x) const {
+    for (int k = 0; k < 3; ++k)
+      if (!periodic[k] && (x[k] < lo[k] || x[k] > hi[k])) return true;
+    return false;
+  }
+
+  Index apply(Particles& p) {
+    const Index r = remove_particles_if(
+        p, [&](Index i) { return p.kind[i] == Kind::Fluid && outside(p.x[i]); });
     removed += r;
     return r;
   }

@@ -28,7 +28,8 @@ struct RunSummary {
   real worst_viscosity_residual = 0;     ///< implicit viscosity: largest final residual
   long viscosity_unconverged_steps = 0;  ///< implicit viscosity: steps that hit the CG cap
   long inserted = 0;                     ///< particles the inflow added
-  long removed = 0;                      ///< particles the outflow removed
+  long removed = 0;  ///< particles the outflow removed, escaped ones included
+  long escaped = 0;  ///< fluid particles removed for leaving the scene's EscapeBound
 };
 
 /// Sees the state after each step; st.last marks the run's last step.

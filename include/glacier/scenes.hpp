@@ -25,6 +25,7 @@ struct Scene {
   real length_scale = 1;         ///< length of the Reynolds number (film depth, column height, ...)
   std::optional<Inflow> inflow;  ///< ice fed in between steps, when the scene has an inflow
   std::optional<Outflow> outflow;  ///< ice removed between steps, when it has an outflow
+  std::optional<EscapeBound> escape;  ///< fluid that leaves it is removed (set by make_scene)
   std::uint64_t next_id = 0;       ///< the id the next inserted particle gets
 };
 

@@ -81,6 +81,7 @@ struct StepStats {
   StageTimes times;
   Index inserted = 0;  ///< particles the inflow added before this step (set by the run loop)
   Index removed = 0;   ///< particles the outflow removed before this step (set by the run loop)
+  Index escaped = 0;   ///< of those, fluid that left the scene's escape bound
   const char* dt_limit = "fixed";  ///< what set dt (set by the run loop)
   bool last = false;               ///< the run's last step (set by the run loop)
 };
