@@ -85,16 +85,8 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
        << " (watchdog.speed_factor x U) or a non-finite value stops the run\n";
   else
     os << "  watchdog         a non-finite value stops the run (no speed limit)\n";
-  const real neighbours = 4.0 / 3.0 * M_PI * std::pow(2 * h * (1 + sp.skin) / s, 3);
-  // Per particle: the fields (105 bytes), the grid's sorted copies (32), the
-  // solver's step buffers (96), the correction's (56), a field's copy while
-  // reordering (24). Per fluid particle, and as many boundary particles beside
-  // it: 4 bytes per listed pair, and up to as much again spare in the list's
-  // blocks. Then 40 % for the allocator and transients, which brings it above
-  // the peaks measured in the dam break (docs/performance.md).
-  const real listed = 1.5 * sc.particles.count(Kind::Fluid);
-  const real bytes =
-      1.4 * (sc.particles.size() * (105.0 + 32.0 + 96.0 + 56.0 + 24.0) + listed * 8.0 * neighbours);
+  const real neighbours = listed_neighbours(sc);
+  const real bytes = memory_estimate_bytes(sc);
   os << "  neighbours       ~" << std::lround(neighbours) << " per particle in the lists\n";
   os << "  memory estimate  ~" << std::setprecision(3) << bytes / (1 << 20)
      << " MiB for the particles at the start\n";

@@ -23,6 +23,24 @@ std::vector<DtLimit> exceeded_dt_limits(const Scene& sc) {
   return out;
 }
 
+real listed_neighbours(const Scene& sc) {
+  const SolverParams& sp = sc.solver;
+  const real s = sc.spacing > 0 ? sc.spacing : sp.h;
+  return real(4.0 / 3.0 * M_PI) * std::pow(2 * sp.h * (1 + sp.skin) / s, 3);
+}
+
+double memory_estimate_bytes(const Scene& sc) {
+  // Per particle: the fields (105 bytes), the grid's sorted copies (32), the
+  // solver's step buffers (96), the correction's (56), a field's copy while
+  // reordering (24). Per fluid particle, and as many boundary particles beside
+  // it: 4 bytes per listed pair, and up to as much again spare in the list's
+  // blocks. Then 40 % for the allocator and transients, which brings it above
+  // the peaks measured in the dam break (docs/performance.md).
+  const double listed = 1.5 * static_cast<double>(sc.particles.count(Kind::Fluid));
+  return 1.4 * (static_cast<double>(sc.particles.size()) * (105.0 + 32.0 + 96.0 + 56.0 + 24.0) +
+                listed * 8.0 * listed_neighbours(sc));
+}
+
 long fixed_step_count(const Scene& sc) {
   return static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
 }

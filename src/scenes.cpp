@@ -241,6 +241,11 @@ Scene make_scene(const Config& cfg) {
     if (cfg.string_value("slope.gravity") == "balance")
       reject_unused(cfg, {"physics.gravity"},
                     "with slope.gravity = balance (set slope.gravity = vector to give g)");
+    if (cfg.string_value("slope.gravity") == "balance" && !(cfg.real_value("slope.angle") > 0))
+      throw ConfigError(cfg.setting("slope.angle").origin +
+                        ": slope.angle = " + cfg.setting("slope.angle").value +
+                        " with slope.gravity = balance: a flat bed has no balance speed to set |g| "
+                        "from; set slope.gravity = vector and give physics.gravity");
     sc = make_obstacle_slope(slope_setup(cfg));
   } else {
     reject_unused(cfg, slope_keys, "by scene.type = " + type);
@@ -325,6 +330,7 @@ Scene make_scene(const Config& cfg) {
   ts.dt_max = sp.dt;
   sp.max_speed = cfg.real_value("watchdog.speed_factor") * sc.velocity_scale;
   sc.escape = EscapeBound::around(sc.particles, sp.periodic);
+  sc.spacing = sp.h / cfg.real_value("kernel.h_factor");
   // The builders append particle by particle, which leaves up to half of every
   // field's capacity spare; the run does not need it.
   sc.particles.for_each_field([](auto& field) { field.shrink_to_fit(); });

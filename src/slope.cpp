@@ -204,8 +204,11 @@ Scene make_obstacle_slope(const SlopeSetup& s) {
   // thickness (1.5 with balance gravity). Used for the CFL estimate.
   const real gx = std::abs(sp.gravity.x());
   const real H = s.ice_thickness();
+  // On a flat bed the ice only spreads under its weight, at most at the
+  // gravity-wave speed sqrt(|g| H).
   sc.velocity_scale =
-      gx > 0 ? std::min(gx * s.end_time, s.nu > 0 ? gx * H * H / (2 * s.nu) : gx * s.end_time) : 1;
+      gx > 0 ? std::min(gx * s.end_time, s.nu > 0 ? gx * H * H / (2 * s.nu) : gx * s.end_time)
+             : std::sqrt(sp.gravity.norm() * H);
   sc.length_scale = d;  // the reference length L: one particle diameter
   return sc;
 }

@@ -15,6 +15,7 @@ set(GLACIER_TESTS
   test_slope
   test_timestep
   test_implicit_viscosity
+  test_extremes
 )
 foreach(t IN LISTS GLACIER_TESTS)
   add_executable(${t} ${t}.cpp)
@@ -27,6 +28,7 @@ add_dependencies(test_config glacier_sph)
 add_dependencies(test_slope glacier_sph)
 add_dependencies(test_implicit_viscosity glacier_sph)
 add_dependencies(test_solver glacier_sph)
+add_dependencies(test_extremes glacier_sph)
 
 # The output as users open it: h5py through scripts/glacier_tools, and ParaView's
 # default XDMF reader. Each is skipped (exit 77) when its tool is not installed.

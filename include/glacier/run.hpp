@@ -28,7 +28,7 @@ struct RunSummary {
   real worst_viscosity_residual = 0;     ///< implicit viscosity: largest final residual
   long viscosity_unconverged_steps = 0;  ///< implicit viscosity: steps that hit the CG cap
   long inserted = 0;                     ///< particles the inflow added
-  long removed = 0;  ///< particles the outflow removed, escaped ones included
+  long removed = 0;                      ///< particles the outflow removed, escaped ones included
   long escaped = 0;  ///< fluid particles removed for leaving the scene's EscapeBound
 };
 
@@ -42,6 +42,14 @@ void apply_flow_boundaries(Scene& sc, StepStats& st);
 /// The limits (at the scene's velocity scale) that a fixed time step exceeds;
 /// none under the adaptive policy, whose time.dt is only the largest step.
 std::vector<DtLimit> exceeded_dt_limits(const Scene& sc);
+
+/// Neighbours per particle within the support plus the list's skin, on the
+/// scene's lattice.
+real listed_neighbours(const Scene& sc);
+
+/// Heap bytes the run needs at the start (an upper bound of the peaks measured
+/// in the dam break; docs/performance.md): what --dry-run prints.
+double memory_estimate_bytes(const Scene& sc);
 
 /// Steps of a fixed-dt run: ceil(end_time / dt).
 long fixed_step_count(const Scene& sc);

@@ -23,10 +23,11 @@ struct Scene {
   real end_time = 0;
   real velocity_scale = 1;       ///< expected flow speed (film: analytic u_s; column: sqrt(g H))
   real length_scale = 1;         ///< length of the Reynolds number (film depth, column height, ...)
+  real spacing = 0;              ///< particle spacing (set by make_scene; 0: take h)
   std::optional<Inflow> inflow;  ///< ice fed in between steps, when the scene has an inflow
-  std::optional<Outflow> outflow;  ///< ice removed between steps, when it has an outflow
+  std::optional<Outflow> outflow;     ///< ice removed between steps, when it has an outflow
   std::optional<EscapeBound> escape;  ///< fluid that leaves it is removed (set by make_scene)
-  std::uint64_t next_id = 0;       ///< the id the next inserted particle gets
+  std::uint64_t next_id = 0;          ///< the id the next inserted particle gets
 };
 
 /// A Newtonian film on an incline, in the slope's frame: periodic in x and y,

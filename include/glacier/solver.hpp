@@ -175,7 +175,7 @@ class Solver {
     // it, form_clusters moves cluster particles rigidly again.
     if (prm_.clusters) rigid_cluster_velocities(p);
     parallel_for(prm_.exec, n, [&](Index i) {
-      if (p.kind[i] == Kind::Fluid) p.x[i] += dt * p.v[i];
+      if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
     });
     check_state(p, Stage::Viscosity);
     st.times.viscosity = clock.lap();
@@ -192,10 +192,14 @@ class Solver {
     }
     st.times.correction = clock.lap();
 
-    // The corrected position is the true one; the velocity follows from it.
+    // The corrected position is the true one; the velocity follows from it:
+    // (x - x_old) / dt, written as v* + (correction's move) / dt. The two are
+    // equal, but at a dt so small that dt v* is below the rounding of x the
+    // first loses v* entirely; the second keeps it exactly when nothing moved.
     const real inv_dt = 1 / dt;
     parallel_for(prm_.exec, n, [&](Index i) {
-      if (p.kind[i] == Kind::Fluid) p.v[i] = (p.x[i] - x_old_[i]) * inv_dt;
+      if (p.kind[i] == Kind::Fluid)
+        p.v[i] += (p.x[i] - provisional(x_old_[i], p.v[i], dt)) * inv_dt;
     });
     check_state(p, prm_.correction ? Stage::Correction : Stage::Velocity);
     st.times.other = clock.lap();
@@ -231,6 +235,9 @@ class Solver {
       return s;
     }
   };
+
+  // The provisional position, computed the same way wherever it is needed.
+  static Vec3 provisional(const Vec3& x_old, const Vec3& v, real dt) { return x_old + dt * v; }
 
   static GridSpec grid_spec(const SolverParams& prm) {
     GridSpec g;
