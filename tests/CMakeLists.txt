@@ -52,4 +52,9 @@ if(NOT GLACIER_SANITIZE)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_bench_scripts.sh
                    $<TARGET_FILE:glacier_bench> $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
   set_tests_properties(bench_and_tradeoff_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  # The film's convergence study runs, writes its section, and shows order 1 in dt.
+  add_test(NAME convergence_script
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_convergence_script.sh
+                   $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(convergence_script PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
 endif()

@@ -386,18 +386,26 @@ TEST_CASE("the slope at 0 and 89 degrees; a pillar one spacing wide and as wide 
 }
 
 TEST_CASE("a pillar as wide as the domain holds the ice back", "[extremes][slope][.long]") {
-  // 400 steps (t = 200): the ice reaches the wall-to-wall pillar and piles up;
-  // none passes it.
-  Scene sc = make_scene(
-      load_config(kConfigs + "obstacle_slope.ini", {"pillar.size=26", "pillar.shape=square"}));
-  const real tol = sc.solver.correction_params.tolerance;
-  const Outcome o = run(sc, 400);
-  real front = -1e30;
-  for (Index i = 0; i < sc.particles.size(); ++i)
-    if (sc.particles.kind[i] == Kind::Fluid) front = std::max(front, sc.particles.x[i].x());
-  INFO("ice front at x = " << front << ", pillar face at x = 37");
-  CHECK(o.sum.worst_density_error <= tol);
-  CHECK(front < 37);
+  // A square pillar 26 wide (the periodic width) with its upstream face at
+  // x = 12, just below the initial ice block (front at x = 9.5). Without the
+  // pillar the ice front is at x = 15.8 after 1000 steps (t = 500); with it,
+  // no ice centre passes the face.
+  auto front_after = [](bool pillar) {
+    Scene sc =
+        make_scene(load_config(kConfigs + "obstacle_slope.ini",
+                               {"pillar.size=26", "pillar.shape=square", "pillar.x=25",
+                                std::string("pillar.enabled=") + (pillar ? "true" : "false")}));
+    const Outcome o = run(sc, 1000);
+    CHECK(o.sum.worst_density_error <= sc.solver.correction_params.tolerance);
+    real front = -1e30;
+    for (Index i = 0; i < sc.particles.size(); ++i)
+      if (sc.particles.kind[i] == Kind::Fluid) front = std::max(front, sc.particles.x[i].x());
+    return front;
+  };
+  const real open = front_after(false), blocked = front_after(true);
+  INFO("ice front without the pillar " << open << ", with it " << blocked << "; face at 12");
+  CHECK(open > 12);
+  CHECK(blocked < 12);
 }
 
 TEST_CASE("10^6 particles: a few steps within the dry-run memory estimate",
