@@ -288,12 +288,16 @@ int main(int argc, char** argv) {
     const auto t0 = std::chrono::steady_clock::now();
     SolverMemory memory;
     RunSummary sum;
+    long last_step = 0;
+    double last_time = 0;
     try {
       sum =
           run_scene(sc, nullptr, 0, [&](const Solver& s, const Particles& p, const StepStats& st) {
             const double wall =
                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
             rec.after_step(s, p, st, st.dt_limit, wall);
+            last_step = s.step_count();
+            last_time = s.time();
             progress.update(s, st, p.size(), wall, st.last);
             if (st.last) {
               rec.finish(s, p);
@@ -305,7 +309,10 @@ int main(int argc, char** argv) {
       // written, and the failing state beside them.
       std::string what = e.what();
       try {
-        const std::string path = rec.write_failure(sc.particles, e.time(), e.step());
+        // An error that does not know its step failed in the step after the last one seen.
+        const long step = e.step() >= 0 ? e.step() : last_step + 1;
+        const double time = e.step() >= 0 ? e.time() : last_time;
+        const std::string path = rec.write_failure(sc.particles, time, step);
         what += path.empty() ? "\n  no failure snapshot (output.snapshots = false)"
                              : "\n  the failing state is in " + path;
       } catch (const Error& w) {
@@ -313,7 +320,7 @@ int main(int argc, char** argv) {
       }
       if (!rec.written().empty()) what += "; the last good snapshot is " + rec.written().back();
       if (log) *log << "error: " << what << "\n" << std::flush;
-      throw NumericalError(what, e.step(), e.time());
+      throw NumericalError(what, e.step(), e.time());  // exit code 4
     }
     std::ostringstream done;
     done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)

@@ -14,7 +14,8 @@ problem (error against wall time) and a CSV of every run:
 
 Sweeps: density tolerance, iteration cap, correction method and Chebyshev
 acceleration, time step (CFL number; for the film, the fraction of the explicit
-viscous limit), resolution, and the accuracy presets.
+viscous limit), explicit against implicit viscosity (the film, at up to 16x the
+explicit limit), resolution, and the accuracy presets.
 
     .venv/bin/python scripts/tradeoff.py                  # every sweep, ~7 min on 2 cores (--repeats 3: ~20)
     .venv/bin/python scripts/tradeoff.py --only film      # one problem
@@ -61,6 +62,11 @@ def sweeps():
     runs.append(("film", "method", "pbf + chebyshev 0.9", {"correction.chebyshev": 0.9}))
     for frac in [0.25, 0.5, 0.9]:
         runs.append(("film", "dt / viscous limit", str(frac), {"time.dt": frac * FILM_LIMIT}))
+    # Implicit viscosity has no viscous limit: dt up to 16x it (0.02, just
+    # under the body-force limit 0.023).
+    for frac in [0.9, 4, 16]:
+        runs.append(("film", "implicit viscosity, dt / explicit limit", str(frac),
+                     {"viscosity.method": "implicit", "time.dt": frac * FILM_LIMIT}))
     for layers in [10, 15, 20]:
         runs.append(("film", "resolution", f"{layers} layers", film_resolution(layers)))
     for preset in ["draft", "standard", "precise"]:

@@ -31,6 +31,8 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)) {
     throw IoError("the output folder '" + opt_.dir + "' already holds snapshots of prefix '" +
                   opt_.prefix + "' (" + snapshot_path(0) +
                   "); choose another output.dir or pass --overwrite");
+  // A failure snapshot an earlier run left would read as this run's.
+  if (opt_.snapshots) fs::remove(failure_path(), ec);
   if (opt_.snapshots) series_.emplace(xmf_path());
   if (opt_.diagnostics) csv_ = std::make_unique<DiagnosticsCsv>(diagnostics_path());
 }
@@ -39,6 +41,9 @@ std::string Recorder::snapshot_path(int index) const {
   char name[32];
   std::snprintf(name, sizeof name, "_%06d.h5", index);
   return (fs::path(opt_.dir) / (opt_.prefix + name)).string();
+}
+std::string Recorder::failure_path() const {
+  return (fs::path(opt_.dir) / (opt_.prefix + "_failure.h5")).string();
 }
 std::string Recorder::xmf_path() const {
   return (fs::path(opt_.dir) / (opt_.prefix + ".xmf")).string();
@@ -106,7 +111,7 @@ std::string Recorder::write_failure(const Particles& p, real time, long step) {
   SnapshotMeta meta = opt_.meta;
   meta.time = time;
   meta.step = step;
-  const std::string path = (fs::path(opt_.dir) / (opt_.prefix + "_failure.h5")).string();
+  const std::string path = failure_path();
   write_snapshot(path, p, meta);
   return path;
 }

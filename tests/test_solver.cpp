@@ -124,6 +124,15 @@ TEST_CASE("a watchdog stop writes the failing state beside the last good snapsho
   long rows = -1;
   for (std::string line; std::getline(csv, line);) ++rows;
   CHECK(rows == bad.meta.step - 1);
+  // A successful rerun into the folder leaves no failure snapshot behind.
+  const std::string again = std::string(GLACIER_APP) + " " + GLACIER_SOURCE_DIR +
+                            "/configs/film.ini --quiet --overwrite --set time.end=0.01 "
+                            "--set output.dir=" +
+                            out.string() + " > /dev/null 2>&1";
+  const int rc2 = std::system(again.c_str());
+  REQUIRE(WIFEXITED(rc2));
+  CHECK(WEXITSTATUS(rc2) == kExitOk);
+  CHECK_FALSE(fs::exists(out / "snapshot_failure.h5"));
 }
 
 TEST_CASE("stages that are off leave their state untouched", "[solver]") {

@@ -47,6 +47,7 @@ class Recorder {
   const std::vector<std::string>& written() const { return written_; }
   std::string snapshot_path(int index) const;
   std::string xmf_path() const;
+  std::string failure_path() const;
   std::string diagnostics_path() const;
 
  private:

@@ -83,7 +83,7 @@ class DtController {
          << " limit at maximum speed " << max_speed << "), below the floor "
          << ts_.floor * ts_.dt_max << " = time.dt_floor x time.dt; the flow is blowing up: "
          << "check the scene, or lower time.dt_floor to go on";
-      throw NumericalError(os.str());
+      throw NumericalError(os.str(), steps_ + 1, time);
     }
     const real left = end - time;
     if (left < dt * (1 + 1e-9)) {
