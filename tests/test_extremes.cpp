@@ -355,7 +355,7 @@ TEST_CASE("fluid leaving the domain with no outflow is removed and counted", "[e
   CHECK(o.fluid.back() == 0);
 }
 
-TEST_CASE("the slope at 0 and 89 degrees; a pillar one spacing wide and as wide as the domain",
+TEST_CASE("the seed (Re = 1585); the slope at 0 and 89 degrees; pillars 1 and 26 wide",
           "[extremes][slope]") {
   // 20 steps of the seed scene each: the run completes within the density
   // tolerance, and no ice enters a solid.
@@ -367,6 +367,7 @@ TEST_CASE("the slope at 0 and 89 degrees; a pillar one spacing wide and as wide 
   char down[96];
   std::snprintf(down, sizeof down, "physics.gravity=0 0 %.17g", -g_run * u * u / l);
   const std::vector<std::vector<std::string>> cases = {
+      {"scene.type=obstacle_slope"},  // the seed as shipped: Re = 1585
       {"slope.angle=0", "slope.gravity=vector", down, "time.dt_policy=adaptive"},
       {"slope.angle=89"},
       {"pillar.size=1"},
