@@ -39,7 +39,7 @@ target_compile_features(glacier_core INTERFACE cxx_std_17)
 
 # Compiled support: scenes, the run loop, I/O.
 add_library(glacier_app STATIC src/scenes.cpp src/slope.cpp src/run.cpp src/config.cpp src/output.cpp
-            src/recorder.cpp)
+            src/recorder.cpp src/restart.cpp)
 add_library(glacier::app ALIAS glacier_app)
 target_include_directories(glacier_app PUBLIC ${PROJECT_SOURCE_DIR}/include)
 target_link_libraries(glacier_app PUBLIC glacier::core ${HDF5_C_LIBRARIES} PRIVATE CLI11::CLI11 glacier_warnings)

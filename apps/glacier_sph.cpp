@@ -4,17 +4,22 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <iomanip>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include "glacier/config.hpp"
 #include "glacier/error.hpp"
+#include "glacier/output.hpp"
 #include "glacier/recorder.hpp"
+#include "glacier/restart.hpp"
 #include "glacier/run.hpp"
 #include "glacier/scenes.hpp"
 #include "glacier/timestep.hpp"
@@ -131,6 +136,33 @@ std::string dt_limit_message(const Config& cfg, const Scene& sc, const std::vect
   return os.str();
 }
 
+// The newest snapshot PREFIX_NNNNNN.h5 in `dir` that reads as a complete
+// restart point; "" when there is none (the run then starts afresh).
+std::string newest_snapshot(const std::string& dir, const std::string& prefix) {
+  namespace fs = std::filesystem;
+  std::vector<std::pair<long, std::string>> found;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    const std::string head = prefix + "_";
+    if (name.size() != head.size() + 9 || name.compare(0, head.size(), head) != 0 ||
+        name.compare(name.size() - 3, 3, ".h5") != 0)
+      continue;
+    const std::string digits = name.substr(head.size(), 6);
+    if (digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    found.emplace_back(std::stol(digits), e.path().string());
+  }
+  std::sort(found.rbegin(), found.rend());
+  for (const auto& [index, path] : found) {
+    try {
+      if (read_snapshot(path).meta.restart) return path;
+    } catch (const IoError& e) {
+      std::cerr << "glacier_sph: --resume: skipping " << path << ": " << e.what() << "\n";
+    }
+  }
+  return "";
+}
+
 // The implicit viscosity's solver statistics, one line.
 std::string viscosity_line(const RunSummary& sum) {
   std::ostringstream os;
@@ -199,7 +231,8 @@ int main(int argc, char** argv) {
   int threads = 0;
   double progress_s = 10;
   bool serial = false, quiet = false, dry_run = false, print_doc = false, overwrite = false,
-       allow_unstable = false;
+       allow_unstable = false, resume = false, force = false;
+  std::string restart_path;
   app.add_option("config", config_path, "scene file (INI)");
   app.add_option("--set", sets, "override a key: --set section.key=value (repeatable)");
   app.add_flag("--dry-run", dry_run,
@@ -210,6 +243,14 @@ int main(int argc, char** argv) {
   app.add_flag("--allow-unstable", allow_unstable,
                "run a fixed time.dt above a stability limit (a warning instead of exit code 2; for "
                "experiments)");
+  app.add_option("--restart", restart_path,
+                 "continue the run from this snapshot (every snapshot is a restart point)");
+  app.add_flag("--resume", resume,
+               "continue from the newest complete snapshot in output.dir (or start afresh when "
+               "there is none)");
+  app.add_flag("--force", force,
+               "restart even though the config now differs from the snapshot's in a key that "
+               "changes the physics");
   app.add_flag("--overwrite", overwrite, "replace snapshots an earlier run left in output.dir");
   app.add_option("--progress-seconds", progress_s,
                  "seconds between plain progress lines when stdout is not a terminal")
@@ -282,8 +323,45 @@ int main(int argc, char** argv) {
     ro.meta.config_text = cfg.to_ini();
     ro.meta.version = GLACIER_VERSION;
     ro.meta.git_revision = GLACIER_GIT_REVISION;
+    // A restart point: the snapshot named, or the newest complete one.
+    if (resume && restart_path.empty()) restart_path = newest_snapshot(ro.dir, ro.prefix);
+    std::optional<RestartState> restart;
+    if (!restart_path.empty()) {
+      SnapshotData data = read_snapshot(restart_path);
+      if (!data.meta.restart)
+        throw IoError("snapshot '" + restart_path +
+                      "' holds no restart state (written by glacier_sph " + data.meta.version +
+                      ", before snapshots were restart points)");
+      const std::vector<ConfigDifference> diffs =
+          physics_differences(data.meta.config_text, cfg.to_ini());
+      if (!diffs.empty()) {
+        std::ostringstream os;
+        os << "the config differs from the one snapshot '" << restart_path
+           << "' was run with, in keys that change the physics:";
+        for (const ConfigDifference& d : diffs)
+          os << "\n  " << d.key << ": " << d.snapshot_value << " in the snapshot, "
+             << d.current_value << " now";
+        if (!force) throw ConfigError(os.str() + "\npass --force to continue with the new values");
+        std::cerr << "glacier_sph: warning (--force): " << os.str() << "\n";
+        if (log) *log << "warning (--force): " << os.str() << "\n";
+      }
+      restart = data.meta.restart;
+      restore_scene(sc, std::move(data.particles), *restart);
+      ro.resume = restart;
+      std::ostringstream os;
+      os << "restarting from " << restart_path << ": step " << restart->step
+         << ", t = " << restart->time << ", " << sc.particles.size() << " particles\n";
+      std::cout << os.str();
+      if (log) *log << os.str();
+    }
     Recorder rec(ro);
-    rec.start(sc.particles);
+    const Solver* current = nullptr;  // the run's solver, once it has taken a step
+    rec.set_restart_source([&] {
+      if (current) return restart_state(sc, *current);
+      Solver fresh(sc.solver);  // before the first step: the scene as built
+      return restart_state(sc, fresh);
+    });
+    if (!restart) rec.start(sc.particles);
     Progress progress(quiet, progress_s, log, sc.end_time);
     const auto t0 = std::chrono::steady_clock::now();
     SolverMemory memory;
@@ -291,10 +369,12 @@ int main(int argc, char** argv) {
     long last_step = 0;
     double last_time = 0;
     try {
-      sum =
-          run_scene(sc, nullptr, 0, [&](const Solver& s, const Particles& p, const StepStats& st) {
+      sum = run_scene(
+          sc, nullptr, 0,
+          [&](const Solver& s, const Particles& p, const StepStats& st) {
             const double wall =
                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            current = &s;
             rec.after_step(s, p, st, st.dt_limit, wall);
             last_step = s.step_count();
             last_time = s.time();
@@ -303,7 +383,8 @@ int main(int argc, char** argv) {
               rec.finish(s, p);
               memory = s.memory();
             }
-          });
+          },
+          0, restart ? &*restart : nullptr);
     } catch (const NumericalError& e) {
       // Keep what the run had: the diagnostics so far, the snapshots already
       // written, and the failing state beside them.

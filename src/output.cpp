@@ -6,7 +6,9 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
@@ -182,6 +184,43 @@ void check_field_sizes(const Particles& p) {
   if (!same) throw std::logic_error("write_snapshot: particle fields differ in length");
 }
 
+void write_restart_group(hid_t f, const RestartState& r, hsize_t n, const std::string& path) {
+  Handle g = checked(H5Gcreate2(f, "restart", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
+                     path, "creating the group 'restart'");
+  auto vec3_rows = [&](const char* name, const std::vector<Vec3>& v) {
+    if (!v.empty() && v.size() != n)
+      throw std::logic_error(std::string("write_snapshot: restart ") + name + " of wrong length");
+    write_dataset(g.get(), name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
+                  v.empty() ? nullptr : v.front().data(), v.size(), 3, path);
+  };
+  vec3_rows("list_position", r.list_position);
+  vec3_rows("viscosity_increment", r.viscosity_increment);
+  auto i64 = [&](const char* name, std::int64_t v) {
+    write_scalar_attribute(g.get(), name, H5T_STD_I64LE, H5T_NATIVE_INT64, &v, path);
+  };
+  auto u64 = [&](const char* name, std::uint64_t v) {
+    write_scalar_attribute(g.get(), name, H5T_STD_U64LE, H5T_NATIVE_UINT64, &v, path);
+  };
+  auto f64 = [&](const char* name, double v) {
+    write_scalar_attribute(g.get(), name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &v, path);
+  };
+  i64("step", r.step);
+  f64("time", r.time);
+  f64("dt", r.dt);
+  i64("since_sort", r.since_sort);
+  u64("next_id", r.next_id);
+  i64("inflow_tracking", r.inflow_tracking ? 1 : 0);
+  u64("inflow_last_first", r.inflow_last_first);
+  i64("inflow_inserted", r.inflow_inserted);
+  i64("inflow_layers", r.inflow_layers);
+  i64("inflow_skipped", r.inflow_skipped);
+  i64("outflow_removed", r.outflow_removed);
+  i64("escaped", r.escaped);
+  i64("snapshot_index", r.snapshot_index);
+  f64("next_snapshot_time", r.next_snapshot_time);
+  check(g.close(), path, "closing the group 'restart'");
+}
+
 void write_snapshot_file(const std::string& tmp, const std::string& path, const Particles& p,
                          const SnapshotMeta& meta) {
   const hsize_t n = p.x.size();
@@ -219,6 +258,8 @@ void write_snapshot_file(const std::string& tmp, const std::string& path, const 
   write_string_attribute(f, "config", meta.config_text, path);
   write_string_attribute(f, "version", meta.version, path);
   write_string_attribute(f, "git_revision", meta.git_revision, path);
+
+  if (meta.restart) write_restart_group(f, *meta.restart, n, path);
 
   check(H5Fflush(f, H5F_SCOPE_GLOBAL), path, "flushing '" + tmp + "'");
   check(file.close(), path, "closing '" + tmp + "'");
@@ -333,6 +374,75 @@ std::string read_string_attribute(hid_t obj, const char* name, const std::string
   return s;
 }
 
+// The rows of an optional-length (n x 3 or 0 x 3) dataset of the restart group.
+std::vector<Vec3> read_restart_rows(hid_t g, const char* name, hsize_t n, const std::string& path) {
+  const std::string what = std::string("dataset 'restart/") + name + "'";
+  if (H5Lexists(g, name, H5P_DEFAULT) <= 0) fail(path, what + " is missing");
+  Handle ds = checked(H5Dopen2(g, name, H5P_DEFAULT), H5Dclose, path, "cannot open " + what);
+  Handle space = checked(H5Dget_space(ds.get()), H5Sclose, path, "cannot get the space of " + what);
+  hsize_t dims[2] = {0, 0};
+  if (H5Sget_simple_extent_ndims(space.get()) != 2 ||
+      H5Sget_simple_extent_dims(space.get(), dims, nullptr) < 0 || dims[1] != 3 ||
+      (dims[0] != 0 && dims[0] != n))
+    fail(path, what + " must have shape (" + std::to_string(n) + ", 3) or (0, 3)");
+  std::vector<Vec3> v(static_cast<std::size_t>(dims[0]));
+  if (dims[0] > 0)
+    read_dataset(g, name, H5T_FLOAT, H5T_NATIVE_DOUBLE, v.front().data(), n, 3, path);
+  return v;
+}
+
+RestartState read_restart_group(hid_t f, hsize_t n, const std::string& path) {
+  Handle g = checked(H5Gopen2(f, "restart", H5P_DEFAULT), H5Gclose, path,
+                     "cannot open the group 'restart'");
+  RestartState r;
+  auto i64 = [&](const char* name) {
+    return read_scalar_attribute<std::int64_t>(g.get(), name, H5T_INTEGER, H5T_NATIVE_INT64, path);
+  };
+  auto u64 = [&](const char* name) {
+    return read_scalar_attribute<std::uint64_t>(g.get(), name, H5T_INTEGER, H5T_NATIVE_UINT64,
+                                                path);
+  };
+  auto f64 = [&](const char* name) {
+    return read_scalar_attribute<double>(g.get(), name, H5T_FLOAT, H5T_NATIVE_DOUBLE, path);
+  };
+  r.list_position = read_restart_rows(g.get(), "list_position", n, path);
+  r.viscosity_increment = read_restart_rows(g.get(), "viscosity_increment", n, path);
+  r.step = static_cast<long>(i64("step"));
+  r.time = f64("time");
+  r.dt = f64("dt");
+  r.since_sort = static_cast<int>(i64("since_sort"));
+  r.next_id = u64("next_id");
+  r.inflow_tracking = i64("inflow_tracking") != 0;
+  r.inflow_last_first = u64("inflow_last_first");
+  r.inflow_inserted = static_cast<long>(i64("inflow_inserted"));
+  r.inflow_layers = static_cast<long>(i64("inflow_layers"));
+  r.inflow_skipped = static_cast<long>(i64("inflow_skipped"));
+  r.outflow_removed = static_cast<long>(i64("outflow_removed"));
+  r.escaped = static_cast<long>(i64("escaped"));
+  r.snapshot_index = static_cast<int>(i64("snapshot_index"));
+  r.next_snapshot_time = f64("next_snapshot_time");
+  if (r.step < 0 || !(r.time >= 0) || !(r.dt >= 0) || r.since_sort < 0 || r.snapshot_index < 0)
+    fail(path, "the group 'restart' holds a negative or non-finite step, time, dt or index");
+  return r;
+}
+
+SnapshotMeta read_snapshot_meta_file(const std::string& path, Index& n_out) {
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) throw IoError("snapshot '" + path + "': no such file");
+  Handle file = checked(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, path,
+                        "cannot be opened as an HDF5 file");
+  const hid_t f = file.get();
+  SnapshotMeta m;
+  m.time = read_scalar_attribute<double>(f, "time", H5T_FLOAT, H5T_NATIVE_DOUBLE, path);
+  m.step = static_cast<long>(
+      read_scalar_attribute<std::int64_t>(f, "step", H5T_INTEGER, H5T_NATIVE_INT64, path));
+  const auto count =
+      read_scalar_attribute<std::int64_t>(f, "particle_count", H5T_INTEGER, H5T_NATIVE_INT64, path);
+  if (count < 0) fail(path, "attribute 'particle_count' is negative");
+  n_out = static_cast<Index>(count);
+  return m;
+}
+
 SnapshotData read_snapshot_file(const std::string& path) {
   std::error_code ec;
   if (!fs::is_regular_file(path, ec)) throw IoError("snapshot '" + path + "': no such file");
@@ -385,6 +495,7 @@ SnapshotData read_snapshot_file(const std::string& path) {
   m.config_text = read_string_attribute(f, "config", path);
   m.version = read_string_attribute(f, "version", path);
   m.git_revision = read_string_attribute(f, "git_revision", path);
+  if (H5Lexists(f, "restart", H5P_DEFAULT) > 0) m.restart = read_restart_group(f, n, path);
   return out;
 }
 
@@ -488,6 +599,11 @@ SnapshotData read_snapshot(const std::string& path) {
   return read_snapshot_file(path);
 }
 
+SnapshotMeta read_snapshot_meta(const std::string& path, Index& n) {
+  QuietHdf5Errors quiet;
+  return read_snapshot_meta_file(path, n);
+}
+
 // ---------------------------------------------------------------- XDMF
 
 XdmfSeries::XdmfSeries(std::string xmf_path) : xmf_path_(std::move(xmf_path)) {}
@@ -560,6 +676,25 @@ DiagnosticsCsv::DiagnosticsCsv(const std::string& path)
                  file_.get()) < 0) {
     throw IoError("writing the diagnostics file '" + path_ + "' failed");
   }
+}
+
+DiagnosticsCsv::DiagnosticsCsv(const std::string& path, long step) : path_(path) {
+  std::ifstream in(path);
+  if (!in) {
+    *this = DiagnosticsCsv(path);
+    return;
+  }
+  std::string kept, line;
+  bool header = true;
+  while (std::getline(in, line)) {
+    if (!header && std::strtol(line.c_str(), nullptr, 10) > step) break;
+    kept += line + "\n";
+    header = false;
+  }
+  in.close();
+  file_.reset(std::fopen(path.c_str(), "w"));
+  if (!file_ || std::fputs(kept.c_str(), file_.get()) < 0)
+    throw IoError("cannot rewrite the diagnostics file '" + path_ + "'");
 }
 
 void DiagnosticsCsv::write_row(const DiagnosticsRow& r) {

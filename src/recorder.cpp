@@ -27,14 +27,35 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)) {
       throw IoError("the output folder '" + opt_.dir + "' is not writable");
   }
   fs::remove(probe, ec);
-  if (opt_.snapshots && !opt_.overwrite && fs::exists(snapshot_path(0)))
+  if (opt_.snapshots && !opt_.overwrite && !opt_.resume && fs::exists(snapshot_path(0)))
     throw IoError("the output folder '" + opt_.dir + "' already holds snapshots of prefix '" +
                   opt_.prefix + "' (" + snapshot_path(0) +
                   "); choose another output.dir or pass --overwrite");
   // A failure snapshot an earlier run left would read as this run's.
   if (opt_.snapshots) fs::remove(failure_path(), ec);
   if (opt_.snapshots) series_.emplace(xmf_path());
-  if (opt_.diagnostics) csv_ = std::make_unique<DiagnosticsCsv>(diagnostics_path());
+  if (opt_.resume) {
+    const RestartState& r = *opt_.resume;
+    if (opt_.snapshots) {
+      for (int k = 0; k <= r.snapshot_index; ++k) {
+        const std::string path = snapshot_path(k);
+        if (!fs::exists(path)) continue;  // written by another run, or removed
+        Index n = 0;
+        const SnapshotMeta m = read_snapshot_meta(path, n);
+        series_->add(path, m.time, n);
+        written_.push_back(path);
+      }
+      for (int k = r.snapshot_index + 1; fs::exists(snapshot_path(k)); ++k)
+        fs::remove(snapshot_path(k), ec);
+      series_->write();
+    }
+    next_index_ = r.snapshot_index + 1;
+    next_time_ = r.next_snapshot_time;
+    last_snapshot_step_ = r.step;
+    if (opt_.diagnostics) csv_ = std::make_unique<DiagnosticsCsv>(diagnostics_path(), r.step);
+  } else if (opt_.diagnostics) {
+    csv_ = std::make_unique<DiagnosticsCsv>(diagnostics_path());
+  }
 }
 
 std::string Recorder::snapshot_path(int index) const {
@@ -57,6 +78,11 @@ void Recorder::snapshot(const Particles& p, real time, long step) {
   SnapshotMeta meta = opt_.meta;
   meta.time = time;
   meta.step = step;
+  if (source_) {
+    meta.restart = source_();
+    meta.restart->snapshot_index = next_index_;
+    meta.restart->next_snapshot_time = next_time_;
+  }
   const std::string path = snapshot_path(next_index_++);
   write_snapshot(path, p, meta);
   series_->add(path, time, p.size());
@@ -67,8 +93,8 @@ void Recorder::snapshot(const Particles& p, real time, long step) {
 }
 
 void Recorder::start(const Particles& p) {
-  snapshot(p, 0, 0);
   next_time_ = opt_.interval;
+  snapshot(p, 0, 0);
 }
 
 void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& st,
@@ -100,8 +126,8 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
   // Due when the time reaches the next multiple of the interval, within a
   // small fraction of dt of rounding.
   if (opt_.interval > 0 && s.time() >= next_time_ - 1e-6 * s.params().dt) {
-    snapshot(p, s.time(), s.step_count());
     while (next_time_ <= s.time() + 1e-6 * s.params().dt) next_time_ += opt_.interval;
+    snapshot(p, s.time(), s.step_count());
   }
 }
 

@@ -45,8 +45,34 @@ long fixed_step_count(const Scene& sc) {
   return static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
 }
 
+RestartState restart_state(const Scene& sc, const Solver& s) {
+  RestartState r;
+  s.capture(sc.particles, r);
+  r.next_id = sc.next_id;
+  if (sc.inflow) {
+    r.inflow_tracking = sc.inflow->tracking();
+    r.inflow_last_first = sc.inflow->last_first();
+    r.inflow_inserted = sc.inflow->inserted();
+    r.inflow_layers = sc.inflow->layers();
+    r.inflow_skipped = sc.inflow->skipped();
+  }
+  if (sc.outflow) r.outflow_removed = sc.outflow->removed;
+  if (sc.escape) r.escaped = sc.escape->removed;
+  return r;
+}
+
+void restore_scene(Scene& sc, Particles particles, const RestartState& r) {
+  sc.particles = std::move(particles);
+  sc.next_id = r.next_id;
+  if (sc.inflow)
+    sc.inflow->restore(r.inflow_tracking, r.inflow_last_first, r.inflow_inserted, r.inflow_layers,
+                       r.inflow_skipped);
+  if (sc.outflow) sc.outflow->removed = r.outflow_removed;
+  if (sc.escape) sc.escape->removed = r.escaped;
+}
+
 RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const StepObserver& on_step,
-                     long max_steps) {
+                     long max_steps, const RestartState* resume) {
   RunSummary sum;
   const auto t0 = std::chrono::steady_clock::now();
   const TimeStepping& ts = sc.time_stepping;
@@ -56,9 +82,20 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
   DtController dt_control(ts);
   Solver solver(sc.solver);
   real max_speed = 0;
-  for (long k = 0;; ++k) {
+  long first = 0;
+  if (resume) {
+    solver.restore(sc.particles, *resume);
+    dt_control.restore(resume->step, resume->dt);
+    first = resume->step;
+    // The last step's largest fluid speed, as that step computed it.
+    const Particles& p = sc.particles;
+    max_speed = parallel_max(sc.solver.exec, p.size(), 0, [&](Index i) {
+      return p.kind[i] == Kind::Fluid ? p.v[i].norm() : real(0);
+    });
+  }
+  for (long k = first;; ++k) {
     if (adaptive ? solver.time() >= sc.end_time - tiny : k >= nsteps) break;
-    if (max_steps > 0 && k >= max_steps) break;
+    if (max_steps > 0 && k - first >= max_steps) break;
     StepStats flow;
     apply_flow_boundaries(sc, flow);
     const char* reason = "fixed";
@@ -75,7 +112,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     st.escaped = flow.escaped;
     st.dt_limit = reason;
     st.last = (adaptive ? solver.time() >= sc.end_time - tiny : k + 1 == nsteps) ||
-              (max_steps > 0 && k + 1 == max_steps);
+              (max_steps > 0 && k + 1 - first == max_steps);
     sum.particle_steps += sc.particles.size();
     sum.fluid_particle_steps += sc.particles.count(Kind::Fluid);
     sum.inserted += st.inserted;
@@ -106,7 +143,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
            << "\n";
     }
   }
-  sum.steps = solver.step_count();
+  sum.steps = solver.step_count() - first;
   if (sum.steps > 0) sum.mean_of_mean_density_error /= sum.steps;
   sum.time = solver.time();
   sum.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -68,6 +68,17 @@ class Inflow {
   long layers() const { return layers_; }      ///< layers inserted so far
   long skipped() const { return skipped_; }    ///< sites left empty (a particle was in the way)
 
+  /// The state a restart needs (the rest is found again by the next scan).
+  bool tracking() const { return tracking_; }
+  std::uint64_t last_first() const { return last_first_; }
+  void restore(bool tracking, std::uint64_t last_first, long inserted, long layers, long skipped) {
+    tracking_ = tracking;
+    last_first_ = last_first;
+    inserted_ = inserted;
+    layers_ = layers;
+    skipped_ = skipped;
+  }
+
   /// Declares the particles with ids [first_id, first_id + layer_size()), laid
   /// out z-major (y fastest) like an inserted layer, as the last inserted layer.
   void track_layer(std::uint64_t first_id) {

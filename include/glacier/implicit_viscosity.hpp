@@ -171,6 +171,16 @@ class ImplicitViscosity {
     warm_layout_ = after;
   }
 
+  /// The warm start for particles of layout `layout` (empty when it is not theirs).
+  std::vector<Vec3> increment(std::uint64_t layout) const {
+    return warm_layout_ == layout ? dv_ : std::vector<Vec3>();
+  }
+  /// Takes a warm start saved by increment(); an empty one starts cold.
+  void restore_increment(const std::vector<Vec3>& dv, std::uint64_t layout) {
+    dv_ = dv;
+    warm_layout_ = dv.empty() ? ~std::uint64_t(0) : layout;
+  }
+
   std::size_t bytes() const {
     return (b_.capacity() + x_.capacity() + r_.capacity() + z_.capacity() + d_.capacity() +
             q_.capacity() + dv_.capacity()) *

@@ -7,8 +7,15 @@
 //              cluster_size (N int32), id (N uint64), connectivity (N int64, 0..N-1)
 //   attributes time (double), step (int64), particle_count (int64),
 //              config, version, git_revision (fixed-length strings)
+//   group restart (when the run wrote one): datasets list_position (M x 3,
+//              M = N or 0), viscosity_increment (M x 3, M = N or 0); attributes
+//              step, time, dt, since_sort, next_id, inflow_tracking,
+//              inflow_last_first, inflow_inserted, inflow_layers, inflow_skipped,
+//              outflow_removed, escaped, snapshot_index, next_snapshot_time
 // `connectivity` exists only for the XDMF Polyvertex topology; `mass` is there
-// so that a restart can rebuild the particles without the scene builder.
+// so that a restart can rebuild the particles without the scene builder. The
+// previous velocities of fluidization are the velocities (a snapshot is taken
+// at the end of a step).
 #pragma once
 
 #include <cstdint>
@@ -17,7 +24,10 @@
 #include <string>
 #include <vector>
 
+#include <optional>
+
 #include "glacier/particles.hpp"
+#include "glacier/restart.hpp"
 #include "glacier/types.hpp"
 
 namespace glacier {
@@ -28,6 +38,7 @@ struct SnapshotMeta {
   std::string config_text;  ///< the full configuration the run was started with
   std::string version;
   std::string git_revision;
+  std::optional<RestartState> restart;  ///< the solver and scene state beside the particles
 };
 
 struct SnapshotData {
@@ -43,6 +54,10 @@ void write_snapshot(const std::string& path, const Particles& p, const SnapshotM
 /// Reads a snapshot written by write_snapshot. A missing, truncated or foreign
 /// file, or datasets of inconsistent shape, throw IoError naming the file.
 SnapshotData read_snapshot(const std::string& path);
+
+/// The attributes of a snapshot (time, step, particle count in `n`), without
+/// its datasets; throws IoError like read_snapshot.
+SnapshotMeta read_snapshot_meta(const std::string& path, Index& n);
 
 /// The `.xmf` index of a series of snapshots. Paths inside it are relative to
 /// the folder of the `.xmf`, so the output folder can be moved as a whole.
@@ -98,6 +113,10 @@ class DiagnosticsCsv {
  public:
   /// Creates (truncates) `path` and writes the header; throws IoError.
   explicit DiagnosticsCsv(const std::string& path);
+
+  /// Continues `path` after step `step`: rows of later steps (an abandoned
+  /// future) are dropped, new rows are appended. A missing file starts afresh.
+  DiagnosticsCsv(const std::string& path, long step);
 
   void write_row(const DiagnosticsRow& row);
 

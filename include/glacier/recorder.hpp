@@ -2,6 +2,7 @@
 // series, and one diagnostics row per step, in one output folder.
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -20,6 +21,11 @@ struct RecorderOptions {
   bool diagnostics = true;
   bool overwrite = false;  ///< allow a folder that already holds this prefix's snapshots
   SnapshotMeta meta;       ///< config text, version and revision stored in every snapshot
+  /// Continue the output of a run restarted from this restart point: the
+  /// snapshots up to its index are kept (later ones, an abandoned future,
+  /// removed), the series rebuilt from them, the diagnostics cut after its
+  /// step and appended to.
+  std::optional<RestartState> resume;
 };
 
 class Recorder {
@@ -28,6 +34,9 @@ class Recorder {
   /// writable and holds no earlier snapshots of the same prefix (unless
   /// `overwrite`). Throws IoError naming the folder and what is wrong.
   explicit Recorder(RecorderOptions opt);
+
+  /// Called for each snapshot: the restart point to store beside the particles.
+  void set_restart_source(std::function<RestartState()> source) { source_ = std::move(source); }
 
   /// The initial state, before the first step.
   void start(const Particles& p);
@@ -54,6 +63,7 @@ class Recorder {
   void snapshot(const Particles& p, real time, long step);
 
   RecorderOptions opt_;
+  std::function<RestartState()> source_;
   std::optional<XdmfSeries> series_;
   std::unique_ptr<DiagnosticsCsv> csv_;
   std::vector<std::string> written_;

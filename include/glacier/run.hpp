@@ -5,6 +5,7 @@
 #include <iosfwd>
 #include <vector>
 
+#include "glacier/restart.hpp"
 #include "glacier/scenes.hpp"
 
 namespace glacier {
@@ -54,12 +55,24 @@ double memory_estimate_bytes(const Scene& sc);
 /// Steps of a fixed-dt run: ceil(end_time / dt).
 long fixed_step_count(const Scene& sc);
 
+/// The restart point after a step: the solver's state, the scene's inflow,
+/// outflow and escape counters and its next particle id.
+RestartState restart_state(const Scene& sc, const Solver& s);
+
+/// Puts a restart point's particles and flow-boundary state into a scene built
+/// from the same config.
+void restore_scene(Scene& sc, Particles particles, const RestartState& r);
+
 /// Runs the scene to its end time: ceil(end_time / dt) steps of the fixed dt,
 /// or adaptive steps (DtController) that end exactly at end_time. Applies the
 /// scene's inflow and outflow before each step. Writes one line every
 /// `report_every` steps to `log` when given. `max_steps` > 0 stops the run
 /// after that many steps (the last of them is then marked last).
+/// With `resume`, the run continues from that restart point (restore_scene
+/// done): the solver and the time-step controller take up its state, and the
+/// steps it takes are those the uninterrupted run would have taken.
 RunSummary run_scene(Scene& sc, std::ostream* log, long report_every = 0,
-                     const StepObserver& on_step = {}, long max_steps = 0);
+                     const StepObserver& on_step = {}, long max_steps = 0,
+                     const RestartState* resume = nullptr);
 
 }  // namespace glacier

@@ -21,6 +21,7 @@
 #include "glacier/neighbor_grid.hpp"
 #include "glacier/parallel.hpp"
 #include "glacier/particles.hpp"
+#include "glacier/restart.hpp"
 #include "glacier/viscosity.hpp"
 
 namespace glacier {
@@ -118,6 +119,38 @@ class Solver {
     m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
                  rigid_momentum_.capacity() * sizeof(Vec3) + rigid_mass_.capacity() * sizeof(real);
     return m;
+  }
+
+  /// The solver's part of a restart point, after a step: time, steps, the
+  /// reordering schedule, the positions the neighbour list was built at, the
+  /// implicit viscosity's warm start.
+  void capture(const Particles& p, RestartState& r) const {
+    r.step = steps_;
+    r.time = time_;
+    r.dt = prm_.dt;
+    r.since_sort = since_sort_;
+    const bool list_valid = list_layout_ == p.layout && list_.size() == p.size();
+    r.list_position = list_valid ? x_list_ : std::vector<Vec3>();
+    r.viscosity_increment = implicit_.increment(p.layout);
+  }
+
+  /// Continues from a restart point: the particles `p` as the snapshot holds
+  /// them, and the state capture() wrote beside them.
+  void restore(const Particles& p, const RestartState& r) {
+    time_ = r.time;
+    steps_ = r.step;
+    prm_.dt = r.dt > 0 ? r.dt : prm_.dt;
+    since_sort_ = r.since_sort;
+    if (r.list_position.size() == static_cast<std::size_t>(p.size()) && p.size() > 0) {
+      x_list_ = r.list_position;
+      grid_.build(x_list_, prm_.exec);
+      const CorrectionParams& cp = prm_.correction_params;
+      const bool boundary_pairs = prm_.correction && cp.method == CorrectionMethod::GradientShift &&
+                                  cp.shift_weight == ShiftWeight::Paper;
+      grid_.build_list(x_list_, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind);
+      list_layout_ = p.layout;
+    }
+    implicit_.restore_increment(r.viscosity_increment, p.layout);
   }
 
   StepStats step(Particles& p) {

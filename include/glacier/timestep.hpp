@@ -99,6 +99,12 @@ class DtController {
 
   const char* reason() const { return reason_; }
 
+  /// Continues after `steps` steps, the last of them `last_dt` long.
+  void restore(long steps, real last_dt) {
+    steps_ = steps;
+    if (last_dt > 0) last_ = last_dt;
+  }
+
  private:
   TimeStepping ts_;
   real last_;
