@@ -3,6 +3,8 @@
 
 #include <unistd.h>
 
+#include <csignal>
+
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
@@ -27,6 +29,22 @@
 using namespace glacier;
 
 namespace {
+
+// The one piece of global state: a signal handler can only set a flag. The run
+// loop reads it after each step.
+volatile std::sig_atomic_t g_stop_signal = 0;
+
+extern "C" void on_stop_signal(int sig) {
+  g_stop_signal = sig;
+}
+
+void install_stop_handlers() {
+  struct sigaction sa {};
+  sa.sa_handler = on_stop_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+}
 
 // The derived numbers a user checks before a long run.
 void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
@@ -362,6 +380,7 @@ int main(int argc, char** argv) {
       return restart_state(sc, fresh);
     });
     if (!restart) rec.start(sc.particles);
+    install_stop_handlers();
     Progress progress(quiet, progress_s, log, sc.end_time);
     const auto t0 = std::chrono::steady_clock::now();
     SolverMemory memory;
@@ -382,6 +401,18 @@ int main(int argc, char** argv) {
             if (st.last) {
               rec.finish(s, p);
               memory = s.memory();
+            }
+            // SIGINT or SIGTERM: the step is done; write it and stop.
+            if (g_stop_signal != 0 && !st.last) {
+              rec.finish(s, p);
+              std::ostringstream os;
+              os << (g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM")
+                 << " received: stopped after step " << s.step_count() << " (t = " << s.time()
+                 << ") with its snapshot "
+                 << (ro.snapshots ? rec.written().back() : std::string("(snapshots off)"))
+                 << " and the diagnostics written; continue with --resume";
+              if (log) *log << os.str() << "\n" << std::flush;
+              throw Error(os.str(), kExitInterrupted);
             }
           },
           0, restart ? &*restart : nullptr);

@@ -16,6 +16,7 @@ set(GLACIER_TESTS
   test_timestep
   test_implicit_viscosity
   test_extremes
+  test_restart
 )
 foreach(t IN LISTS GLACIER_TESTS)
   add_executable(${t} ${t}.cpp)
@@ -29,6 +30,7 @@ add_dependencies(test_slope glacier_sph)
 add_dependencies(test_implicit_viscosity glacier_sph)
 add_dependencies(test_solver glacier_sph)
 add_dependencies(test_extremes glacier_sph)
+add_dependencies(test_restart glacier_sph)
 
 # The output as users open it: h5py through scripts/glacier_tools, and ParaView's
 # default XDMF reader. Each is skipped (exit 77) when its tool is not installed.

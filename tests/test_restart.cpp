@@ -1,0 +1,205 @@
+// Restart: a run continued from a snapshot takes exactly the steps the
+// uninterrupted run takes; signals and kills lose nothing; a config that would
+// change the physics, or a damaged snapshot, is refused with a clear error.
+#include <omp.h>
+#include <sys/wait.h>
+
+#include <catch2/catch.hpp>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+
+#include "glacier/config.hpp"
+#include "glacier/output.hpp"
+#include "glacier/restart.hpp"
+#include "glacier/run.hpp"
+#include "glacier/scenes.hpp"
+
+using namespace glacier;
+namespace fs = std::filesystem;
+
+namespace {
+const std::string kConfigs = std::string(GLACIER_SOURCE_DIR) + "/configs/";
+
+Scene scene(const std::string& config, const std::vector<std::string>& sets) {
+  return make_scene(load_config(kConfigs + config, sets));
+}
+
+// Positions and velocities equal to the last bit, and the same particles.
+void require_identical(const Particles& a, const Particles& b) {
+  REQUIRE(a.size() == b.size());
+  for (Index i = 0; i < a.size(); ++i) {
+    REQUIRE(a.id[i] == b.id[i]);
+    REQUIRE(a.x[i] == b.x[i]);
+    REQUIRE(a.v[i] == b.v[i]);
+    REQUIRE(a.cluster[i] == b.cluster[i]);
+  }
+}
+
+// 2n steps straight, against n steps, a snapshot written and read back, a
+// scene built afresh from the config and restored from it, and n more steps.
+void check_restart(const std::string& config, const std::vector<std::string>& sets, long n) {
+  Scene straight = scene(config, sets);
+  run_scene(straight, nullptr, 0, {}, 2 * n);
+
+  Scene first = scene(config, sets);
+  RestartState state;
+  run_scene(
+      first, nullptr, 0,
+      [&](const Solver& s, const Particles&, const StepStats& st) {
+        if (st.last) state = restart_state(first, s);
+      },
+      n);
+  const fs::path file = fs::temp_directory_path() / "glacier_restart_point.h5";
+  SnapshotMeta meta;
+  meta.step = state.step;
+  meta.time = state.time;
+  meta.restart = state;
+  write_snapshot(file.string(), first.particles, meta);
+  SnapshotData back = read_snapshot(file.string());
+  REQUIRE(back.meta.restart);
+
+  Scene second = scene(config, sets);
+  restore_scene(second, std::move(back.particles), *back.meta.restart);
+  const RunSummary sum = run_scene(second, nullptr, 0, {}, n, &*back.meta.restart);
+  CHECK(sum.steps == n);
+  require_identical(straight.particles, second.particles);
+}
+
+int shell(const std::string& cmd) {
+  const int rc = std::system(cmd.c_str());
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+// The snapshot with the highest index in `dir`.
+fs::path newest(const fs::path& dir) {
+  fs::path best;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    if (name.size() == 18 && name.rfind("snapshot_", 0) == 0 && e.path() > best) best = e.path();
+  }
+  return best;
+}
+
+const std::string kApp = GLACIER_APP;
+}  // namespace
+
+TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]") {
+  SECTION("the film: periodic, implicit viscosity with its warm start") {
+    check_restart("film.ini", {"viscosity.method=implicit", "time.dt=0.005"}, 23);
+  }
+  SECTION("the coarse dam break: adaptive steps, lists reused across steps") {
+    check_restart("dam_break_coarse.ini", {}, 17);
+  }
+  SECTION("the seed scene: inflow, outflow, clusters and fluidization") {
+    check_restart("obstacle_slope.ini", {}, 150);
+  }
+}
+
+TEST_CASE("1 and 2 threads give the same result to the bit", "[restart][threads]") {
+  // Sums add fixed blocks in order; every other stage writes per particle.
+  auto run_with = [](int threads) {
+    omp_set_num_threads(threads);
+    Scene sc = scene("dam_break_coarse.ini", {});
+    run_scene(sc, nullptr, 0, {}, 15);
+    return sc.particles;
+  };
+  const int before = omp_get_max_threads();
+  const Particles one = run_with(1), two = run_with(2);
+  omp_set_num_threads(before);
+  require_identical(one, two);
+}
+
+TEST_CASE("only keys that change the physics count as a difference", "[restart][config]") {
+  const Config a = load_config(kConfigs + "film.ini", {});
+  const Config b = load_config(kConfigs + "film.ini",
+                               {"output.dir=elsewhere", "time.end=9", "output.interval=1"});
+  CHECK(physics_differences(a.to_ini(), b.to_ini()).empty());
+  const Config c = load_config(kConfigs + "film.ini", {"correction.tolerance=1e-4"});
+  const auto d = physics_differences(a.to_ini(), c.to_ini());
+  REQUIRE(d.size() == 1u);
+  CHECK(d[0].key == "correction.tolerance");
+  CHECK(d[0].snapshot_value == "1e-3");
+  CHECK(d[0].current_value == "1e-4");
+}
+
+TEST_CASE("the executable restarts, refuses a changed physics without --force, and a bad file",
+          "[restart][app]") {
+  const fs::path dir = fs::temp_directory_path() / "glacier_restart_app";
+  fs::remove_all(dir);
+  const std::string film = kApp + " " + kConfigs + "film.ini --quiet --set time.end=0.1 " +
+                           "--set output.interval=0.05 --set output.dir=" + dir.string();
+  REQUIRE(shell(film + " > /dev/null") == kExitOk);
+  const fs::path mid = dir / "snapshot_000001.h5", err = dir.string() + ".err";
+  const SnapshotData straight = read_snapshot((dir / "snapshot_000002.h5").string());
+
+  CHECK(shell(film + " --restart " + mid.string() + " --set correction.tolerance=1e-4 2> " +
+              err.string() + " > /dev/null") == kExitConfig);
+  CHECK_THAT(slurp(err), Catch::Contains("correction.tolerance: 1e-3 in the snapshot, 1e-4 now") &&
+                             Catch::Contains("--force"));
+  CHECK(shell(film + " --restart " + mid.string() + " > /dev/null") == kExitOk);
+  const SnapshotData again = read_snapshot((dir / "snapshot_000002.h5").string());
+  require_identical(straight.particles, again.particles);
+  // The diagnostics hold each step once.
+  long rows = -1;
+  std::ifstream csv(dir / "diagnostics.csv");
+  for (std::string line; std::getline(csv, line);) ++rows;
+  CHECK(rows == straight.meta.step);
+  CHECK(shell(film + " --restart " + mid.string() +
+              " --set correction.tolerance=1e-4 --force > /dev/null 2>&1") == kExitOk);
+
+  // Damaged files: a clear I/O error naming the file, never a crash.
+  const fs::path cut = dir.string() + "_cut.h5", junk = dir.string() + "_junk.h5";
+  {
+    const std::string bytes = slurp(mid);
+    std::ofstream(cut, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+    std::ofstream(junk, std::ios::binary) << "not an HDF5 file at all\n";
+  }
+  for (const fs::path& bad : {cut, junk, fs::path(dir / "missing.h5")}) {
+    INFO(bad);
+    CHECK(shell(film + " --restart " + bad.string() + " 2> " + err.string() + " > /dev/null") ==
+          kExitIo);
+    CHECK_THAT(slurp(err), Catch::Contains(bad.string()));
+  }
+}
+
+TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight run ends",
+          "[restart][signals][app]") {
+  // The seed scene to t = 250 (500 steps), a snapshot every 2.5 (5 steps), so
+  // that much of the run is spent writing and a kill lands in a write.
+  const fs::path base = fs::temp_directory_path() / "glacier_kill";
+  const std::string args = kConfigs + "obstacle_slope.ini --quiet --set time.end=250 " +
+                           "--set output.interval=2.5 --set output.dir=";
+  fs::remove_all(base);
+  REQUIRE(shell(kApp + " " + args + (base / "straight").string() + " > /dev/null") == kExitOk);
+  const SnapshotData straight = read_snapshot(newest(base / "straight").string());
+
+  for (const char* sig : {"TERM", "KILL"}) {
+    const fs::path dir = base / sig;
+    // timeout sends the signal after 0.7 s; --preserve-status returns ours.
+    const int rc = shell(std::string("timeout --preserve-status -s ") + sig + " 0.7 " + kApp + " " +
+                         args + dir.string() + " > /dev/null 2>&1");
+    INFO("signal " << sig << ": exit status " << rc);
+    if (std::string(sig) == "TERM") CHECK(rc == kExitInterrupted);
+    // Nothing under a final name is half-written.
+    int complete = 0;
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const std::string name = e.path().filename().string();
+      if (name.size() == 18 && name.rfind("snapshot_", 0) == 0) {
+        CHECK_NOTHROW(read_snapshot(e.path().string()));
+        ++complete;
+      }
+    }
+    CHECK(complete >= 1);
+    REQUIRE(shell(kApp + " " + args + dir.string() + " --resume > /dev/null") == kExitOk);
+    // SIGTERM's snapshot is one more than the schedule's: compare the last ones.
+    const SnapshotData resumed = read_snapshot(newest(dir).string());
+    require_identical(straight.particles, resumed.particles);
+    CHECK(resumed.meta.step == straight.meta.step);
+  }
+}
