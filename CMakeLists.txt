@@ -11,6 +11,8 @@ endif()
 
 option(GLACIER_WERROR "Treat compiler warnings as errors (CI turns this on)" OFF)
 option(GLACIER_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(GLACIER_THREAD_SANITIZE "Build with ThreadSanitizer (clang with libomp: scripts/tsan.sh)" OFF)
+option(GLACIER_FUZZ "Build the libFuzzer targets in fuzz/ (clang: scripts/fuzz.sh)" OFF)
 option(GLACIER_BUILD_TESTS "Build the test suite" ${PROJECT_IS_TOP_LEVEL})
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -26,6 +28,17 @@ target_compile_options(glacier_warnings INTERFACE -Wall -Wextra -Wpedantic
                        $<$<BOOL:${GLACIER_WERROR}>:-Werror>)
 if(GLACIER_SANITIZE)
   target_compile_options(glacier_warnings INTERFACE -fsanitize=address,undefined
+                         -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  target_link_options(glacier_warnings INTERFACE -fsanitize=address,undefined)
+endif()
+if(GLACIER_THREAD_SANITIZE)
+  target_compile_options(glacier_warnings INTERFACE -fsanitize=thread -fno-omit-frame-pointer)
+  target_link_options(glacier_warnings INTERFACE -fsanitize=thread)
+endif()
+if(GLACIER_FUZZ)
+  # Everything instrumented for coverage and checked by ASan and UBSan; the
+  # fuzz targets add libFuzzer's main.
+  target_compile_options(glacier_warnings INTERFACE -fsanitize=fuzzer-no-link,address,undefined
                          -fno-omit-frame-pointer -fno-sanitize-recover=all)
   target_link_options(glacier_warnings INTERFACE -fsanitize=address,undefined)
 endif()
@@ -65,4 +78,13 @@ target_link_libraries(glacier_bench PRIVATE glacier::app CLI11::CLI11 glacier_wa
 if(GLACIER_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+# Fuzz targets over the config and snapshot readers (docs/reliability.md).
+if(GLACIER_FUZZ)
+  foreach(t IN ITEMS fuzz_config fuzz_snapshot)
+    add_executable(${t} fuzz/${t}.cpp)
+    target_link_libraries(${t} PRIVATE glacier::app glacier_warnings)
+    target_link_options(${t} PRIVATE -fsanitize=fuzzer)
+  endforeach()
 endif()

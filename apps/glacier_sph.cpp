@@ -44,6 +44,10 @@ void install_stop_handlers() {
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
+  // A file-size limit (ulimit -f) would kill the process at the write that
+  // crosses it; ignored, that write fails and is reported as an I/O error,
+  // like a full disk.
+  std::signal(SIGXFSZ, SIG_IGN);
 }
 
 // The derived numbers a user checks before a long run.

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 / Ubuntu packages glacier_sph builds, tests and runs
-# with. Idempotent; uses sudo when not run as root.
+# with (clang 14 and LLVM OpenMP only for the fuzz and ThreadSanitizer checks).
+# Idempotent; uses sudo when not run as root.
 set -euo pipefail
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
@@ -8,6 +9,7 @@ PACKAGES=(
   build-essential cmake ninja-build
   libeigen3-dev libhdf5-dev libcli11-dev catch2
   python3 python3-venv
+  clang-14 libclang-rt-14-dev libomp-14-dev
 )
 missing=()
 for p in "${PACKAGES[@]}"; do

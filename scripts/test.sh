@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs the dependencies, then builds and runs the test suite twice: in
-# Release, and under AddressSanitizer + UndefinedBehaviorSanitizer. Warnings
-# are errors. `scripts/test.sh --release-only` skips the sanitizer pass.
+# Release, and under AddressSanitizer + UndefinedBehaviorSanitizer; then
+# fuzzes the config and snapshot readers (100 000 inputs each) and runs the
+# OpenMP tests under ThreadSanitizer. Warnings are errors.
+# `scripts/test.sh --release-only` runs the Release suite alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install_deps.sh
@@ -23,5 +25,8 @@ run_suite release
 if [ "${1:-}" != "--release-only" ]; then
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     run_suite asan
+  # The hostile-input and thread checks (docs/reliability.md), with clang 14.
+  scripts/fuzz.sh 100000
+  scripts/tsan.sh
 fi
 echo "test.sh: all suites passed"

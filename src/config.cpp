@@ -483,10 +483,17 @@ std::string nearest_key(const std::string& key) {
   std::string best;
   std::size_t dist = std::numeric_limits<std::size_t>::max();
   for (const ParamSpec& p : parameter_specs()) {
-    // Compare whole keys and, for a right name in the wrong section, names alone.
-    const std::size_t d = std::min(
-        edit_distance(key, p.key),
-        edit_distance(key.substr(key.find('.') + 1), p.key.substr(p.key.find('.') + 1)) + 1);
+    // Compare whole keys and, for a right name in the wrong section, names
+    // alone. A distance is at least the difference in length: skip what
+    // cannot beat the best so far.
+    const std::string name = key.substr(key.find('.') + 1);
+    const std::string pname = p.key.substr(p.key.find('.') + 1);
+    auto gap = [](const std::string& a, const std::string& b) {
+      return a.size() > b.size() ? a.size() - b.size() : b.size() - a.size();
+    };
+    std::size_t d = dist;
+    if (gap(key, p.key) < d) d = std::min(d, edit_distance(key, p.key));
+    if (gap(name, pname) + 1 < d) d = std::min(d, edit_distance(name, pname) + 1);
     if (d < dist) dist = d, best = p.key;
   }
   return best;
@@ -496,12 +503,24 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
   Config cfg;
   cfg.source_file = path;
   std::vector<IniEntry> entries = read_ini(path);
+  // The first kListed unknown keys are listed, the first kSuggested of them
+  // with the nearest valid name (a suggestion costs an edit distance to every
+  // key, and a file of garbage should not take long to refuse).
+  constexpr int kListed = 20, kSuggested = 5;
   std::string unknown;
+  int unknown_count = 0;
+  auto add_unknown = [&](const std::string& where, const std::string& key) {
+    if (++unknown_count > kListed) return;
+    unknown += "\n  " + where + ": '" + key + "'";
+    const std::string near =
+        unknown_count <= kSuggested && key.size() <= 64 ? nearest_key(key) : std::string();
+    if (!near.empty()) unknown += " (did you mean '" + near + "'?)";
+  };
   std::map<std::string, int> seen;
   for (const IniEntry& e : entries) {
     const std::string where = path + ":" + std::to_string(e.line);
     if (!find_spec(e.key)) {
-      unknown += "\n  " + where + ": '" + e.key + "' (did you mean '" + nearest_key(e.key) + "'?)";
+      add_unknown(where, e.key);
       continue;
     }
     if (seen.count(e.key))
@@ -514,11 +533,12 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
     const auto eq = o.find('=');
     if (eq == std::string::npos) throw ConfigError("--set " + o + ": expected section.key=value");
     const std::string key = trim(o.substr(0, eq));
-    if (!find_spec(key))
-      unknown += "\n  command line: '" + key + "' (did you mean '" + nearest_key(key) + "'?)";
+    if (!find_spec(key)) add_unknown("command line", key);
     sets.emplace_back(key, o.substr(eq + 1));
   }
-  if (!unknown.empty()) throw ConfigError("unknown config keys:" + unknown);
+  if (unknown_count > kListed)
+    unknown += "\n  ... and " + std::to_string(unknown_count - kListed) + " more";
+  if (unknown_count > 0) throw ConfigError("unknown config keys:" + unknown);
   for (const IniEntry& e : entries) cfg.set(e.key, e.value, path + ":" + std::to_string(e.line));
   for (const auto& [key, value] : sets) cfg.set(key, value, "command line");
   apply_accuracy_preset(cfg);

@@ -6,7 +6,9 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -674,7 +676,7 @@ DiagnosticsCsv::DiagnosticsCsv(const std::string& path)
                  "largest_cluster,cluster_particles,fluidized,inserted,removed,kinetic_energy,"
                  "max_speed,wall_seconds\n",
                  file_.get()) < 0) {
-    throw IoError("writing the diagnostics file '" + path_ + "' failed");
+    throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
   }
 }
 
@@ -706,12 +708,13 @@ void DiagnosticsCsv::write_row(const DiagnosticsRow& r) {
       r.max_density_error, r.mean_density_error, r.viscosity_iterations, r.viscosity_residual,
       r.clusters, r.largest_cluster, r.cluster_particles, r.fluidized, r.inserted, r.removed,
       r.kinetic_energy, r.max_speed, r.wall_seconds);
-  if (written < 0) throw IoError("writing the diagnostics file '" + path_ + "' failed");
+  if (written < 0)
+    throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
 }
 
 void DiagnosticsCsv::flush() {
   if (std::fflush(file_.get()) != 0 || std::ferror(file_.get())) {
-    throw IoError("writing the diagnostics file '" + path_ + "' failed");
+    throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
   }
 }
 

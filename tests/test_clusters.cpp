@@ -23,8 +23,11 @@ struct RandomScene {
     std::mt19937 rng(seed);
     std::uniform_real_distribution<real> X(0, 6), V(-vspread, vspread), M(0.5, 2);
     for (int i = 0; i < n; ++i) {
-      p.add(i % 7 == 0 ? Kind::Boundary : Kind::Fluid, Vec3(X(rng), X(rng), X(rng)), M(rng), 1, i);
-      p.v.back() = Vec3(V(rng), V(rng), V(rng));
+      // One draw per statement: argument order is unspecified.
+      const real m = M(rng), z = X(rng), y = X(rng), x = X(rng);
+      p.add(i % 7 == 0 ? Kind::Boundary : Kind::Fluid, Vec3(x, y, z), m, 1, i);
+      const real vz = V(rng), vy = V(rng), vx = V(rng);
+      p.v.back() = Vec3(vx, vy, vz);
     }
     grid.build(p.x, Exec::Serial);
     grid.build_list(p.x, nl, Exec::Serial);

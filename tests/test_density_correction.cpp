@@ -33,7 +33,13 @@ struct BoxFixture {
     std::mt19937 rng(1);
     std::uniform_real_distribution<real> U(-perturbation, perturbation);
     for (Index i = 0; i < p.size(); ++i)
-      if (p.kind[i] == Kind::Fluid) p.x[i] += Vec3(U(rng), U(rng), U(rng));
+      if (p.kind[i] == Kind::Fluid) {
+        // One draw per statement: the order of a call's arguments is
+        // unspecified, and compilers differ (z, y, x is GCC's, which the
+        // pinned iteration counts were measured with).
+        const real dz = U(rng), dy = U(rng), dx = U(rng);
+        p.x[i] += Vec3(dx, dy, dz);
+      }
     grid.build(p.x, Exec::Serial);
     grid.build_list(p.x, nl, Exec::Serial);
   }

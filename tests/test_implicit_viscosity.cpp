@@ -40,8 +40,13 @@ struct Block {
     std::mt19937 rng(7);
     std::uniform_real_distribution<real> u(-1, 1);
     for (Index i = 0; i < p.size(); ++i) {
-      p.x[i] += 0.01 * Vec3(u(rng), u(rng), u(rng));  // off the lattice, unequal weights
-      if (p.kind[i] == Kind::Fluid) p.v[i] = Vec3(u(rng), u(rng), u(rng));
+      // One draw per statement: argument order is unspecified.
+      const real dx = u(rng), dy = u(rng), dz = u(rng);
+      p.x[i] += 0.01 * Vec3(dx, dy, dz);  // off the lattice, unequal weights
+      if (p.kind[i] == Kind::Fluid) {
+        const real vx = u(rng), vy = u(rng), vz = u(rng);
+        p.v[i] = Vec3(vx, vy, vz);
+      }
     }
     grid.build(p.x, Exec::Serial);
     grid.build_list(p.x, nl, Exec::Serial);

@@ -203,3 +203,42 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
     CHECK(resumed.meta.step == straight.meta.step);
   }
 }
+
+TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so far intact",
+          "[restart][io][app]") {
+  // A 600 KiB tmpfs where it can be mounted (as root): the film writes a
+  // 50 KiB snapshot every 0.05, and the disk fills within the run. Elsewhere a
+  // 300 KiB file-size limit (ulimit -f), which fails the write that crosses it
+  // the same way: the diagnostics (550 KiB by the end) cross it mid-run.
+  const fs::path dir = fs::temp_directory_path() / "glacier_full_disk";
+  shell("umount " + dir.string() + " > /dev/null 2>&1");
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const bool tmpfs =
+      shell("mount -t tmpfs -o size=600k tmpfs " + dir.string() + " 2> /dev/null") == 0;
+  const fs::path out = dir / "out", err = dir.string() + ".err";
+  const std::string run = kApp + " " + kConfigs + "film.ini --quiet --set output.interval=0.05 " +
+                          "--set output.dir=" + out.string() + " > /dev/null 2> " + err.string();
+  const int rc = shell(tmpfs ? run : "bash -c 'ulimit -f 300; exec " + run + "'");
+  INFO((tmpfs ? "tmpfs" : "ulimit -f") << ": " << slurp(err));
+  CHECK(rc == kExitIo);
+  CHECK_THAT(slurp(err), Catch::Contains("snapshot '") || Catch::Contains("diagnostics"));
+  // Every snapshot under a final name, and every one the series lists, reads.
+  int complete = 0;
+  for (const auto& e : fs::directory_iterator(out)) {
+    const std::string name = e.path().filename().string();
+    if (name.size() == 18 && name.rfind("snapshot_", 0) == 0) {
+      CHECK_NOTHROW(read_snapshot(e.path().string()));
+      ++complete;
+    }
+    CHECK(name.find(".tmp") == std::string::npos);  // the failed write left nothing behind
+  }
+  CHECK(complete >= 2);
+  const std::string xmf = slurp(out / "snapshot.xmf");
+  for (int k = 0; k < complete + 2; ++k) {
+    char name[32];
+    std::snprintf(name, sizeof name, "snapshot_%06d.h5", k);
+    if (xmf.find(name) != std::string::npos) CHECK(fs::exists(out / name));
+  }
+  if (tmpfs) shell("umount " + dir.string());
+}

@@ -68,8 +68,13 @@ TEST_CASE("viscous pair terms conserve momentum", "[viscosity]") {
   LatticeFixture f(0.1, 1.0, 7);
   std::mt19937 rng(7);
   std::uniform_real_distribution<real> U(-1, 1);
-  for (auto& x : f.p.x) x += 0.02 * Vec3(U(rng), U(rng), U(rng));
-  for (auto& v : f.p.v) v = Vec3(U(rng), U(rng), U(rng));
+  // One draw per statement: argument order is unspecified.
+  auto draw = [&] {
+    const real z = U(rng), y = U(rng), x = U(rng);
+    return Vec3(x, y, z);
+  };
+  for (auto& x : f.p.x) x += 0.02 * draw();
+  for (auto& v : f.p.v) v = draw();
   f.grid.build(f.p.x, Exec::Serial);
   f.grid.build_list(f.p.x, f.nl, Exec::Serial);
   compute_fluid_density(f.p, f.nl, f.grid, f.kernel, Exec::Serial);
