@@ -177,7 +177,7 @@ TEST_CASE("the executable's exit codes", "[config][app]") {
   CHECK(run(cfg + " --dry-run --log /nonexistent/dir/log.txt") == kExitIo);
 }
 
-TEST_CASE("an accuracy preset fills the keys left at their defaults; explicit keys win",
+TEST_CASE("an accuracy preset fills the keys left at their defaults, and explicit keys win",
           "[config][preset]") {
   const std::string path = write_temp("preset.ini",
                                       "[scene]\ntype = film\naccuracy = draft\n"

@@ -230,7 +230,7 @@ TEST_CASE("density tolerance 0, a huge tolerance, an iteration cap of 1",
   }
 }
 
-TEST_CASE("dt at 1e-6 of the limit agrees with the normal dt; above it adaptive shrinks it",
+TEST_CASE("dt at 1e-6 of the limit agrees with the normal dt, and above it adaptive shrinks it",
           "[extremes][timestep]") {
   // The film from rest: before the wall's drag reaches into it, every fluid
   // particle accelerates at g_x. Over 10 steps of 1e-6 x the viscous limit
@@ -312,7 +312,7 @@ TEST_CASE("one particle falls exactly as the integrator says, with every stage o
   }
 }
 
-TEST_CASE("two particles at the support radius do not interact; just inside they conserve momentum",
+TEST_CASE("two particles at the support radius do not interact, and just inside they conserve momentum",
           "[extremes][solver]") {
   for (const ViscosityMethod m : {ViscosityMethod::Explicit, ViscosityMethod::Implicit}) {
     for (const real d : {2.0, 1.9}) {
@@ -355,7 +355,7 @@ TEST_CASE("fluid leaving the domain with no outflow is removed and counted", "[e
   CHECK(o.fluid.back() == 0);
 }
 
-TEST_CASE("the seed (Re = 1585); the slope at 0 and 89 degrees; pillars 1 and 26 wide",
+TEST_CASE("the seed (Re = 1585), the slope at 0 and 89 degrees, pillars 1 and 26 wide",
           "[extremes][slope]") {
   // 20 steps of the seed scene each: the run completes within the density
   // tolerance, and no ice enters a solid.

@@ -87,6 +87,15 @@ fs::path newest(const fs::path& dir) {
 }
 
 const std::string kApp = GLACIER_APP;
+
+// The kill-and-resume tests run the executable a dozen times over; under the
+// sanitizers that takes minutes and tests nothing the other restart cases do
+// not (the same write, read and restore code). They run in the Release suite.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+constexpr bool kSanitized = true;
+#else
+constexpr bool kSanitized = false;
+#endif
 }  // namespace
 
 TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]") {
@@ -170,6 +179,10 @@ TEST_CASE("the executable restarts, refuses a changed physics without --force, a
 
 TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight run ends",
           "[restart][signals][app]") {
+  if (kSanitized) {
+    WARN("skipped in a sanitizer build: it runs in the Release suite");
+    return;
+  }
   // The seed scene to t = 250 (500 steps), a snapshot every 2.5 (5 steps), so
   // that much of the run is spent writing and a kill lands in a write.
   const fs::path base = fs::temp_directory_path() / "glacier_kill";
@@ -202,6 +215,46 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
     require_identical(straight.particles, resumed.particles);
     CHECK(resumed.meta.step == straight.meta.step);
   }
+}
+
+TEST_CASE(
+    "SIGKILL in the middle of a snapshot write: --resume continues from the last complete one",
+    "[restart][signals][app]") {
+  if (kSanitized) {
+    WARN("skipped in a sanitizer build: it runs in the Release suite");
+    return;
+  }
+  // The coarse dam break (35 000 particles: a 3 MB compressed snapshot, tens
+  // of milliseconds to write) is killed the moment a snapshot's temporary file
+  // appears, so the kill lands inside the write. Should the write win the race
+  // (no temporary file left), the attempt is repeated, up to 5 times.
+  const fs::path base = fs::temp_directory_path() / "glacier_kill_write";
+  fs::remove_all(base);
+  const std::string args = kConfigs + "dam_break_coarse.ini --quiet --set time.end=0.12 " +
+                           "--set output.interval=0.015 --set output.dir=";
+  REQUIRE(shell(kApp + " " + args + (base / "straight").string() + " > /dev/null") == kExitOk);
+  const SnapshotData straight = read_snapshot(newest(base / "straight").string());
+  bool landed = false;
+  fs::path dir;
+  for (int attempt = 0; attempt < 5 && !landed; ++attempt) {
+    dir = base / ("killed" + std::to_string(attempt));
+    const std::string watch = "bash -c '" + kApp + " " + args + dir.string() +
+                              " > /dev/null 2>&1 & pid=$!; " + "for i in $(seq 100000); do ls " +
+                              dir.string() + "/*_00000[2-9].h5.tmp > /dev/null " +
+                              "2>&1 && break; done; kill -9 $pid; wait $pid; exit 0'";
+    REQUIRE(shell(watch) == 0);
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const std::string name = e.path().filename().string();
+      if (name.find(".tmp") != std::string::npos) landed = true;
+      // Nothing under a final name is half-written.
+      if (name.size() == 18 && name.rfind("snapshot_", 0) == 0)
+        CHECK_NOTHROW(read_snapshot(e.path().string()));
+    }
+  }
+  CHECK(landed);  // a kill did land inside a write
+  REQUIRE(shell(kApp + " " + args + dir.string() + " --resume > /dev/null") == kExitOk);
+  const SnapshotData resumed = read_snapshot(newest(dir).string());
+  require_identical(straight.particles, resumed.particles);
 }
 
 TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so far intact",
