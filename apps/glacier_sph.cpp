@@ -253,7 +253,7 @@ int main(int argc, char** argv) {
   int threads = 0;
   double progress_s = 10;
   bool serial = false, quiet = false, dry_run = false, print_doc = false, overwrite = false,
-       allow_unstable = false, resume = false, force = false;
+       allow_unstable = false, resume = false, force = false, deterministic = false;
   std::string restart_path;
   app.add_option("config", config_path, "scene file (INI)");
   app.add_option("--set", sets, "override a key: --set section.key=value (repeatable)");
@@ -270,6 +270,10 @@ int main(int argc, char** argv) {
   app.add_flag("--resume", resume,
                "continue from the newest complete snapshot in output.dir (or start afresh when "
                "there is none)");
+  app.add_flag("--deterministic", deterministic,
+               "require results that are the same to the bit with any thread count and from run "
+               "to run (every run is: sums add fixed blocks in order; the flag lets a job script "
+               "state the requirement, and the banner confirms it)");
   app.add_flag("--force", force,
                "restart even though the config now differs from the snapshot's in a key that "
                "changes the physics");
@@ -323,7 +327,9 @@ int main(int argc, char** argv) {
     std::ostream* log = log_path.empty() ? nullptr : &log_file;
     std::ostringstream banner;
     banner << "glacier_sph " << GLACIER_VERSION << " (" << GLACIER_GIT_REVISION << ")  config "
-           << config_path << "  threads " << (serial ? 1 : omp_get_max_threads()) << "\n";
+           << config_path << "  threads " << (serial ? 1 : omp_get_max_threads())
+           << (deterministic ? "  deterministic (bit-identical with any thread count)" : "")
+           << "\n";
     print_summary(banner, cfg, sc);
     std::cout << banner.str();
     if (log) *log << banner.str();

@@ -110,7 +110,7 @@ TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]
   }
 }
 
-TEST_CASE("1 and 2 threads give the same result to the bit", "[restart][threads]") {
+TEST_CASE("1 and 2 threads, and two runs, give the same result to the bit", "[restart][threads]") {
   // Sums add fixed blocks in order; every other stage writes per particle.
   auto run_with = [](int threads) {
     omp_set_num_threads(threads);
@@ -119,9 +119,10 @@ TEST_CASE("1 and 2 threads give the same result to the bit", "[restart][threads]
     return sc.particles;
   };
   const int before = omp_get_max_threads();
-  const Particles one = run_with(1), two = run_with(2);
+  const Particles one = run_with(1), two = run_with(2), again = run_with(2);
   omp_set_num_threads(before);
   require_identical(one, two);
+  require_identical(two, again);  // and run to run: the spread is zero
 }
 
 TEST_CASE("only keys that change the physics count as a difference", "[restart][config]") {
