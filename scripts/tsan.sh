@@ -23,9 +23,9 @@ export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:ignore_noninstrumen
 export ARCHER_OPTIONS="verbose=0"
 for t in "${tests[@]}"; do
   filter=""
-  # The kill-and-resume runs many processes; under TSan it adds minutes and no
-  # thread coverage beyond the other restart cases.
-  [ "$t" = test_restart ] && filter="~[signals]"
+  # Of the restart tests, the thread-count determinism one: the others run the
+  # same parallel stages as test_solver, for minutes under TSan.
+  [ "$t" = test_restart ] && filter="[threads]"
   echo "tsan.sh: $t"
   "build/tsan/tests/$t" $filter
 done
