@@ -239,8 +239,11 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
   std::uniform_real_distribution<real> jitter(-0.1, 0.1);
   for (int k = 0; k < side && static_cast<long>(x.size()) < n; ++k)
     for (int j = 0; j < side && static_cast<long>(x.size()) < n; ++j)
-      for (int i = 0; i < side && static_cast<long>(x.size()) < n; ++i)
-        x.emplace_back(i + jitter(rng), j + jitter(rng), k + jitter(rng));
+      for (int i = 0; i < side && static_cast<long>(x.size()) < n; ++i) {
+        // One draw per statement: the order of a call's arguments is unspecified.
+        const real dz = jitter(rng), dy = jitter(rng), dx = jitter(rng);
+        x.emplace_back(i + dx, j + dy, k + dz);
+      }
   // Shuffle once: the first binning starts from no order, as after a restart.
   std::shuffle(x.begin(), x.end(), rng);
   // The radius for the mean wanted: the lattice's surface particles have

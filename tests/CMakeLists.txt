@@ -19,6 +19,15 @@ set(GLACIER_TESTS
   test_restart
 )
 foreach(t IN LISTS GLACIER_TESTS)
+  # catch_discover_tests splits a test name at ';' (a CMake list separator):
+  # such a test would be registered under a fragment of its name and run
+  # nothing. Refuse it here (re-checked whenever the file changes).
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${t}.cpp)
+  file(STRINGS ${t}.cpp bad_names REGEX "TEST_CASE\\(\"[^\"]*;")
+  if(bad_names)
+    message(FATAL_ERROR "${t}.cpp: a TEST_CASE name holds ';', which CTest cannot register: "
+                        "${bad_names}")
+  endif()
   add_executable(${t} ${t}.cpp)
   target_link_libraries(${t} PRIVATE glacier::app Catch2::Catch2WithMain glacier_warnings)
   target_compile_definitions(${t} PRIVATE GLACIER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
