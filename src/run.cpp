@@ -36,8 +36,11 @@ double memory_estimate_bytes(const Scene& sc) {
   // it: 4 bytes per listed pair, and up to as much again spare in the list's
   // blocks. Then 40 % for the allocator and transients, which brings it above
   // the peaks measured in the dam break (docs/performance.md).
+  // The implicit viscosity adds its seven vectors and one scalar (176).
   const double listed = 1.5 * static_cast<double>(sc.particles.count(Kind::Fluid));
-  return 1.4 * (static_cast<double>(sc.particles.size()) * (105.0 + 32.0 + 96.0 + 56.0 + 24.0) +
+  const double implicit = sc.solver.viscosity == ViscosityMethod::Implicit ? 176.0 : 0.0;
+  return 1.4 * (static_cast<double>(sc.particles.size()) *
+                    (105.0 + 32.0 + 96.0 + 56.0 + 24.0 + implicit) +
                 listed * 8.0 * listed_neighbours(sc));
 }
 

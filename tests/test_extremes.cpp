@@ -312,8 +312,9 @@ TEST_CASE("one particle falls exactly as the integrator says, with every stage o
   }
 }
 
-TEST_CASE("two particles at the support radius do not interact, and just inside they conserve momentum",
-          "[extremes][solver]") {
+TEST_CASE(
+    "two particles at the support radius do not interact, and just inside they conserve momentum",
+    "[extremes][solver]") {
   for (const ViscosityMethod m : {ViscosityMethod::Explicit, ViscosityMethod::Implicit}) {
     for (const real d : {2.0, 1.9}) {
       Scene sc = free_scene(0.01, Vec3::Zero());

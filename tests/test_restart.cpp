@@ -86,6 +86,21 @@ fs::path newest(const fs::path& dir) {
   return best;
 }
 
+// Reads every snapshot under a final name in `dir` (none may be half-written);
+// returns how many there are, and whether a temporary file was left.
+int check_complete_snapshots(const fs::path& dir, bool* tmp_left = nullptr) {
+  int complete = 0;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    if (tmp_left && name.find(".tmp") != std::string::npos) *tmp_left = true;
+    if (name.size() == 18 && name.rfind("snapshot_", 0) == 0) {
+      CHECK_NOTHROW(read_snapshot(e.path().string()));
+      ++complete;
+    }
+  }
+  return complete;
+}
+
 const std::string kApp = GLACIER_APP;
 
 // The kill-and-resume tests run the executable a dozen times over; under the
@@ -201,15 +216,7 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
     INFO("signal " << sig << ": exit status " << rc);
     if (std::string(sig) == "TERM") CHECK(rc == kExitInterrupted);
     // Nothing under a final name is half-written.
-    int complete = 0;
-    for (const auto& e : fs::directory_iterator(dir)) {
-      const std::string name = e.path().filename().string();
-      if (name.size() == 18 && name.rfind("snapshot_", 0) == 0) {
-        CHECK_NOTHROW(read_snapshot(e.path().string()));
-        ++complete;
-      }
-    }
-    CHECK(complete >= 1);
+    CHECK(check_complete_snapshots(dir) >= 1);
     REQUIRE(shell(kApp + " " + args + dir.string() + " --resume > /dev/null") == kExitOk);
     // SIGTERM's snapshot is one more than the schedule's: compare the last ones.
     const SnapshotData resumed = read_snapshot(newest(dir).string());
@@ -244,13 +251,7 @@ TEST_CASE(
                               dir.string() + "/*_00000[2-9].h5.tmp > /dev/null " +
                               "2>&1 && break; done; kill -9 $pid; wait $pid; exit 0'";
     REQUIRE(shell(watch) == 0);
-    for (const auto& e : fs::directory_iterator(dir)) {
-      const std::string name = e.path().filename().string();
-      if (name.find(".tmp") != std::string::npos) landed = true;
-      // Nothing under a final name is half-written.
-      if (name.size() == 18 && name.rfind("snapshot_", 0) == 0)
-        CHECK_NOTHROW(read_snapshot(e.path().string()));
-    }
+    check_complete_snapshots(dir, &landed);  // nothing under a final name half-written
   }
   CHECK(landed);  // a kill did land inside a write
   REQUIRE(shell(kApp + " " + args + dir.string() + " --resume > /dev/null") == kExitOk);
@@ -277,17 +278,12 @@ TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so
   INFO((tmpfs ? "tmpfs" : "ulimit -f") << ": " << slurp(err));
   CHECK(rc == kExitIo);
   CHECK_THAT(slurp(err), Catch::Contains("snapshot '") || Catch::Contains("diagnostics"));
-  // Every snapshot under a final name, and every one the series lists, reads.
-  int complete = 0;
-  for (const auto& e : fs::directory_iterator(out)) {
-    const std::string name = e.path().filename().string();
-    if (name.size() == 18 && name.rfind("snapshot_", 0) == 0) {
-      CHECK_NOTHROW(read_snapshot(e.path().string()));
-      ++complete;
-    }
-    CHECK(name.find(".tmp") == std::string::npos);  // the failed write left nothing behind
-  }
+  // Every snapshot under a final name, and every one the series lists, reads;
+  // the failed write left no temporary file behind.
+  bool tmp_left = false;
+  const int complete = check_complete_snapshots(out, &tmp_left);
   CHECK(complete >= 2);
+  CHECK_FALSE(tmp_left);
   const std::string xmf = slurp(out / "snapshot.xmf");
   for (int k = 0; k < complete + 2; ++k) {
     char name[32];
