@@ -49,6 +49,10 @@ add_library(glacier::core ALIAS glacier_core)
 target_include_directories(glacier_core INTERFACE ${PROJECT_SOURCE_DIR}/include)
 target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_features(glacier_core INTERFACE cxx_std_17)
+# No errno from sqrt: nothing reads it, and without this the compiler guards
+# every square root with a branch and cannot vectorize the kernel loops
+# (include/glacier/kernel.hpp). The results are unchanged.
+target_compile_options(glacier_core INTERFACE -fno-math-errno -fno-trapping-math)
 
 # Compiled support: scenes, the run loop, I/O.
 add_library(glacier_app STATIC src/scenes.cpp src/slope.cpp src/run.cpp src/config.cpp src/output.cpp

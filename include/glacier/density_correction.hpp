@@ -152,22 +152,32 @@ class DensityCorrector {
     const real eps_r = prm.relaxation / (kernel.h * kernel.h);
     const bool newton = prm.method == CorrectionMethod::PositionBased;
     const real shift = prm.shift_step * kernel.h * kernel.h;
+    const real inv_rho0 = 1 / rho0;
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       real rho = p.mass[i] * kernel.W(0);
-      Vec3 grad_i = Vec3::Zero();
-      real sum_grad2 = 0;
-      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3& rij, real r2) {
-        const real r = std::sqrt(r2);
-        rho += p.mass[j] * kernel.W(r);
-        const Vec3 g = (p.mass[j] / rho0) * kernel.gradW(rij, r);
-        grad_i += g;
-        if (p.kind[j] == Kind::Fluid) sum_grad2 += g.squaredNorm();
+      real gx = 0, gy = 0, gz = 0;  // sum_j m_j grad W_ij
+      real sum_grad2 = 0;           // sum over fluid j of |m_j grad W_ij|^2
+      PairBatch b;
+      real w[PairBatch::kMax], f[PairBatch::kMax];
+      for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
+        kernel.W_dWdr_over_r_batch(bt.r2, w, f, bt.n);
+        for (int k = 0; k < bt.n; ++k) {
+          const Index j = bt.j[k];
+          const real m = p.mass[j];
+          rho += m * w[k];
+          const real s = m * f[k];  // m_j |grad W_ij| / r_ij
+          gx += s * bt.dx[k];
+          gy += s * bt.dy[k];
+          gz += s * bt.dz[k];
+          // Selected, not branched on: fluid and wall neighbours interleave.
+          sum_grad2 += p.kind[j] == Kind::Fluid ? s * s * bt.r2[k] : real(0);
+        }
       });
       p.rho[i] = rho;
       const real c = constraint(rho, rho0, prm.clamp);
-      scratch_.lambda[i] =
-          newton ? -prm.omega * c / (sum_grad2 + grad_i.squaredNorm() + eps_r) : -shift * c;
+      const real grad2 = (sum_grad2 + (gx * gx + gy * gy + gz * gz)) * inv_rho0 * inv_rho0;
+      scratch_.lambda[i] = newton ? -prm.omega * c / (grad2 + eps_r) : -shift * c;
     });
     extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
   }
@@ -181,16 +191,21 @@ class DensityCorrector {
   // terms, which carry lambda_i + lambda_j, outweigh the wall.
   void extrapolate_boundary_lambda(const Particles& p, const NeighborList& nl,
                                    const NeighborGrid& grid, const CubicSpline& kernel, Exec exec) {
-    parallel_for(exec, p.size(), [&](Index b) {
-      if (p.kind[b] != Kind::Boundary) return;
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Boundary) return;
       real sum = 0, wsum = 0;
-      for_each_listed_neighbor(nl, grid, p.x, b, [&](Index j, const Vec3&, real r2) {
-        if (p.kind[j] != Kind::Fluid) return;
-        const real w = kernel.W(std::sqrt(r2));
-        sum += w * scratch_.lambda[j];
-        wsum += w;
+      PairBatch b;
+      real w[PairBatch::kMax];
+      for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
+        kernel.W_batch(bt.r2, w, bt.n);
+        for (int k = 0; k < bt.n; ++k) {
+          const Index j = bt.j[k];
+          const real wk = p.kind[j] == Kind::Fluid ? w[k] : real(0);
+          sum += wk * scratch_.lambda[j];
+          wsum += wk;
+        }
       });
-      scratch_.lambda[b] = wsum > 0 ? sum / wsum : 0;
+      scratch_.lambda[i] = wsum > 0 ? sum / wsum : 0;
     });
   }
 
@@ -199,18 +214,25 @@ class DensityCorrector {
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real li = scratch_.lambda[i];
-      Vec3 d = Vec3::Zero();
-      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3& rij, real r2) {
-        // A boundary neighbour's lambda is extrapolated from the fluid. A
-        // particle that is not compressed (lambda_i = 0 under clamping, as at a
-        // free surface) feels no wall: the extrapolation there averages deeper,
-        // compressed fluid and would shove it off the wall.
-        const real lj = p.kind[j] == Kind::Fluid ? scratch_.lambda[j]
-                        : li == 0                ? real(0)
-                                                 : scratch_.lambda[j];
-        d += (p.mass[j] * (li + lj) * kernel.dWdr_over_r(std::sqrt(r2))) * rij;
+      real dx = 0, dy = 0, dz = 0;
+      PairBatch b;
+      real f[PairBatch::kMax];
+      for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
+        kernel.dWdr_over_r_batch(bt.r2, f, bt.n);
+        for (int k = 0; k < bt.n; ++k) {
+          const Index j = bt.j[k];
+          // A boundary neighbour's lambda is extrapolated from the fluid. A
+          // particle that is not compressed (lambda_i = 0 under clamping, as at
+          // a free surface) feels no wall: the extrapolation there averages
+          // deeper, compressed fluid and would shove it off the wall.
+          const real lj = (p.kind[j] == Kind::Fluid || li != 0) ? scratch_.lambda[j] : real(0);
+          const real s = p.mass[j] * (li + lj) * f[k];
+          dx += s * bt.dx[k];
+          dy += s * bt.dy[k];
+          dz += s * bt.dz[k];
+        }
       });
-      scratch_.dx[i] = d / rho0;
+      scratch_.dx[i] = Vec3(dx, dy, dz) / rho0;
     });
   }
 

@@ -485,4 +485,40 @@ inline void for_each_listed_neighbor(const NeighborList& nl, const NeighborGrid&
   }
 }
 
+/// A run of listed neighbours of one particle, laid out as plain arrays
+/// (index, displacement r_ij = x_i - x_j by component, squared distance) so
+/// that the kernel can be evaluated over the run in one vectorized loop.
+struct PairBatch {
+  static constexpr int kMax = 64;
+  int n = 0;
+  Index j[kMax];
+  real dx[kMax], dy[kMax], dz[kMax], r2[kMax];
+};
+
+/// Calls f(batch) for the listed neighbours of i, in list order, kMax at a
+/// time; `batch` is scratch the caller provides (and may extend with arrays
+/// of its own, indexed like the batch). Visits the same pairs, in the same
+/// order, as for_each_listed_neighbor.
+template <class F>
+inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
+                                  const std::vector<Vec3>& x, Index i, PairBatch& batch, F&& f) {
+  const Vec3& xi = x[i];
+  const Index* js = nl.neighbors(i);
+  const Index count = nl.counts[i];
+  for (Index k0 = 0; k0 < count; k0 += PairBatch::kMax) {
+    const int n = static_cast<int>(std::min<Index>(PairBatch::kMax, count - k0));
+    for (int k = 0; k < n; ++k) {
+      const Index j = js[k0 + k];
+      const Vec3 d = grid.displacement(xi, x[j]);
+      batch.j[k] = j;
+      batch.dx[k] = d.x();
+      batch.dy[k] = d.y();
+      batch.dz[k] = d.z();
+      batch.r2[k] = d.squaredNorm();
+    }
+    batch.n = n;
+    f(static_cast<const PairBatch&>(batch));
+  }
+}
+
 }  // namespace glacier
