@@ -194,11 +194,9 @@ class NeighborGrid {
         const std::size_t before = buf.size();
         if (kind && (*kind)[i] != Kind::Fluid) {
           if (stencil_has_fluid(cell_of_[i]))
-            search_rows(x, i, [&](Index j) {
-              if ((*kind)[j] == Kind::Fluid) buf.push_back(j);
-            });
+            append_rows(x, i, buf, [&](Index j) { return (*kind)[j] == Kind::Fluid; });
         } else {
-          search_rows(x, i, [&](Index j) { buf.push_back(j); });
+          append_rows(x, i, buf, [](Index) { return true; });
         }
         out.first[i] = static_cast<Index>(before);
         out.counts[i] = static_cast<Index>(buf.size() - before);
@@ -305,16 +303,21 @@ class NeighborGrid {
     return static_cast<Index>((c[2] * dims_[1] + c[1]) * dims_[0] + c[0]);
   }
 
-  // Calls f(j) for every j != i within the radius of x_i. The 3 x 3 rows of
-  // cells around i's cell are contiguous runs of the sorted positions (cells
-  // are numbered x fastest); a run that crosses a periodic seam is split, and
-  // each part carries the image shift of its cells, so the distance is a plain
-  // difference. An axis with fewer than three periodic cells falls back to the
-  // minimum-image search.
-  template <class F>
-  void search_rows(const std::vector<Vec3>& x, Index i, F&& f) const {
+  // Appends to buf every j != i within the radius of x_i for which keep(j)
+  // holds. The 3 x 3 rows of cells around i's cell are contiguous runs of the
+  // sorted positions (cells are numbered x fastest); a run that crosses a
+  // periodic seam is split, and each part carries the image shift of its
+  // cells, so the distance is a plain difference. Each candidate is written
+  // and the end advanced by whether it is kept: about one candidate in six is
+  // a neighbour, in no predictable pattern, so a branch there would be
+  // mispredicted once per neighbour. An axis with fewer than three periodic
+  // cells falls back to the minimum-image search.
+  template <class Keep>
+  void append_rows(const std::vector<Vec3>& x, Index i, std::vector<Index>& buf, Keep keep) const {
     if (small_periodic_) {
-      for_each_neighbor(x, i, [&](Index j, const Vec3&, real) { f(j); });
+      for_each_neighbor(x, i, [&](Index j, const Vec3&, real) {
+        if (keep(j)) buf.push_back(j);
+      });
       return;
     }
     const real r2max = spec_.radius * spec_.radius;
@@ -324,12 +327,20 @@ class NeighborGrid {
                       static_cast<int>((cell / dims_[0]) % dims_[1]),
                       static_cast<int>(cell / (dims_[0] * dims_[1]))};
     auto scan = [&](Index first_cell, Index last_cell, real sx, real sy, real sz) {
-      const Index end = cell_start_[last_cell + 1];
+      const Index begin = cell_start_[first_cell], end = cell_start_[last_cell + 1];
+      if (end <= begin) return;
+      const std::size_t at = buf.size();
+      buf.resize(at + static_cast<std::size_t>(end - begin));
+      Index* out = buf.data() + at;
+      std::size_t k = 0;
       const real ax = xi.x() - sx, ay = xi.y() - sy, az = xi.z() - sz;
-      for (Index s = cell_start_[first_cell]; s < end; ++s) {
+      for (Index s = begin; s < end; ++s) {
         const real dx = ax - px_[s], dy = ay - py_[s], dz = az - pz_[s];
-        if (dx * dx + dy * dy + dz * dz < r2max && sorted_[s] != i) f(sorted_[s]);
+        const Index j = sorted_[s];
+        out[k] = j;
+        k += static_cast<std::size_t>((dx * dx + dy * dy + dz * dz < r2max) & (j != i) & keep(j));
       }
+      buf.resize(at + k);
     };
     for (int oz = -1; oz <= 1; ++oz) {
       int qz = c[2] + oz;
