@@ -245,6 +245,7 @@ class Progress {
 }  // namespace
 
 int main(int argc, char** argv) {
+  glacier::configure_allocator();
   CLI::App app{"glacier_sph " GLACIER_VERSION
                " -- incompressible SPH of glacier flow with group formation.\n"
                "Runs the scene described by CONFIG (INI); see docs/config.md."};

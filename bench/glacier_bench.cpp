@@ -314,6 +314,7 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
 }  // namespace
 
 int main(int argc, char** argv) {
+  glacier::configure_allocator();
   CLI::App app{"glacier_bench -- the speed benchmark of glacier_sph (docs/performance.md)"};
   app.require_subcommand(1);
   app.fallthrough();  // --threads, --repeats and --csv may follow the subcommand

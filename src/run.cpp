@@ -5,6 +5,10 @@
 #include <cmath>
 #include <ostream>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 namespace glacier {
 
 void apply_flow_boundaries(Scene& sc, StepStats& st) {
@@ -29,9 +33,21 @@ real listed_neighbours(const Scene& sc) {
   return real(4.0 / 3.0 * M_PI) * std::pow(2 * sp.h * (1 + sp.skin) / s, 3);
 }
 
+void configure_allocator() {
+#if defined(__GLIBC__)
+  // glibc raises its mmap threshold to the size of each large block freed,
+  // after which blocks of that size come from the heap and stay resident once
+  // freed: the reordering's field copies and the regrown buffers then held
+  // a third again as much memory as the live data (522 against 384 bytes per
+  // particle on the coarse dam break, docs/performance.md). A fixed threshold
+  // returns every large block to the system when it is freed.
+  mallopt(M_MMAP_THRESHOLD, 128 * 1024);
+#endif
+}
+
 double memory_estimate_bytes(const Scene& sc) {
   // Per particle: the fields (105 bytes), the grid's sorted copies (32), the
-  // solver's step buffers (96), the correction's (56), a field's copy while
+  // solver's step buffers (72), the correction's (56), a field's copy while
   // reordering (24). Per fluid particle, and as many boundary particles beside
   // it: 4 bytes per listed pair, and up to as much again spare in the list's
   // blocks. Then 40 % for the allocator and transients, which brings it above
@@ -40,7 +56,7 @@ double memory_estimate_bytes(const Scene& sc) {
   const double listed = 1.5 * static_cast<double>(sc.particles.count(Kind::Fluid));
   const double implicit = sc.solver.viscosity == ViscosityMethod::Implicit ? 176.0 : 0.0;
   return 1.4 * (static_cast<double>(sc.particles.size()) *
-                    (105.0 + 32.0 + 96.0 + 56.0 + 24.0 + implicit) +
+                    (105.0 + 32.0 + 72.0 + 56.0 + 24.0 + implicit) +
                 listed * 8.0 * listed_neighbours(sc));
 }
 

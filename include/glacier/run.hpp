@@ -52,6 +52,12 @@ real listed_neighbours(const Scene& sc);
 /// in the dam break; docs/performance.md): what --dry-run prints.
 double memory_estimate_bytes(const Scene& sc);
 
+/// Sets the C library's allocator up for large, regrown arrays: blocks of
+/// 128 KiB and more are mapped and unmapped on their own, so memory freed is
+/// returned to the system (glibc only; elsewhere a no-op). Process-wide: the
+/// executables call it first thing in main.
+void configure_allocator();
+
 /// Steps of a fixed-dt run: ceil(end_time / dt).
 long fixed_step_count(const Scene& sc);
 

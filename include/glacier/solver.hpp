@@ -113,7 +113,7 @@ class Solver {
   SolverMemory memory() const {
     SolverMemory m;
     m.grid = grid_.bytes() + list_.bytes() + x_list_.capacity() * sizeof(Vec3);
-    m.step = (acc_.capacity() + x_old_.capacity()) * sizeof(Vec3);
+    m.step = x_old_.capacity() * sizeof(Vec3);
     m.viscosity = u_visc_.capacity() * sizeof(Vec3) + implicit_.bytes();
     m.correction = corrector_.bytes();
     m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
@@ -184,16 +184,17 @@ class Solver {
     st.times.grid = clock.lap();
 
     // Viscosity and gravity give the provisional velocity and position.
-    acc_.assign(static_cast<std::size_t>(n), prm_.gravity);
+    x_old_ = p.x;
     if (prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0) {
       compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
       wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec);
-      add_viscous_acceleration(p, u_visc_, list_, grid_, kernel_, prm_.nu, acc_, prm_.exec);
+      apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, prm_.gravity, dt, prm_.exec);
+    } else {
+      const Vec3 dv = dt * prm_.gravity;
+      parallel_for(prm_.exec, n, [&](Index i) {
+        if (p.kind[i] == Kind::Fluid) p.v[i] += dv;
+      });
     }
-    x_old_ = p.x;
-    parallel_for(prm_.exec, n, [&](Index i) {
-      if (p.kind[i] == Kind::Fluid) p.v[i] += dt * acc_[i];
-    });
     if (prm_.viscosity == ViscosityMethod::Implicit && prm_.nu > 0) {
       compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
       const ImplicitViscosityStats vs = implicit_.solve(
@@ -419,7 +420,7 @@ class Solver {
   ImplicitViscosity implicit_;
   UnionFind uf_;
   ClusterSet clusters_;
-  std::vector<Vec3> acc_, x_old_, x_list_, u_visc_;
+  std::vector<Vec3> x_old_, x_list_, u_visc_;
   std::vector<std::uint8_t> eligible_;
   std::vector<Vec3> rigid_momentum_;
   std::vector<real> rigid_mass_;

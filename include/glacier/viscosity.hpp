@@ -79,6 +79,21 @@ inline void add_viscous_acceleration(const Particles& p, const std::vector<Vec3>
   });
 }
 
+/// The explicit step's velocity update in place: v_i += dt (g + nu lap(u)_i)
+/// for every fluid particle, with u from wall_velocity_field (the Laplacian
+/// reads u, never v, so updating v as it goes is safe). Rounds exactly as
+/// accumulating g + nu lap(u) into an acceleration buffer and adding dt times
+/// it, without the buffer.
+inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const NeighborList& nl,
+                               const NeighborGrid& grid, const CubicSpline& kernel, real nu,
+                               const Vec3& g, real dt, Exec exec) {
+  parallel_for(exec, p.size(), [&](Index i) {
+    if (p.kind[i] != Kind::Fluid) return;
+    const Vec3 acc = g + nu * laplacian_morris(p, u, nl, grid, kernel, i);
+    p.v[i] += dt * acc;
+  });
+}
+
 /// Largest stable explicit time step for kinematic viscosity nu (REFERENCE §3).
 inline real explicit_viscous_dt_limit(real h, real nu) {
   return nu > 0 ? real(0.125) * h * h / nu : std::numeric_limits<real>::infinity();
