@@ -75,27 +75,43 @@ struct CorrectionStats {
 /// Scratch buffers of the iteration, kept between steps to avoid reallocation.
 struct CorrectionScratch {
   std::vector<real> lambda;
-  std::vector<Vec3> dx;
-  std::vector<Vec3> x_prev;  ///< positions one iteration back (Chebyshev acceleration)
+  /// The positions being written by a displacement pass, swapped with the
+  /// particles' afterwards; before the pass it holds the positions one
+  /// iteration back, which the Chebyshev acceleration reads.
+  std::vector<Vec3> next;
 };
 
 class DensityCorrector {
  public:
-  /// Corrects p.x in place. `refresh(x)` is called before each density
-  /// evaluation and may rebuild the neighbour list when particles moved far.
+  /// Corrects p.x (each iteration writes the new positions to a scratch array
+  /// and swaps it with p.x, so p.x's storage changes). `refresh()` is called
+  /// before each density evaluation and may rebuild the neighbour list when
+  /// particles moved far.
   CorrectionStats apply(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                         const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
                         Exec exec, const std::function<void()>& refresh = {}) {
     const Index n = p.size();
     scratch_.lambda.assign(static_cast<std::size_t>(n), 0);
-    scratch_.dx.assign(static_cast<std::size_t>(n), Vec3::Zero());
     const Index nfluid = p.count(Kind::Fluid);
     CorrectionStats st;
     const bool paper_shift =
         prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
     const bool cheb = prm.chebyshev_rho > 0 && !paper_shift;
     real w = 1;
-    if (cheb) scratch_.x_prev = p.x;
+    // Boundary entries are never written: they hold the fixed positions.
+    scratch_.next = p.x;
+    std::vector<Vec3>& next = scratch_.next;
+    // The position after a displacement d of fluid particle i, written to
+    // next[i] (only i's entry is read or written, so the passes stay
+    // parallel). With the acceleration, next[i] holds x_i one iteration back.
+    auto emit = [&](Index i, const Vec3& d) {
+      if (!cheb) {
+        next[i] = p.x[i] + d;
+        return;
+      }
+      const Vec3 jacobi = p.x[i] + d;
+      next[i] = w * (jacobi - next[i]) + next[i];
+    };
     for (int it = 0;; ++it) {
       if (refresh) refresh();
       if (paper_shift)
@@ -106,33 +122,22 @@ class DensityCorrector {
       const real err = (prm.norm == ErrorNorm::Max) ? st.max_error : st.mean_error;
       st.converged = err < prm.tolerance;
       if ((st.converged && it >= prm.min_iterations) || it >= prm.max_iterations) break;
-      if (paper_shift)
-        displace_paper_shift(p, nl, grid, kernel, rho0, prm, exec);
-      else
-        displace_lambda(p, nl, grid, kernel, rho0, exec);
       if (cheb && it >= prm.chebyshev_delay) {
         const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
         w = it == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
       }
-      parallel_for(exec, n, [&](Index i) {
-        if (p.kind[i] != Kind::Fluid) return;
-        if (!cheb) {
-          p.x[i] += scratch_.dx[i];
-          return;
-        }
-        const Vec3 jacobi = p.x[i] + scratch_.dx[i];
-        const Vec3 next = w * (jacobi - scratch_.x_prev[i]) + scratch_.x_prev[i];
-        scratch_.x_prev[i] = p.x[i];
-        p.x[i] = next;
-      });
+      if (paper_shift)
+        displace_paper_shift(p, nl, grid, kernel, rho0, prm, exec, emit);
+      else
+        displace_lambda(p, nl, grid, kernel, rho0, exec, emit);
+      p.x.swap(next);  // next now holds the positions one iteration back
       st.iterations = it + 1;
     }
     return st;
   }
 
   std::size_t bytes() const {
-    return scratch_.lambda.capacity() * sizeof(real) +
-           (scratch_.dx.capacity() + scratch_.x_prev.capacity()) * sizeof(Vec3);
+    return scratch_.lambda.capacity() * sizeof(real) + scratch_.next.capacity() * sizeof(Vec3);
   }
 
  private:
@@ -209,8 +214,9 @@ class DensityCorrector {
     });
   }
 
+  template <class Emit>
   void displace_lambda(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
-                       const CubicSpline& kernel, real rho0, Exec exec) {
+                       const CubicSpline& kernel, real rho0, Exec exec, Emit& emit) {
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real li = scratch_.lambda[i];
@@ -232,7 +238,7 @@ class DensityCorrector {
           dz += s * bt.dz[k];
         }
       });
-      scratch_.dx[i] = Vec3(dx, dy, dz) / rho0;
+      emit(i, Vec3(dx, dy, dz) / rho0);
     });
   }
 
@@ -253,9 +259,10 @@ class DensityCorrector {
     });
   }
 
+  template <class Emit>
   void displace_paper_shift(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                             const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
-                            Exec exec) {
+                            Exec exec, Emit& emit) {
     const real support = kernel.support();
     const real step = prm.shift_step * kernel.h * kernel.h;
     parallel_for(exec, p.size(), [&](Index i) {
@@ -270,7 +277,7 @@ class DensityCorrector {
         num += (w * (scratch_.lambda[j] - rho_i) / rho0) * (-rij);  // (x_j - x_i)
         den += w * r2;
       });
-      scratch_.dx[i] = den > 0 ? Vec3((-step * 3 / den) * num) : Vec3(Vec3::Zero());
+      emit(i, den > 0 ? Vec3((-step * 3 / den) * num) : Vec3(Vec3::Zero()));
     });
   }
 
