@@ -189,14 +189,15 @@ class NeighborGrid {
     auto search = [&](Index b) {
       std::vector<Index>& buf = out.blocks[b];
       buf.clear();
+      std::vector<Index> tmp;  // one particle's candidates, kept ones first
       const Index end = std::min<Index>(n, (b + 1) * kBlock);
       for (Index i = b * kBlock; i < end; ++i) {
         const std::size_t before = buf.size();
         if (kind && (*kind)[i] != Kind::Fluid) {
           if (stencil_has_fluid(cell_of_[i]))
-            append_rows(x, i, buf, [&](Index j) { return (*kind)[j] == Kind::Fluid; });
+            append_rows(x, i, buf, tmp, [&](Index j) { return (*kind)[j] == Kind::Fluid; });
         } else {
-          append_rows(x, i, buf, [](Index) { return true; });
+          append_rows(x, i, buf, tmp, [](Index) { return true; });
         }
         out.first[i] = static_cast<Index>(before);
         out.counts[i] = static_cast<Index>(buf.size() - before);
@@ -313,7 +314,8 @@ class NeighborGrid {
   // mispredicted once per neighbour. An axis with fewer than three periodic
   // cells falls back to the minimum-image search.
   template <class Keep>
-  void append_rows(const std::vector<Vec3>& x, Index i, std::vector<Index>& buf, Keep keep) const {
+  void append_rows(const std::vector<Vec3>& x, Index i, std::vector<Index>& buf,
+                   std::vector<Index>& tmp, Keep keep) const {
     if (small_periodic_) {
       for_each_neighbor(x, i, [&](Index j, const Vec3&, real) {
         if (keep(j)) buf.push_back(j);
@@ -326,13 +328,27 @@ class NeighborGrid {
     const int c[3] = {static_cast<int>(cell % dims_[0]),
                       static_cast<int>((cell / dims_[0]) % dims_[1]),
                       static_cast<int>(cell / (dims_[0] * dims_[1]))};
+    // The least distance on axis k from x_i to the cells at offset o: the
+    // face of i's own cell on that side. A cell clamped at the edge of an open
+    // axis only extends outwards, away from x_i, so the bound holds there too.
+    // Rows, and the end cells of a row, that lie wholly beyond the radius are
+    // skipped (a margin keeps rounding in the bound from dropping a
+    // neighbour; the distance test itself is exact).
+    auto least = [&](int k, int o) {
+      if (o == 0) return real(0);
+      const real face = origin_[k] + (c[k] + (o > 0 ? 1 : 0)) * cell_size_[k];
+      return std::max(real(0), o > 0 ? face - xi[k] : xi[k] - face);
+    };
+    const real reach = r2max * (1 + 1e-9);
+    std::size_t found = 0;  // kept so far, at the front of tmp
+    const real left = least(0, -1), right = least(0, 1);
     auto scan = [&](Index first_cell, Index last_cell, real sx, real sy, real sz) {
       const Index begin = cell_start_[first_cell], end = cell_start_[last_cell + 1];
       if (end <= begin) return;
-      const std::size_t at = buf.size();
-      buf.resize(at + static_cast<std::size_t>(end - begin));
-      Index* out = buf.data() + at;
-      std::size_t k = 0;
+      const std::size_t need = found + static_cast<std::size_t>(end - begin);
+      if (tmp.size() < need) tmp.resize(2 * need);
+      Index* out = tmp.data();
+      std::size_t k = found;
       const real ax = xi.x() - sx, ay = xi.y() - sy, az = xi.z() - sz;
       for (Index s = begin; s < end; ++s) {
         const real dx = ax - px_[s], dy = ay - py_[s], dz = az - pz_[s];
@@ -340,18 +356,22 @@ class NeighborGrid {
         out[k] = j;
         k += static_cast<std::size_t>((dx * dx + dy * dy + dz * dz < r2max) & (j != i) & keep(j));
       }
-      buf.resize(at + k);
+      found = k;
     };
     for (int oz = -1; oz <= 1; ++oz) {
       int qz = c[2] + oz;
       real sz = 0;
       if (!wrap_axis(2, qz, sz)) continue;
+      const real dz = least(2, oz);
       for (int oy = -1; oy <= 1; ++oy) {
         int qy = c[1] + oy;
         real sy = 0;
         if (!wrap_axis(1, qy, sy)) continue;
+        const real dy = least(1, oy), d2 = dy * dy + dz * dz;
+        if (d2 >= reach) continue;
         const Index row = (static_cast<Index>(qz) * dims_[1] + qy) * dims_[0];
-        const int x0 = c[0] - 1, x1 = c[0] + 1;
+        const int x0 = c[0] - (d2 + left * left < reach ? 1 : 0);
+        const int x1 = c[0] + (d2 + right * right < reach ? 1 : 0);
         if (!spec_.periodic[0]) {
           scan(row + std::max(x0, 0), row + std::min(x1, dims_[0] - 1), 0, sy, sz);
         } else {
@@ -363,6 +383,7 @@ class NeighborGrid {
         }
       }
     }
+    buf.insert(buf.end(), tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(found));
   }
 
   // Maps a neighbour cell coordinate q on axis k into the grid. Returns false
