@@ -14,8 +14,11 @@ namespace glacier {
 inline real density_at(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                        const CubicSpline& kernel, Index i) {
   real rho = p.mass[i] * kernel.W(0);
-  for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
-    rho += p.mass[j] * kernel.W(std::sqrt(r2));
+  PairBatch b;
+  real w[PairBatch::kMax];
+  for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
+    kernel.W_batch(bt.r2, w, bt.n);
+    for (int k = 0; k < bt.n; ++k) rho += p.mass[bt.j[k]] * w[k];
   });
   return rho;
 }

@@ -22,16 +22,25 @@ inline Vec3 laplacian_morris(const Particles& p, const std::vector<Vec3>& u, con
                              const NeighborGrid& grid, const CubicSpline& kernel, Index i) {
   const real eta2 = real(0.01) * kernel.h * kernel.h;
   const real rho_i = p.rho[i];
-  Vec3 lap = Vec3::Zero();
-  for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
-    // r_ij . grad W_ij = (dW/dr / r) r^2
-    const real rdotgrad = kernel.dWdr_over_r(std::sqrt(r2)) * r2;
-    if (rdotgrad == 0) return;
-    const real rho_j = p.rho[j];
-    const real w = p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * rdotgrad / (r2 + eta2);
-    lap += w * (u[i] - u[j]);
+  const Vec3 ui = u[i];
+  real lx = 0, ly = 0, lz = 0;
+  PairBatch b;
+  real f[PairBatch::kMax];
+  for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
+    kernel.dWdr_over_r_batch(bt.r2, f, bt.n);
+    for (int k = 0; k < bt.n; ++k) {
+      const Index j = bt.j[k];
+      // r_ij . grad W_ij = (dW/dr / r) r^2; zero beyond the support, where the
+      // term then adds nothing.
+      const real rdotgrad = f[k] * bt.r2[k];
+      const real rho_j = p.rho[j];
+      const real w = p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * rdotgrad / (bt.r2[k] + eta2);
+      lx += w * (ui.x() - u[j].x());
+      ly += w * (ui.y() - u[j].y());
+      lz += w * (ui.z() - u[j].z());
+    }
   });
-  return lap;
+  return Vec3(lx, ly, lz);
 }
 
 /// How boundary particles enter the viscous term.
@@ -57,15 +66,21 @@ inline void wall_velocity_field(const Particles& p, const NeighborList& nl,
       u[i] = p.v[i];
       return;
     }
-    Vec3 sum = Vec3::Zero();
-    real wsum = 0;
-    for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
-      if (p.kind[j] != Kind::Fluid) return;
-      const real w = kernel.W(std::sqrt(r2));
-      sum += w * p.v[j];
-      wsum += w;
+    real sx = 0, sy = 0, sz = 0, wsum = 0;
+    PairBatch b;
+    real w[PairBatch::kMax];
+    for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
+      kernel.W_batch(bt.r2, w, bt.n);
+      for (int k = 0; k < bt.n; ++k) {
+        const Index j = bt.j[k];
+        const real wk = p.kind[j] == Kind::Fluid ? w[k] : real(0);
+        sx += wk * p.v[j].x();
+        sy += wk * p.v[j].y();
+        sz += wk * p.v[j].z();
+        wsum += wk;
+      }
     });
-    u[i] = wsum > 0 ? Vec3(2 * p.v[i] - sum / wsum) : p.v[i];
+    u[i] = wsum > 0 ? Vec3(2 * p.v[i] - Vec3(sx, sy, sz) / wsum) : p.v[i];
   });
 }
 
