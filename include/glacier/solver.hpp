@@ -289,8 +289,10 @@ class Solver {
   void refresh_list(Particles& p) {
     const real half_skin = 0.5 * (grid_.radius() - kernel_.support());
     const real limit2 = half_skin * half_skin;
+    // Boundary particles never move: only fluid is measured.
     const real moved2 = parallel_max(prm_.exec, p.size(), 0, [&](Index i) {
-      return grid_.displacement(p.x[i], x_list_[i]).squaredNorm();
+      return p.kind[i] == Kind::Fluid ? grid_.displacement(p.x[i], x_list_[i]).squaredNorm()
+                                      : real(0);
     });
     if (moved2 <= limit2) return;
     grid_.build(p.x, prm_.exec);
