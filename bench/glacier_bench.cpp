@@ -121,7 +121,11 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   Scene sc = make_scene(cfg);
   sc.solver.exec = Exec::Parallel;
   const Index n0 = sc.particles.size();
-  const RunSummary s = run_scene(sc, nullptr, 0, {}, max_steps);
+  long list_builds = 0;  // summed over the steps (the solver counts per step)
+  const RunSummary s = run_scene(
+      sc, nullptr, 0,
+      [&](const Solver&, const Particles&, const StepStats& st) { list_builds += st.list_builds; },
+      max_steps);
   const double steps = std::max<long>(1, s.steps);
   // The output stage, timed apart from the run: one snapshot of the final
   // state (HDF5, temporary name, flush, rename), into the system's temp folder.
@@ -156,6 +160,7 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   r["other_ms"] = 1e3 * s.times.other / steps;
   r["output_ms_per_snapshot"] = 1e3 * output_s;
   r["iterations_per_step"] = s.total_iterations / steps;
+  r["list_builds_per_step"] = static_cast<double>(list_builds) / steps;
   r["max_density_error"] = s.worst_density_error;
   r["mean_density_error"] = s.mean_of_mean_density_error;
   r["steps_at_cap"] = s.unconverged_steps;
@@ -205,6 +210,7 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
                    "other_ms",
                    "output_ms_per_snapshot",
                    "iterations_per_step",
+                   "list_builds_per_step",
                    "max_density_error",
                    "mean_density_error",
                    "steps_at_cap",
@@ -217,12 +223,13 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
             << static_cast<long>(any.at("fluid")) << " fluid), "
             << static_cast<long>(any.at("steps")) << " steps to t = " << any.at("sim_time")
             << ", medians of " << repeats << " runs\n";
-  print_medians(runs, threads,
-                {"wall_s", "fluid_particle_steps_per_s", "particle_steps_per_s", "ms_per_step",
-                 "grid_ms", "viscosity_ms", "correction_ms", "correction_ms_per_iteration",
-                 "clusters_ms", "other_ms", "output_ms_per_snapshot", "iterations_per_step",
-                 "max_density_error", "mean_density_error", "rss_bytes_per_particle"},
-                "wall_s");
+  print_medians(
+      runs, threads,
+      {"wall_s", "fluid_particle_steps_per_s", "particle_steps_per_s", "ms_per_step", "grid_ms",
+       "viscosity_ms", "correction_ms", "correction_ms_per_iteration", "clusters_ms", "other_ms",
+       "output_ms_per_snapshot", "iterations_per_step", "list_builds_per_step", "max_density_error",
+       "mean_density_error", "rss_bytes_per_particle"},
+      "wall_s");
   return kExitOk;
 }
 
