@@ -44,8 +44,26 @@ double median(std::vector<double> v) {
   return v.size() % 2 ? v[m] : 0.5 * (v[m - 1] + v[m]);
 }
 
-/// Peak resident set of the process so far [bytes] (Linux reports KiB).
+/// Resets the kernel's peak-resident mark (VmHWM) to the current resident set
+/// (Linux >= 4.0: "5" written to /proc/self/clear_refs), so that each run's
+/// peak is its own and not that of an earlier run or snapshot write in this
+/// process. Returns false where that is refused.
+bool reset_peak_rss() {
+  std::ofstream f("/proc/self/clear_refs");
+  if (!f) return false;
+  f << "5" << std::flush;
+  return static_cast<bool>(f);
+}
+
+/// Peak resident set since the last reset_peak_rss [bytes]: VmHWM from
+/// /proc/self/status, or getrusage's peak over the process's life where that
+/// is unreadable.
 double peak_rss_bytes() {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("VmHWM:", 0) == 0) return 1024.0 * std::stod(line.substr(6));  // in kB
+  }
   rusage ru{};
   getrusage(RUSAGE_SELF, &ru);
   return static_cast<double>(ru.ru_maxrss) * 1024.0;
@@ -118,6 +136,8 @@ void print_medians(std::map<int, std::vector<Row>>& runs, const std::vector<int>
 
 Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   omp_set_num_threads(threads);
+  const bool own_peak = reset_peak_rss();
+  const double base_rss = current_rss_bytes();
   Scene sc = make_scene(cfg);
   sc.solver.exec = Exec::Parallel;
   const Index n0 = sc.particles.size();
@@ -127,6 +147,7 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
       [&](const Solver&, const Particles&, const StepStats& st) { list_builds += st.list_builds; },
       max_steps);
   const double steps = std::max<long>(1, s.steps);
+  const double run_peak = peak_rss_bytes();
   // The output stage, timed apart from the run: one snapshot of the final
   // state (HDF5, temporary name, flush, rename), into the system's temp folder.
   const std::string snap = (std::filesystem::temp_directory_path() /
@@ -141,6 +162,7 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   const double output_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
   std::filesystem::remove(snap);
+  const double output_peak = peak_rss_bytes();
   Row r;
   r["threads"] = threads;
   r["particles"] = n0;
@@ -159,6 +181,13 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   r["clusters_ms"] = 1e3 * s.times.clusters / steps;
   r["other_ms"] = 1e3 * s.times.other / steps;
   r["output_ms_per_snapshot"] = 1e3 * output_s;
+  // Peak resident bytes above the resident size before the scene was built,
+  // per particle at the start: during the run, and with the snapshot write.
+  // Without a resettable peak the process's lifetime peak is all there is.
+  r["peak_rss_bytes"] = run_peak;
+  r["rss_bytes_per_particle"] = (run_peak - base_rss) / n0;
+  r["rss_with_output_bytes_per_particle"] = (output_peak - base_rss) / n0;
+  r["rss_peak_is_per_run"] = own_peak ? 1 : 0;
   r["iterations_per_step"] = s.total_iterations / steps;
   r["list_builds_per_step"] = static_cast<double>(list_builds) / steps;
   r["max_density_error"] = s.worst_density_error;
@@ -175,15 +204,12 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
   all.push_back("output.diagnostics=false");
   if (end > 0) all.push_back("time.end=" + std::to_string(end));
   const Config cfg = load_config(path, all);
-  const double base_rss = current_rss_bytes();
   std::map<int, std::vector<Row>> runs;
   Table table;
   for (int rep = 0; rep < repeats; ++rep) {
     for (int t : threads) {
       Row r = run_scene_once(cfg, t, max_steps);
       r["repeat"] = rep;
-      r["peak_rss_bytes"] = peak_rss_bytes();
-      r["rss_bytes_per_particle"] = (peak_rss_bytes() - base_rss) / r["particles"];
       std::cerr << "  repeat " << rep << ", " << t << " thread(s): " << std::fixed
                 << std::setprecision(2) << r["wall_s"] << " s, " << std::scientific
                 << std::setprecision(3) << r["fluid_particle_steps_per_s"]
@@ -215,7 +241,9 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
                    "mean_density_error",
                    "steps_at_cap",
                    "peak_rss_bytes",
-                   "rss_bytes_per_particle"};
+                   "rss_bytes_per_particle",
+                   "rss_with_output_bytes_per_particle",
+                   "rss_peak_is_per_run"};
   if (!csv.empty()) table.write_csv(csv, "config");
 
   const Row& any = runs.begin()->second.front();
@@ -228,7 +256,7 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
       {"wall_s", "fluid_particle_steps_per_s", "particle_steps_per_s", "ms_per_step", "grid_ms",
        "viscosity_ms", "correction_ms", "correction_ms_per_iteration", "clusters_ms", "other_ms",
        "output_ms_per_snapshot", "iterations_per_step", "list_builds_per_step", "max_density_error",
-       "mean_density_error", "rss_bytes_per_particle"},
+       "mean_density_error", "rss_bytes_per_particle", "rss_with_output_bytes_per_particle"},
       "wall_s");
   return kExitOk;
 }
