@@ -12,6 +12,10 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
@@ -136,6 +140,12 @@ void print_medians(std::map<int, std::vector<Row>>& runs, const std::vector<int>
 
 Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   omp_set_num_threads(threads);
+#if defined(__GLIBC__)
+  // Memory an earlier run in this process freed but the allocator kept would
+  // be reused here without raising the resident size: hand it back first, so
+  // that this run's growth is all its own.
+  malloc_trim(0);
+#endif
   const bool own_peak = reset_peak_rss();
   const double base_rss = current_rss_bytes();
   Scene sc = make_scene(cfg);
