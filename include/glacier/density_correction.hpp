@@ -136,6 +136,11 @@ class DensityCorrector {
     return st;
   }
 
+  /// Exchanges the positions scratch array with `buffer`: a caller holding a
+  /// buffer of the same size that is dead during the correction lends it here
+  /// (and takes it back afterwards) instead of both keeping one.
+  void swap_positions_buffer(std::vector<Vec3>& buffer) { scratch_.next.swap(buffer); }
+
   std::size_t bytes() const {
     return scratch_.lambda.capacity() * sizeof(real) + scratch_.next.capacity() * sizeof(Vec3);
   }

@@ -114,8 +114,12 @@ class Solver {
     SolverMemory m;
     m.grid = grid_.bytes() + list_.bytes() + x_list_.capacity() * sizeof(Vec3);
     m.step = x_old_.capacity() * sizeof(Vec3);
-    m.viscosity = u_visc_.capacity() * sizeof(Vec3) + implicit_.bytes();
-    m.correction = corrector_.bytes();
+    // The explicit viscosity's velocity field doubles as the correction's
+    // positions array: it is counted once, under viscosity when that is on.
+    const std::size_t shared = u_visc_.capacity() * sizeof(Vec3);
+    const bool explicit_visc = prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0;
+    m.viscosity = (explicit_visc ? shared : 0) + implicit_.bytes();
+    m.correction = corrector_.bytes() + (explicit_visc ? 0 : shared);
     m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
                  rigid_momentum_.capacity() * sizeof(Vec3) + rigid_mass_.capacity() * sizeof(real);
     return m;
@@ -217,8 +221,12 @@ class Solver {
     // Density uniformization at fixed time.
     if (prm_.correction) {
       auto refresh = [&] { refresh_list(p); };
+      // The viscosity's velocity field is dead until the next step: it serves
+      // as the correction's positions array, so the two share one buffer.
+      corrector_.swap_positions_buffer(u_visc_);
       const CorrectionStats cs = corrector_.apply(p, list_, grid_, kernel_, prm_.rho0,
                                                   prm_.correction_params, prm_.exec, refresh);
+      corrector_.swap_positions_buffer(u_visc_);
       st.iterations = cs.iterations;
       st.max_density_error = cs.max_error;
       st.mean_density_error = cs.mean_error;
