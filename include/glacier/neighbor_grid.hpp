@@ -205,7 +205,7 @@ class NeighborGrid {
       // Particles change blocks when they are reordered, so a block's buffer
       // would keep the largest size it ever had; the list's memory would creep
       // towards the sum of those high-water marks.
-      if (buf.capacity() > 2 * buf.size() + kBlock) buf.shrink_to_fit();
+      if (buf.capacity() > buf.size() + buf.size() / 4 + kBlock) buf.shrink_to_fit();
     };
     if (exec == Exec::Parallel) {
 #pragma omp parallel for schedule(dynamic)
@@ -383,6 +383,10 @@ class NeighborGrid {
         }
       }
     }
+    // A block's buffer grows by an eighth, not by doubling: half the list's
+    // memory was spare room before (docs/performance.md).
+    const std::size_t need = buf.size() + found;
+    if (need > buf.capacity()) buf.reserve(need + need / 8 + 64);
     buf.insert(buf.end(), tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(found));
   }
 
