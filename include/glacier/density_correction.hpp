@@ -210,9 +210,11 @@ class DensityCorrector {
         kernel.W_batch(bt.r2, w, bt.n);
         for (int k = 0; k < bt.n; ++k) {
           const Index j = bt.j[k];
-          const real wk = p.kind[j] == Kind::Fluid ? w[k] : real(0);
-          sum += wk * scratch_.lambda[j];
-          wsum += wk;
+          // Only a fluid neighbour's lambda is read: a boundary one's is being
+          // written by this pass (on another thread, in parallel).
+          const bool fluid = p.kind[j] == Kind::Fluid;
+          sum += fluid ? w[k] * scratch_.lambda[j] : real(0);
+          wsum += fluid ? w[k] : real(0);
         }
       });
       scratch_.lambda[i] = wsum > 0 ? sum / wsum : 0;
