@@ -97,3 +97,48 @@ TEST_CASE("gradient matches a finite difference of W", "[kernel]") {
   }
   CHECK(k.gradW(Vec3::Zero(), 0).norm() == 0);
 }
+
+TEST_CASE("the branchless kernel is the piecewise spline, and the batch forms match it bit for bit",
+          "[kernel]") {
+  const real h = 0.7;
+  const CubicSpline k(h);
+  const real sigma = 1 / (M_PI * h * h * h);
+  // The textbook piecewise form (Monaghan & Lattanzio 1985).
+  auto w_ref = [&](real r) {
+    const real q = r / h;
+    if (q < 1) return sigma * (1 - 1.5 * q * q + 0.75 * q * q * q);
+    if (q < 2) return 0.25 * sigma * (2 - q) * (2 - q) * (2 - q);
+    return real(0);
+  };
+  auto f_ref = [&](real r) {  // (dW/dr) / r
+    const real q = r / h;
+    if (q < 1) return sigma / (h * h) * (-3 + 2.25 * q);
+    if (q < 2) return -0.75 * sigma * (2 - q) * (2 - q) / (h * r);
+    return real(0);
+  };
+  // Includes r = 0, q = 1 and q = 2 exactly, and beyond the support.
+  constexpr int n = 101;
+  real r2[n], w[n], f[n], w2[n], f2[n];
+  for (int i = 0; i < n; ++i) {
+    const real r = 2.5 * h * i / (n - 1);
+    r2[i] = r * r;
+  }
+  r2[40] = h * h;
+  r2[80] = 4 * h * h;
+  k.W_batch(r2, w, n);
+  k.dWdr_over_r_batch(r2, f, n);
+  k.W_dWdr_over_r_batch(r2, w2, f2, n);
+  for (int i = 0; i < n; ++i) {
+    const real r = std::sqrt(r2[i]);
+    INFO("r = " << r);
+    CHECK(w[i] == k.W(r));  // bit for bit: the batch is the scalar form, vectorized
+    CHECK(f[i] == k.dWdr_over_r(r));
+    CHECK(w2[i] == w[i]);
+    CHECK(f2[i] == f[i]);
+    CHECK(std::abs(w[i] - w_ref(r)) <= 1e-14 * sigma);
+    CHECK(std::abs(f[i] - f_ref(r)) <= 1e-13 * sigma / (h * h));
+  }
+  CHECK(w[80] == 0);
+  CHECK(f[80] == 0);
+  CHECK(f[0] == Approx(-3 * sigma / (h * h)));  // finite at r = 0
+}
