@@ -225,3 +225,56 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
     }
   }
 }
+
+TEST_CASE("listed batches keep exactly the pairs inside r2max, in list order", "[grid]") {
+  // Lists longer than one batch (about 110 neighbours at this density), so
+  // both the cut inside a batch and the carry-over between batches are seen.
+  const std::vector<Vec3> x = random_points(900, Vec3(0, 0, 0), Vec3(3, 3, 3), 21);
+  GridSpec spec;
+  spec.radius = 0.9;
+  spec.periodic = {true, false, false};
+  spec.hi = Vec3(3, 0, 0);
+  NeighborGrid g(spec);
+  g.build(x, Exec::Serial);
+  NeighborList nl;
+  g.build_list(x, nl, Exec::Serial);
+  for (const real cut : {0.0, 0.45, 0.7, 1e9}) {
+    const real r2max = cut * cut;
+    Index visited = 0, longer_than_batch = 0;
+    for (Index i = 0; i < nl.size(); ++i) {
+      std::vector<Index> expect;
+      std::vector<real> expect_r2;
+      for_each_listed_neighbor(nl, g, x, i, [&](Index j, const Vec3& d, real r2) {
+        CHECK(r2 == d.squaredNorm());
+        if (r2 < r2max) {
+          expect.push_back(j);
+          expect_r2.push_back(r2);
+        }
+      });
+      longer_than_batch += nl.count(i) > PairBatch::kMax;
+      std::vector<Index> got;
+      std::vector<real> got_r2;
+      PairBatch b;
+      for_each_listed_batch(nl, g, x, i, r2max, b, [&](const PairBatch& pb) {
+        CHECK(pb.n > 0);  // an empty batch is never handed over
+        CHECK(pb.n <= PairBatch::kMax);
+        for (int k = 0; k < pb.n; ++k) {
+          got.push_back(pb.j[k]);
+          got_r2.push_back(pb.r2[k]);
+          const Vec3 d = g.displacement(x[i], x[pb.j[k]]);
+          CHECK(pb.dx[k] == d.x());
+          CHECK(pb.dy[k] == d.y());
+          CHECK(pb.dz[k] == d.z());
+        }
+      });
+      CHECK(got == expect);
+      CHECK(got_r2 == expect_r2);
+      visited += static_cast<Index>(got.size());
+    }
+    CHECK(longer_than_batch > 0);
+    if (cut == 0.0) CHECK(visited == 0);
+    Index listed = 0;
+    for (Index i = 0; i < nl.size(); ++i) listed += nl.count(i);
+    if (cut > 1) CHECK(visited == listed);
+  }
+}

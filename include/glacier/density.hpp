@@ -7,6 +7,7 @@
 
 #include "glacier/kernel.hpp"
 #include "glacier/neighbor_grid.hpp"
+#include "glacier/pair_loop.hpp"
 #include "glacier/particles.hpp"
 
 namespace glacier {
@@ -14,11 +15,10 @@ namespace glacier {
 inline real density_at(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                        const CubicSpline& kernel, Index i) {
   real rho = p.mass[i] * kernel.W(0);
-  PairBatch b;
-  real w[PairBatch::kMax];
-  for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
-    kernel.W_batch(bt.r2, w, bt.n);
-    for (int k = 0; k < bt.n; ++k) rho += p.mass[bt.j[k]] * w[k];
+  for_each_kernel_pair<KernelTerms::W>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+    real r = rho;  // copied into the batch loop and back (see pair_loop.hpp)
+    for (int k = 0; k < b.n; ++k) r += p.mass[b.j[k]] * b.w[k];
+    rho = r;
   });
   return rho;
 }

@@ -34,6 +34,7 @@
 #include "glacier/density.hpp"
 #include "glacier/kernel.hpp"
 #include "glacier/neighbor_grid.hpp"
+#include "glacier/pair_loop.hpp"
 #include "glacier/parallel.hpp"
 #include "glacier/particles.hpp"
 
@@ -168,21 +169,21 @@ class DensityCorrector {
       real rho = p.mass[i] * kernel.W(0);
       real gx = 0, gy = 0, gz = 0;  // sum_j m_j grad W_ij
       real sum_grad2 = 0;           // sum over fluid j of |m_j grad W_ij|^2
-      PairBatch b;
-      real w[PairBatch::kMax], f[PairBatch::kMax];
-      for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
-        kernel.W_dWdr_over_r_batch(bt.r2, w, f, bt.n);
-        for (int k = 0; k < bt.n; ++k) {
-          const Index j = bt.j[k];
+      for_each_kernel_pair<KernelTerms::Both>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+        // The sums are copied into the batch loop and back (see pair_loop.hpp).
+        real r = rho, sx = gx, sy = gy, sz = gz, s2 = sum_grad2;
+        for (int k = 0; k < b.n; ++k) {
+          const Index j = b.j[k];
           const real m = p.mass[j];
-          rho += m * w[k];
-          const real s = m * f[k];  // m_j |grad W_ij| / r_ij
-          gx += s * bt.dx[k];
-          gy += s * bt.dy[k];
-          gz += s * bt.dz[k];
+          r += m * b.w[k];
+          const real s = m * b.f[k];  // m_j |grad W_ij| / r_ij
+          sx += s * b.dx[k];
+          sy += s * b.dy[k];
+          sz += s * b.dz[k];
           // Selected, not branched on: fluid and wall neighbours interleave.
-          sum_grad2 += p.kind[j] == Kind::Fluid ? s * s * bt.r2[k] : real(0);
+          s2 += p.kind[j] == Kind::Fluid ? s * s * b.r2[k] : real(0);
         }
+        rho = r, gx = sx, gy = sy, gz = sz, sum_grad2 = s2;
       });
       p.rho[i] = rho;
       const real c = constraint(rho, rho0, prm.clamp);
@@ -204,18 +205,17 @@ class DensityCorrector {
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Boundary) return;
       real sum = 0, wsum = 0;
-      PairBatch b;
-      real w[PairBatch::kMax];
-      for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
-        kernel.W_batch(bt.r2, w, bt.n);
-        for (int k = 0; k < bt.n; ++k) {
-          const Index j = bt.j[k];
+      for_each_kernel_pair<KernelTerms::W>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+        real s = sum, ws = wsum;
+        for (int k = 0; k < b.n; ++k) {
+          const Index j = b.j[k];
           // Only a fluid neighbour's lambda is read: a boundary one's is being
           // written by this pass (on another thread, in parallel).
           const bool fluid = p.kind[j] == Kind::Fluid;
-          sum += fluid ? w[k] * scratch_.lambda[j] : real(0);
-          wsum += fluid ? w[k] : real(0);
+          s += fluid ? b.w[k] * scratch_.lambda[j] : real(0);
+          ws += fluid ? b.w[k] : real(0);
         }
+        sum = s, wsum = ws;
       });
       scratch_.lambda[i] = wsum > 0 ? sum / wsum : 0;
     });
@@ -228,22 +228,21 @@ class DensityCorrector {
       if (p.kind[i] != Kind::Fluid) return;
       const real li = scratch_.lambda[i];
       real dx = 0, dy = 0, dz = 0;
-      PairBatch b;
-      real f[PairBatch::kMax];
-      for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
-        kernel.dWdr_over_r_batch(bt.r2, f, bt.n);
-        for (int k = 0; k < bt.n; ++k) {
-          const Index j = bt.j[k];
+      for_each_kernel_pair<KernelTerms::Grad>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+        real sx = dx, sy = dy, sz = dz;
+        for (int k = 0; k < b.n; ++k) {
+          const Index j = b.j[k];
           // A boundary neighbour's lambda is extrapolated from the fluid. A
           // particle that is not compressed (lambda_i = 0 under clamping, as at
           // a free surface) feels no wall: the extrapolation there averages
           // deeper, compressed fluid and would shove it off the wall.
           const real lj = (p.kind[j] == Kind::Fluid || li != 0) ? scratch_.lambda[j] : real(0);
-          const real s = p.mass[j] * (li + lj) * f[k];
-          dx += s * bt.dx[k];
-          dy += s * bt.dy[k];
-          dz += s * bt.dz[k];
+          const real s = p.mass[j] * (li + lj) * b.f[k];
+          sx += s * b.dx[k];
+          sy += s * b.dy[k];
+          sz += s * b.dz[k];
         }
+        dx = sx, dy = sy, dz = sz;
       });
       emit(i, Vec3(dx, dy, dz) / rho0);
     });

@@ -531,29 +531,37 @@ struct PairBatch {
   real dx[kMax], dy[kMax], dz[kMax], r2[kMax];
 };
 
-/// Calls f(batch) for the listed neighbours of i, in list order, kMax at a
-/// time; `batch` is scratch the caller provides (and may extend with arrays
-/// of its own, indexed like the batch). Visits the same pairs, in the same
-/// order, as for_each_listed_neighbor.
+/// Calls f(batch) for the listed neighbours j of i with r_ij^2 < r2max, in
+/// list order, up to kMax at a time; `batch` is scratch the caller provides
+/// (and may extend with arrays of its own, indexed like the batch). The list
+/// carries a skin, so about a quarter of its pairs lie beyond the kernel
+/// support: they are dropped here, before any kernel is evaluated. Each
+/// listed pair is written and the batch's end advanced by whether it is kept,
+/// so the drop costs no branch. With r2max = infinity it visits the same
+/// pairs, in the same order, as for_each_listed_neighbor.
 template <class F>
 inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
-                                  const std::vector<Vec3>& x, Index i, PairBatch& batch, F&& f) {
+                                  const std::vector<Vec3>& x, Index i, real r2max, PairBatch& batch,
+                                  F&& f) {
   const Vec3& xi = x[i];
   const Index* js = nl.neighbors(i);
   const Index count = nl.counts[i];
   for (Index k0 = 0; k0 < count; k0 += PairBatch::kMax) {
     const int n = static_cast<int>(std::min<Index>(PairBatch::kMax, count - k0));
+    int m = 0;
     for (int k = 0; k < n; ++k) {
       const Index j = js[k0 + k];
       const Vec3 d = grid.displacement(xi, x[j]);
-      batch.j[k] = j;
-      batch.dx[k] = d.x();
-      batch.dy[k] = d.y();
-      batch.dz[k] = d.z();
-      batch.r2[k] = d.squaredNorm();
+      const real r2 = d.squaredNorm();
+      batch.j[m] = j;
+      batch.dx[m] = d.x();
+      batch.dy[m] = d.y();
+      batch.dz[m] = d.z();
+      batch.r2[m] = r2;
+      m += r2 < r2max ? 1 : 0;
     }
-    batch.n = n;
-    f(static_cast<const PairBatch&>(batch));
+    batch.n = m;
+    if (m > 0) f(static_cast<const PairBatch&>(batch));
   }
 }
 

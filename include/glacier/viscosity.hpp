@@ -13,6 +13,7 @@
 
 #include "glacier/kernel.hpp"
 #include "glacier/neighbor_grid.hpp"
+#include "glacier/pair_loop.hpp"
 #include "glacier/particles.hpp"
 
 namespace glacier {
@@ -24,21 +25,19 @@ inline Vec3 laplacian_morris(const Particles& p, const std::vector<Vec3>& u, con
   const real rho_i = p.rho[i];
   const Vec3 ui = u[i];
   real lx = 0, ly = 0, lz = 0;
-  PairBatch b;
-  real f[PairBatch::kMax];
-  for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
-    kernel.dWdr_over_r_batch(bt.r2, f, bt.n);
-    for (int k = 0; k < bt.n; ++k) {
-      const Index j = bt.j[k];
-      // r_ij . grad W_ij = (dW/dr / r) r^2; zero beyond the support, where the
-      // term then adds nothing.
-      const real rdotgrad = f[k] * bt.r2[k];
+  for_each_kernel_pair<KernelTerms::Grad>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+    real sx = lx, sy = ly, sz = lz;  // copied into the batch loop and back (pair_loop.hpp)
+    for (int k = 0; k < b.n; ++k) {
+      const Index j = b.j[k];
+      // r_ij . grad W_ij = (dW/dr / r) r^2.
+      const real rdotgrad = b.f[k] * b.r2[k];
       const real rho_j = p.rho[j];
-      const real w = p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * rdotgrad / (bt.r2[k] + eta2);
-      lx += w * (ui.x() - u[j].x());
-      ly += w * (ui.y() - u[j].y());
-      lz += w * (ui.z() - u[j].z());
+      const real w = p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * rdotgrad / (b.r2[k] + eta2);
+      sx += w * (ui.x() - u[j].x());
+      sy += w * (ui.y() - u[j].y());
+      sz += w * (ui.z() - u[j].z());
     }
+    lx = sx, ly = sy, lz = sz;
   });
   return Vec3(lx, ly, lz);
 }
@@ -67,18 +66,17 @@ inline void wall_velocity_field(const Particles& p, const NeighborList& nl,
       return;
     }
     real sx = 0, sy = 0, sz = 0, wsum = 0;
-    PairBatch b;
-    real w[PairBatch::kMax];
-    for_each_listed_batch(nl, grid, p.x, i, b, [&](const PairBatch& bt) {
-      kernel.W_batch(bt.r2, w, bt.n);
-      for (int k = 0; k < bt.n; ++k) {
-        const Index j = bt.j[k];
-        const real wk = p.kind[j] == Kind::Fluid ? w[k] : real(0);
-        sx += wk * p.v[j].x();
-        sy += wk * p.v[j].y();
-        sz += wk * p.v[j].z();
-        wsum += wk;
+    for_each_kernel_pair<KernelTerms::W>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+      real ax = sx, ay = sy, az = sz, ws = wsum;  // copied in and back (pair_loop.hpp)
+      for (int k = 0; k < b.n; ++k) {
+        const Index j = b.j[k];
+        const real wk = p.kind[j] == Kind::Fluid ? b.w[k] : real(0);
+        ax += wk * p.v[j].x();
+        ay += wk * p.v[j].y();
+        az += wk * p.v[j].z();
+        ws += wk;
       }
+      sx = ax, sy = ay, sz = az, wsum = ws;
     });
     u[i] = wsum > 0 ? Vec3(2 * p.v[i] - Vec3(sx, sy, sz) / wsum) : p.v[i];
   });
