@@ -4,9 +4,10 @@
 # measured side by side in every repeat. Prints the median tables and writes
 # one CSV row per run to docs/data/bench/ (or to $BENCH_OUT).
 #
-#   scripts/benchmark.sh            # everything: 20-30 min on 2 cores
+#   scripts/benchmark.sh            # everything: 25-35 min on 2 cores
 #   FINE_END=0.2 scripts/benchmark.sh   # the fine dam break to t = 0.2 s only
 #   REPEATS=5 scripts/benchmark.sh
+#   MATCHED_CFL=0 scripts/benchmark.sh  # skip the run at the reference's step count
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${BENCH_OUT:-docs/data/bench}
@@ -35,4 +36,15 @@ echo "== dam break, spacing 0.025 m (59 319 fluid particles), to t = ${FINE_END:
 "$bench" scene configs/dam_break.ini --end "${FINE_END:-1}" --repeats "$repeats" "${targs[@]}" \
   --csv "$out/dam_break.csv"
 echo
+# The reference code takes 473 steps to t = 1 s; particle-steps per second
+# depend on the step (a smaller one needs fewer correction iterations), so the
+# fine dam break is also run at the CFL number that takes about as many steps
+# (460 at 0.265), on 2 threads only.
+matched=${MATCHED_CFL:-0.265}
+if [ "$matched" != 0 ]; then
+  echo "== dam break, spacing 0.025 m, CFL $matched (about the reference's 473 steps), to t = ${FINE_END:-1} s"
+  "$bench" scene configs/dam_break.ini --end "${FINE_END:-1}" --set "time.cfl=$matched" \
+    --repeats "$repeats" --threads 2 --csv "$out/dam_break_matched_steps.csv"
+  echo
+fi
 echo "benchmark.sh: CSVs in $out"
