@@ -228,13 +228,18 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
 
 TEST_CASE("listed batches keep exactly the pairs inside r2max, in list order", "[grid]") {
   // Lists longer than one batch (about 110 neighbours at this density), so
-  // both the cut inside a batch and the carry-over between batches are seen.
+  // both the cut inside a batch and the carry-over between batches are seen;
+  // with and without a periodic axis (the two take different gather loops).
   const std::vector<Vec3> x = random_points(900, Vec3(0, 0, 0), Vec3(3, 3, 3), 21);
+  const bool periodic = GENERATE(false, true);
   GridSpec spec;
   spec.radius = 0.9;
-  spec.periodic = {true, false, false};
-  spec.hi = Vec3(3, 0, 0);
+  if (periodic) {
+    spec.periodic = {true, false, false};
+    spec.hi = Vec3(3, 0, 0);
+  }
   NeighborGrid g(spec);
+  CHECK(g.any_periodic() == periodic);
   g.build(x, Exec::Serial);
   NeighborList nl;
   g.build_list(x, nl, Exec::Serial);

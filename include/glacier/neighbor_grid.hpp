@@ -73,6 +73,8 @@ class NeighborGrid {
 
   const GridSpec& spec() const { return spec_; }
   real radius() const { return spec_.radius; }
+  /// Whether any axis wraps (displacement() is then more than a difference).
+  bool any_periodic() const { return any_periodic_; }
   const std::array<int, 3>& dims() const { return dims_; }
   Index cell_count() const { return static_cast<Index>(cell_count_.size()); }
   const std::vector<Index>& cell_start() const { return cell_start_; }
@@ -546,23 +548,30 @@ inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& gr
   const Vec3& xi = x[i];
   const Index* js = nl.neighbors(i);
   const Index count = nl.counts[i];
-  for (Index k0 = 0; k0 < count; k0 += PairBatch::kMax) {
-    const int n = static_cast<int>(std::min<Index>(PairBatch::kMax, count - k0));
-    int m = 0;
-    for (int k = 0; k < n; ++k) {
-      const Index j = js[k0 + k];
-      const Vec3 d = grid.displacement(xi, x[j]);
-      const real r2 = d.squaredNorm();
-      batch.j[m] = j;
-      batch.dx[m] = d.x();
-      batch.dy[m] = d.y();
-      batch.dz[m] = d.z();
-      batch.r2[m] = r2;
-      m += r2 < r2max ? 1 : 0;
+  // The periodic test is taken once, out of the pair loop.
+  auto run = [&](auto&& displacement) {
+    for (Index k0 = 0; k0 < count; k0 += PairBatch::kMax) {
+      const int n = static_cast<int>(std::min<Index>(PairBatch::kMax, count - k0));
+      int m = 0;
+      for (int k = 0; k < n; ++k) {
+        const Index j = js[k0 + k];
+        const Vec3 d = displacement(x[j]);
+        const real r2 = d.squaredNorm();
+        batch.j[m] = j;
+        batch.dx[m] = d.x();
+        batch.dy[m] = d.y();
+        batch.dz[m] = d.z();
+        batch.r2[m] = r2;
+        m += r2 < r2max ? 1 : 0;
+      }
+      batch.n = m;
+      if (m > 0) f(static_cast<const PairBatch&>(batch));
     }
-    batch.n = m;
-    if (m > 0) f(static_cast<const PairBatch&>(batch));
-  }
+  };
+  if (grid.any_periodic())
+    run([&](const Vec3& xj) { return grid.displacement(xi, xj); });
+  else
+    run([&](const Vec3& xj) -> Vec3 { return xi - xj; });
 }
 
 }  // namespace glacier
