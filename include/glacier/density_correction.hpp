@@ -127,10 +127,14 @@ class DensityCorrector {
         const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
         w = it == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
       }
-      if (paper_shift)
+      if (paper_shift) {
         displace_paper_shift(p, nl, grid, kernel, rho0, prm, exec, emit);
-      else
+      } else {
+        // Only a displacement reads the walls' lambda: the last evaluation of
+        // a step, which meets the tolerance, needs none.
+        extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
         displace_lambda(p, nl, grid, kernel, rho0, exec, emit);
+      }
       p.x.swap(next);  // next now holds the positions one iteration back
       st.iterations = it + 1;
     }
@@ -190,7 +194,6 @@ class DensityCorrector {
       const real grad2 = (sum_grad2 + (gx * gx + gy * gy + gz * gz)) * inv_rho0 * inv_rho0;
       scratch_.lambda[i] = newton ? -prm.omega * c / (grad2 + eps_r) : -shift * c;
     });
-    extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
   }
 
   // A boundary particle has no constraint of its own; it takes the Shepard
