@@ -482,7 +482,7 @@ SnapshotData read_snapshot_file(const std::string& path) {
                      ", which is not a particle kind");
     }
   }
-  p.v_prev = p.v;
+  if (p.kept_v_prev) p.v_prev = p.v;
 
   SnapshotMeta& m = out.meta;
   m.time = read_scalar_attribute<double>(f, "time", H5T_FLOAT, H5T_NATIVE_DOUBLE, path);

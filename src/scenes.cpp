@@ -331,6 +331,7 @@ Scene make_scene(const Config& cfg) {
   sp.max_speed = cfg.real_value("watchdog.speed_factor") * sc.velocity_scale;
   sc.escape = EscapeBound::around(sc.particles, sp.periodic);
   sc.spacing = sp.h / cfg.real_value("kernel.h_factor");
+  sc.particles.keep_v_prev(sp.clusters);  // only the clusters read it
   // The builders append particle by particle, which leaves up to half of every
   // field's capacity spare; the run does not need it.
   sc.particles.for_each_field([](auto& field) { field.shrink_to_fit(); });

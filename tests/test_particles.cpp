@@ -41,3 +41,29 @@ TEST_CASE("permute reorders every per-particle field alike", "[particles]") {
   }
   CHECK(p.count(Kind::Boundary) == 17);
 }
+
+TEST_CASE("without clusters v_prev is not kept, and every other field still follows",
+          "[particles]") {
+  Particles p;
+  p.keep_v_prev(false);
+  for (Index i = 0; i < 20; ++i) {
+    p.add(Kind::Fluid, Vec3(i, 0, 0), 1, 1, static_cast<std::uint64_t>(i));
+    p.v[i] = Vec3(i, -i, 0);
+  }
+  int fields = 0;
+  p.for_each_field([&](auto&) { ++fields; });
+  CHECK(fields == 8);
+  std::vector<Index> order(20);
+  std::iota(order.rbegin(), order.rend(), 0);  // reversed
+  p.permute(order);
+  CHECK(p.v_prev.empty());
+  CHECK(p.v.size() == 20);
+  CHECK(p.x[0] == Vec3(19, 0, 0));
+  CHECK(p.v[0] == Vec3(19, -19, 0));
+  // Kept again, it starts as v: no velocity change yet to fluidize on.
+  p.keep_v_prev(true);
+  REQUIRE(p.v_prev.size() == 20);
+  CHECK(p.v_prev == p.v);
+  p.add(Kind::Fluid, Vec3(30, 0, 0), 1, 1, 30);
+  CHECK(p.v_prev.size() == 21);
+}

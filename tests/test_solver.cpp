@@ -174,6 +174,30 @@ TEST_CASE("a stage that is off holds no memory", "[solver]") {
   }
 }
 
+TEST_CASE("the last step's velocity is kept only where clusters read it", "[solver]") {
+  for (bool clusters : {false, true}) {
+    Particles p;
+    std::uint64_t id = 0;
+    add_lattice(p, Kind::Fluid, Vec3::Zero(), 4, 4, 4, 1, 1, id);
+    p.keep_v_prev(!clusters);  // the opposite of what the solver needs
+    SolverParams sp;
+    sp.dt = 0.05;
+    sp.nu = 0.1;
+    sp.clusters = clusters;
+    sp.cluster_epsilon = 1e-3;
+    Solver s(sp);
+    s.step(p);
+    INFO("clusters " << clusters);
+    CHECK(p.kept_v_prev == clusters);
+    if (clusters) {
+      CHECK(p.v_prev == p.v);  // the velocity at the end of the step
+    } else {
+      CHECK(p.v_prev.empty());
+      CHECK(p.v_prev.capacity() == 0);
+    }
+  }
+}
+
 TEST_CASE("a block moving as one forms one cluster that keeps its velocity", "[solver]") {
   Particles p;
   std::uint64_t id = 0;

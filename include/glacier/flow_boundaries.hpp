@@ -169,7 +169,8 @@ class Inflow {
       }
       p.add(Kind::Fluid, x, spec_.mass, spec_.rho0, id);
       p.v.back() = v;
-      p.v_prev.back() = v;  // a new particle has no velocity change to fluidize on
+      if (p.kept_v_prev)
+        p.v_prev.back() = v;  // a new particle has no velocity change to fluidize on
       near_.push_back(x);
       ++inserted_;
     }

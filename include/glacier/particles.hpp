@@ -15,24 +15,28 @@ namespace glacier {
 inline constexpr std::int32_t kNoCluster = -1;
 
 struct Particles {
-  std::vector<Vec3> x;                     ///< position [length]
-  std::vector<Vec3> v;                     ///< velocity [length/time]
-  std::vector<Vec3> v_prev;                ///< velocity at the end of the previous step
-  std::vector<real> mass;                  ///< mass [mass]
-  std::vector<real> rho;                   ///< density [mass/length^3]
-  std::vector<Kind> kind;                  ///< fluid (ice) or boundary (solid)
-  std::vector<std::int32_t> cluster;       ///< compact cluster id, kNoCluster for fluid
+  std::vector<Vec3> x;                ///< position [length]
+  std::vector<Vec3> v;                ///< velocity [length/time]
+  std::vector<Vec3> v_prev;           ///< velocity at the end of the previous step (kept_v_prev)
+  std::vector<real> mass;             ///< mass [mass]
+  std::vector<real> rho;              ///< density [mass/length^3]
+  std::vector<Kind> kind;             ///< fluid (ice) or boundary (solid)
+  std::vector<std::int32_t> cluster;  ///< compact cluster id, kNoCluster for fluid
   std::vector<std::int32_t> cluster_size;  ///< size of the particle's cluster (1 for fluid)
   std::vector<std::uint64_t> id;           ///< persistent identity, follows the particle
   /// Changes whenever particles are added, removed or reordered: a neighbour
   /// list built for another layout refers to the wrong particles.
   std::uint64_t layout = 0;
+  /// Whether v_prev is kept. Only the group-formation model reads it (a
+  /// cluster particle fluidizes on its velocity change), so a scene without
+  /// clusters holds it empty: 24 bytes a particle less. Set with keep_v_prev().
+  bool kept_v_prev = true;
 
   template <class F>
   void for_each_field(F&& f) {
     f(x);
     f(v);
-    f(v_prev);
+    if (kept_v_prev) f(v_prev);
     f(mass);
     f(rho);
     f(kind);
@@ -52,7 +56,7 @@ struct Particles {
   void add(Kind k, const Vec3& pos, real m, real density, std::uint64_t pid) {
     x.push_back(pos);
     v.push_back(Vec3::Zero());
-    v_prev.push_back(Vec3::Zero());
+    if (kept_v_prev) v_prev.push_back(Vec3::Zero());
     mass.push_back(m);
     rho.push_back(density);
     kind.push_back(k);
@@ -60,6 +64,18 @@ struct Particles {
     cluster_size.push_back(1);
     id.push_back(pid);
     ++layout;
+  }
+
+  /// Starts keeping v_prev (as v: no change yet to fluidize on) or drops it.
+  void keep_v_prev(bool keep) {
+    if (keep == kept_v_prev) return;
+    kept_v_prev = keep;
+    if (keep) {
+      v_prev = v;
+    } else {
+      v_prev.clear();
+      v_prev.shrink_to_fit();
+    }
   }
 
   Index count(Kind k) const {

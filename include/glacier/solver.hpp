@@ -164,6 +164,9 @@ class Solver {
     st.dt = dt;
     builds_ = 0;
     StageClock clock;
+    // Only the clusters read the last step's velocity: without them it is
+    // not kept (and with them it is, whoever built the particles).
+    p.keep_v_prev(prm_.clusters);
 
     // Grid: wrap into the periodic box. The list of the last step (built where
     // the correction left the particles) serves while it is valid; every
@@ -258,7 +261,7 @@ class Solver {
     st.max_speed = parallel_max(prm_.exec, n, 0, [&](Index i) {
       return p.kind[i] == Kind::Fluid ? p.v[i].norm() : real(0);
     });
-    p.v_prev = p.v;
+    if (p.kept_v_prev) p.v_prev = p.v;
     time_ += dt;
     ++steps_;
     st.list_builds = builds_;
