@@ -8,6 +8,7 @@
 #include <fstream>
 #include <iterator>
 
+#include "glacier/density.hpp"
 #include "glacier/kernel.hpp"
 #include "glacier/lattice.hpp"
 #include "glacier/output.hpp"
@@ -196,6 +197,50 @@ TEST_CASE("the last step's velocity is kept only where clusters read it", "[solv
       CHECK(p.v_prev.capacity() == 0);
     }
   }
+}
+
+TEST_CASE("the density a correction leaves serves the next step while it is current", "[solver]") {
+  // A 6^3 block settling on a floor three layers thick.
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3::Zero(), 6, 6, 6, 1, 1, id);
+  add_lattice(p, Kind::Boundary, Vec3(-3, -3, -3), 12, 12, 3, 1, 1, id);
+  SolverParams sp;
+  sp.dt = 0.05;
+  sp.gravity = Vec3(0, 0, -1);
+  sp.nu = 0.1;
+  sp.sort_interval = 8;
+  Solver s(sp);
+  const int steps = 26;
+  for (int k = 0; k < steps; ++k) {
+    s.step(p);
+    // The density held at the end of a step is the sum a density pass would
+    // take over the same list at the same positions, to the bit.
+    for (Index i = 0; i < p.size(); ++i)
+      if (p.kind[i] == Kind::Fluid)
+        REQUIRE(p.rho[i] == density_at(p, s.neighbor_list(), s.grid(), s.kernel(), i));
+  }
+  // Summed afresh only after a reordering (steps 1, 9, 17, 25) or a rebuilt list.
+  INFO("density passes " << s.density_passes());
+  CHECK(s.density_passes() >= 4);
+  CHECK(s.density_passes() < steps / 2);
+  Index i = 0;
+  while (p.kind[i] != Kind::Fluid) ++i;
+  auto passes_of_one_step = [&] {
+    const long before = s.density_passes();
+    s.step(p);
+    return s.density_passes() - before;
+  };
+  // Step 27 reuses it; a caller that moves a particle, or changes a density
+  // or a mass, between steps makes the next step sum it afresh.
+  CHECK(passes_of_one_step() == 0);
+  p.x[i].x() += 1e-9;
+  CHECK(passes_of_one_step() == 1);
+  p.rho[i] *= 1.5;
+  CHECK(passes_of_one_step() == 1);
+  p.mass[i] *= 1.0000001;
+  CHECK(passes_of_one_step() == 1);
+  CHECK(passes_of_one_step() == 0);
 }
 
 TEST_CASE("a block moving as one forms one cluster that keeps its velocity", "[solver]") {

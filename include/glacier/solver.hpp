@@ -9,6 +9,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <sstream>
 #include <vector>
 
@@ -109,6 +110,9 @@ class Solver {
   /// The dt of the following steps (an adaptive run sets it before each step).
   void set_dt(real dt) { prm_.dt = dt; }
   long step_count() const { return steps_; }
+  /// Density passes the viscosity stage has taken so far (the others reused
+  /// the density the correction left).
+  long density_passes() const { return density_passes_; }
 
   SolverMemory memory() const {
     SolverMemory m;
@@ -152,7 +156,11 @@ class Solver {
       const bool boundary_pairs = prm_.correction && cp.method == CorrectionMethod::GradientShift &&
                                   cp.shift_weight == ShiftWeight::Paper;
       grid_.build_list(x_list_, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind);
+      ++list_version_;
       list_layout_ = p.layout;
+      // The uninterrupted run ended this step with the density current where
+      // step() marks it so; the snapshot holds that density, to the bit.
+      if (prm_.correction && !prm_.clusters) mark_density_current(p);
     }
     implicit_.restore_increment(r.viscosity_increment, p.layout);
   }
@@ -192,8 +200,12 @@ class Solver {
 
     // Viscosity and gravity give the provisional velocity and position.
     x_old_ = p.x;
-    if (prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0) {
+    const bool need_density = prm_.nu > 0 && prm_.viscosity != ViscosityMethod::Off;
+    if (need_density && !density_current(p)) {
       compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
+      ++density_passes_;
+    }
+    if (prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0) {
       wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec);
       apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, prm_.gravity, dt, prm_.exec);
     } else {
@@ -203,7 +215,6 @@ class Solver {
       });
     }
     if (prm_.viscosity == ViscosityMethod::Implicit && prm_.nu > 0) {
-      compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
       const ImplicitViscosityStats vs = implicit_.solve(
           p, list_, grid_, kernel_, prm_.nu, dt, prm_.wall_velocity, prm_.implicit, prm_.exec);
       st.viscosity_iterations = vs.iterations;
@@ -262,6 +273,12 @@ class Solver {
       return p.kind[i] == Kind::Fluid ? p.v[i].norm() : real(0);
     });
     if (p.kept_v_prev) p.v_prev = p.v;
+    // The correction's last evaluation left every fluid density at the final
+    // positions (the clusters move particles after it).
+    if (prm_.correction && !prm_.clusters)
+      mark_density_current(p);
+    else
+      density_fingerprint_ = 0;
     time_ += dt;
     ++steps_;
     st.list_builds = builds_;
@@ -281,8 +298,63 @@ class Solver {
     }
   };
 
+  // The density a correction leaves serves the next step's viscosity stage in
+  // place of a density pass, while it is still current: the list is the one
+  // it was summed over, and no position, density, mass or kind has changed
+  // (their fingerprint; a periodic wrap, say, changes it). It is the same sum
+  // over the same pairs in the same order, so the result is the same whether
+  // it is reused or summed again.
+  void mark_density_current(const Particles& p) {
+    density_fingerprint_ = fingerprint(p);
+    density_list_ = list_version_;
+  }
+
+  bool density_current(const Particles& p) const {
+    return density_fingerprint_ != 0 && density_list_ == list_version_ &&
+           fingerprint(p) == density_fingerprint_;
+  }
+
+  // A 64-bit fingerprint of what the density depends on besides the list:
+  // the sum over particles of a hash of (i, x, rho, mass, kind), which any
+  // number of threads adds up to the same value. Each word enters as
+  // h = (h ^ w) K with K odd, a bijection of w, so a change to one particle
+  // always changes the sum; changes to several collide with odds of 2^-64.
+  // Never 0.
+  std::uint64_t fingerprint(const Particles& p) const {
+    constexpr std::uint64_t K = 0x9e3779b97f4a7c15ULL;
+    auto bits = [](real v) {
+      std::uint64_t u;
+      std::memcpy(&u, &v, sizeof u);
+      return u;
+    };
+    auto one = [&](Index i) {
+      std::uint64_t h = (static_cast<std::uint64_t>(i) + 1) * K;
+      h = (h ^ bits(p.x[i].x())) * K;
+      h = (h ^ bits(p.x[i].y())) * K;
+      h = (h ^ bits(p.x[i].z())) * K;
+      h = (h ^ bits(p.rho[i])) * K;
+      h = (h ^ bits(p.mass[i]) ^ static_cast<std::uint64_t>(p.kind[i])) * K;
+      h ^= h >> 31;  // splitmix64's finalizer, a bijection too
+      h *= 0xbf58476d1ce4e5b9ULL;
+      h ^= h >> 27;
+      h *= 0x94d049bb133111ebULL;
+      return h ^ (h >> 31);
+    };
+    const Index n = p.size();
+    std::uint64_t sum = static_cast<std::uint64_t>(n);
+    if (prm_.exec == Exec::Parallel) {
+#pragma omp parallel for schedule(static) reduction(+ : sum)
+      for (Index i = 0; i < n; ++i) sum += one(i);
+    } else {
+      for (Index i = 0; i < n; ++i) sum += one(i);
+    }
+    return sum == 0 ? 1 : sum;
+  }
+
   // The provisional position, computed the same way wherever it is needed.
-  static Vec3 provisional(const Vec3& x_old, const Vec3& v, real dt) { return x_old + dt * v; }
+  static Vec3 provisional(const Vec3& x_old, const Vec3& v, real dt) {
+    return x_old + dt * v;
+  }
 
   static GridSpec grid_spec(const SolverParams& prm) {
     GridSpec g;
@@ -319,6 +391,7 @@ class Solver {
     grid_.build_list(p.x, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind);
     x_list_ = p.x;
     ++builds_;
+    ++list_version_;
   }
 
   // The clusters of the previous step (compact ids in p.cluster; particles
@@ -440,6 +513,10 @@ class Solver {
   real time_ = 0;
   long steps_ = 0;
   int builds_ = 0;
+  std::uint64_t list_version_ = 0;                 ///< list builds so far
+  std::uint64_t density_fingerprint_ = 0;          ///< 0: the density is not known to be current
+  std::uint64_t density_list_ = 0;                 ///< list_version_ the density was summed over
+  long density_passes_ = 0;                        ///< step-start density passes taken
   std::uint64_t list_layout_ = ~std::uint64_t(0);  ///< p.layout the list was built for
   int since_sort_ = 0;                             ///< steps since the last reordering
 };
