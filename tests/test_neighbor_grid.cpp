@@ -275,49 +275,11 @@ TEST_CASE("listed batches keep exactly the pairs inside r2max, in list order", "
       CHECK(got == expect);
       CHECK(got_r2 == expect_r2);
       visited += static_cast<Index>(got.size());
-      // With slots, the same pairs, each with its position in i's list.
-      std::vector<Index> slotted;
-      Index last_slot = -1;
-      for_each_listed_batch<true>(nl, g, x, i, r2max, b, [&](const PairBatch& pb) {
-        for (int k = 0; k < pb.n; ++k) {
-          slotted.push_back(pb.j[k]);
-          CHECK(nl.neighbors(i)[pb.slot[k]] == pb.j[k]);
-          CHECK(pb.slot[k] > last_slot);
-          last_slot = pb.slot[k];
-        }
-      });
-      CHECK(slotted == expect);
     }
     CHECK(longer_than_batch > 0);
     if (cut == 0.0) CHECK(visited == 0);
     Index listed = 0;
     for (Index i = 0; i < nl.size(); ++i) listed += nl.count(i);
     if (cut > 1) CHECK(visited == listed);
-  }
-}
-
-TEST_CASE("pair_index numbers every listed pair once, across the list's blocks", "[grid]") {
-  // 2000 particles: eight blocks of the search.
-  const std::vector<Vec3> x = random_points(2000, Vec3(-2, 0, 0), Vec3(4, 5, 3), 8);
-  for (Exec exec : {Exec::Serial, Exec::Parallel}) {
-    GridSpec spec;
-    spec.radius = 0.6;
-    NeighborGrid g(spec);
-    g.build(x, exec);
-    NeighborList nl;
-    g.build_list(x, nl, exec);
-    REQUIRE(nl.size() > 4 * kBlock);
-    std::vector<int> seen(nl.pairs(), 0);
-    std::size_t listed = 0;
-    for (Index i = 0; i < nl.size(); ++i) {
-      listed += static_cast<std::size_t>(nl.count(i));
-      for (Index k = 0; k < nl.count(i); ++k) {
-        const std::size_t q = nl.pair_index(i) + static_cast<std::size_t>(k);
-        REQUIRE(q < seen.size());
-        ++seen[q];
-      }
-    }
-    CHECK(listed == nl.pairs());
-    CHECK(std::count(seen.begin(), seen.end(), 1) == static_cast<std::ptrdiff_t>(seen.size()));
   }
 }

@@ -80,12 +80,6 @@ struct CorrectionScratch {
   /// particles' afterwards; before the pass it holds the positions one
   /// iteration back, which the Chebyshev acceleration reads.
   std::vector<Vec3> next;
-  /// m_j (dW/dr)/r of every listed pair of a fluid particle (zero beyond the
-  /// support), laid out like the list (NeighborList::pair_index): the lambda
-  /// pass evaluates it and the displacement pass, at the same positions,
-  /// reads it instead of evaluating the kernel again. Float: 4 bytes a pair,
-  /// a relative rounding of 6e-8 on a displacement.
-  std::vector<float> pair_grad;
 };
 
 class DensityCorrector {
@@ -139,7 +133,7 @@ class DensityCorrector {
         // Only a displacement reads the walls' lambda: the last evaluation of
         // a step, which meets the tolerance, needs none.
         extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
-        displace_lambda(p, nl, grid, rho0, exec, emit);
+        displace_lambda(p, nl, grid, kernel, rho0, exec, emit);
       }
       p.x.swap(next);  // next now holds the positions one iteration back
       st.iterations = it + 1;
@@ -153,8 +147,7 @@ class DensityCorrector {
   void swap_positions_buffer(std::vector<Vec3>& buffer) { scratch_.next.swap(buffer); }
 
   std::size_t bytes() const {
-    return scratch_.lambda.capacity() * sizeof(real) + scratch_.next.capacity() * sizeof(Vec3) +
-           scratch_.pair_grad.capacity() * sizeof(float);
+    return scratch_.lambda.capacity() * sizeof(real) + scratch_.next.capacity() * sizeof(Vec3);
   }
 
  private:
@@ -175,42 +168,27 @@ class DensityCorrector {
     const bool newton = prm.method == CorrectionMethod::PositionBased;
     const real shift = prm.shift_step * kernel.h * kernel.h;
     const real inv_rho0 = 1 / rho0;
-    std::vector<float>& pair_grad = scratch_.pair_grad;
-    const std::size_t pairs = nl.pairs();
-    // Every value is written again below, so a new size drops the old values
-    // before allocating (no copy, no moment holding both). It grows by an
-    // eighth and shrinks above a quarter spare, as the list's blocks do.
-    if (pairs > pair_grad.capacity() || pair_grad.capacity() > pairs + pairs / 4 + kBlock) {
-      std::vector<float>().swap(pair_grad);
-      pair_grad.reserve(pairs + pairs / 8);
-    }
-    pair_grad.resize(pairs);
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       real rho = p.mass[i] * kernel.W(0);
       real gx = 0, gy = 0, gz = 0;  // sum_j m_j grad W_ij
       real sum_grad2 = 0;           // sum over fluid j of |m_j grad W_ij|^2
-      // Pairs beyond the support keep zero.
-      float* const kept = pair_grad.data() + nl.pair_index(i);
-      std::fill(kept, kept + nl.counts[i], 0.0f);
-      for_each_slotted_kernel_pair<KernelTerms::Both>(
-          nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
-            // The sums are copied into the batch loop and back (see pair_loop.hpp).
-            real r = rho, sx = gx, sy = gy, sz = gz, s2 = sum_grad2;
-            for (int k = 0; k < b.n; ++k) {
-              const Index j = b.j[k];
-              const real m = p.mass[j];
-              r += m * b.w[k];
-              const real s = m * b.f[k];  // m_j |grad W_ij| / r_ij
-              kept[b.slot[k]] = static_cast<float>(s);
-              sx += s * b.dx[k];
-              sy += s * b.dy[k];
-              sz += s * b.dz[k];
-              // Selected, not branched on: fluid and wall neighbours interleave.
-              s2 += p.kind[j] == Kind::Fluid ? s * s * b.r2[k] : real(0);
-            }
-            rho = r, gx = sx, gy = sy, gz = sz, sum_grad2 = s2;
-          });
+      for_each_kernel_pair<KernelTerms::Both>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+        // The sums are copied into the batch loop and back (see pair_loop.hpp).
+        real r = rho, sx = gx, sy = gy, sz = gz, s2 = sum_grad2;
+        for (int k = 0; k < b.n; ++k) {
+          const Index j = b.j[k];
+          const real m = p.mass[j];
+          r += m * b.w[k];
+          const real s = m * b.f[k];  // m_j |grad W_ij| / r_ij
+          sx += s * b.dx[k];
+          sy += s * b.dy[k];
+          sz += s * b.dz[k];
+          // Selected, not branched on: fluid and wall neighbours interleave.
+          s2 += p.kind[j] == Kind::Fluid ? s * s * b.r2[k] : real(0);
+        }
+        rho = r, gx = sx, gy = sy, gz = sz, sum_grad2 = s2;
+      });
       p.rho[i] = rho;
       const real c = constraint(rho, rho0, prm.clamp);
       const real grad2 = (sum_grad2 + (gx * gx + gy * gy + gz * gz)) * inv_rho0 * inv_rho0;
@@ -246,37 +224,29 @@ class DensityCorrector {
     });
   }
 
-  // The displacement, from the m_j (dW/dr)/r the lambda pass kept for each
-  // listed pair at these positions (no kernel evaluated here).
   template <class Emit>
   void displace_lambda(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
-                       real rho0, Exec exec, Emit& emit) {
-    const std::vector<real>& lambda = scratch_.lambda;
+                       const CubicSpline& kernel, real rho0, Exec exec, Emit& emit) {
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
-      const real li = lambda[i];
-      const float* const kept = scratch_.pair_grad.data() + nl.pair_index(i);
+      const real li = scratch_.lambda[i];
       real dx = 0, dy = 0, dz = 0;
-      if (li != 0) {
-        // A boundary neighbour's lambda is extrapolated from the fluid.
-        for_each_listed_displacement(nl, grid, p.x, i, [&](Index k, Index j, const Vec3& d) {
-          const real s = (li + lambda[j]) * static_cast<real>(kept[k]);
-          dx += s * d.x();
-          dy += s * d.y();
-          dz += s * d.z();
-        });
-      } else {
-        // A particle that is not compressed (lambda_i = 0 under clamping, as
-        // at a free surface) feels no wall: the extrapolation there averages
-        // deeper, compressed fluid and would shove it off the wall.
-        for_each_listed_displacement(nl, grid, p.x, i, [&](Index k, Index j, const Vec3& d) {
-          const real lj = p.kind[j] == Kind::Fluid ? lambda[j] : real(0);
-          const real s = lj * static_cast<real>(kept[k]);
-          dx += s * d.x();
-          dy += s * d.y();
-          dz += s * d.z();
-        });
-      }
+      for_each_kernel_pair<KernelTerms::Grad>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
+        real sx = dx, sy = dy, sz = dz;
+        for (int k = 0; k < b.n; ++k) {
+          const Index j = b.j[k];
+          // A boundary neighbour's lambda is extrapolated from the fluid. A
+          // particle that is not compressed (lambda_i = 0 under clamping, as at
+          // a free surface) feels no wall: the extrapolation there averages
+          // deeper, compressed fluid and would shove it off the wall.
+          const real lj = (p.kind[j] == Kind::Fluid || li != 0) ? scratch_.lambda[j] : real(0);
+          const real s = p.mass[j] * (li + lj) * b.f[k];
+          sx += s * b.dx[k];
+          sy += s * b.dy[k];
+          sz += s * b.dz[k];
+        }
+        dx = sx, dy = sy, dz = sz;
+      });
       emit(i, Vec3(dx, dy, dz) / rho0);
     });
   }

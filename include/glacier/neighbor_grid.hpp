@@ -29,30 +29,23 @@ struct GridSpec {
 /// are stored by blocks of kBlock particles, as the search wrote them: block
 /// b holds the neighbours of particles [b kBlock, (b + 1) kBlock), those of i
 /// at first[i] .. first[i] + counts[i] in it. Each pair is held once.
-/// Numbered across the blocks, the listed pairs run from 0 to pairs() - 1, i's
-/// from pair_index(i) on: a pass can keep one value per listed pair in a flat
-/// array laid out like the list.
 struct NeighborList {
   std::vector<std::vector<Index>> blocks;
-  std::vector<Index> first;              ///< offset of i's neighbours in its block
-  std::vector<Index> counts;             ///< number of i's neighbours
-  std::vector<std::size_t> block_start;  ///< pairs listed in the blocks before block b
+  std::vector<Index> first;   ///< offset of i's neighbours in its block
+  std::vector<Index> counts;  ///< number of i's neighbours
   real radius = 0;
 
   Index size() const { return static_cast<Index>(counts.size()); }
   Index count(Index i) const { return counts[i]; }
   const Index* neighbors(Index i) const { return blocks[i / kBlock].data() + first[i]; }
-  /// The number, across all blocks, of i's first listed pair.
-  std::size_t pair_index(Index i) const {
-    return block_start[static_cast<std::size_t>(i / kBlock)] + static_cast<std::size_t>(first[i]);
-  }
   /// Listed (i, j) entries in all.
   std::size_t pairs() const {
-    return blocks.empty() ? 0 : block_start.back() + blocks.back().size();
+    std::size_t n = 0;
+    for (Index c : counts) n += static_cast<std::size_t>(c);
+    return n;
   }
   std::size_t bytes() const {
-    std::size_t b = (first.capacity() + counts.capacity()) * sizeof(Index) +
-                    block_start.capacity() * sizeof(std::size_t);
+    std::size_t b = (first.capacity() + counts.capacity()) * sizeof(Index);
     for (const auto& blk : blocks) b += blk.capacity() * sizeof(Index);
     return b;
   }
@@ -221,12 +214,6 @@ class NeighborGrid {
       for (Index b = 0; b < nblocks; ++b) search(b);
     } else {
       for (Index b = 0; b < nblocks; ++b) search(b);
-    }
-    out.block_start.resize(static_cast<std::size_t>(nblocks));
-    std::size_t total = 0;
-    for (Index b = 0; b < nblocks; ++b) {
-      out.block_start[static_cast<std::size_t>(b)] = total;
-      total += out.blocks[static_cast<std::size_t>(b)].size();
     }
   }
 
@@ -542,9 +529,6 @@ inline void for_each_listed_neighbor(const NeighborList& nl, const NeighborGrid&
 struct PairBatch {
   static constexpr int kMax = 64;
   int n = 0;
-  /// Position in i's list of element k, filled only by
-  /// for_each_listed_batch<true> (for a pass that keeps a value per pair).
-  Index slot[kMax];
   Index j[kMax];
   real dx[kMax], dy[kMax], dz[kMax], r2[kMax];
 };
@@ -557,7 +541,7 @@ struct PairBatch {
 /// listed pair is written and the batch's end advanced by whether it is kept,
 /// so the drop costs no branch. With r2max = infinity it visits the same
 /// pairs, in the same order, as for_each_listed_neighbor.
-template <bool Slots = false, class F>
+template <class F>
 inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
                                   const std::vector<Vec3>& x, Index i, real r2max, PairBatch& batch,
                                   F&& f) {
@@ -578,7 +562,6 @@ inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& gr
         batch.dy[m] = d.y();
         batch.dz[m] = d.z();
         batch.r2[m] = r2;
-        if constexpr (Slots) batch.slot[m] = k0 + k;
         m += r2 < r2max ? 1 : 0;
       }
       batch.n = m;
