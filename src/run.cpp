@@ -46,17 +46,19 @@ void configure_allocator() {
 }
 
 double memory_estimate_bytes(const Scene& sc) {
-  // Per particle: the fields (105 bytes), the grid's sorted copies (32), the
-  // solver's step buffers (48), the correction's (32), a field's copy while
-  // reordering (24). Per fluid particle, and as many boundary particles beside
-  // it: 4 bytes per listed pair, and up to as much again spare in the list's
-  // blocks. Then 40 % for the allocator and transients, which brings it above
-  // the peaks measured in the dam break (docs/performance.md).
+  // Per particle: the fields (81 bytes, and the last step's velocity, 24, with
+  // clusters), the grid's sorted copies (32), the solver's step buffers (48),
+  // the correction's (32), a field's copy while reordering (24). Per fluid
+  // particle, and as many boundary particles beside it: 4 bytes per listed
+  // pair, and up to as much again spare in the list's blocks. Then 40 % for
+  // the allocator and transients, which brings it above the peaks measured in
+  // the dam break (docs/performance.md).
   // The implicit viscosity adds its seven vectors and one scalar (176).
   const double listed = 1.5 * static_cast<double>(sc.particles.count(Kind::Fluid));
   const double implicit = sc.solver.viscosity == ViscosityMethod::Implicit ? 176.0 : 0.0;
+  const double v_prev = sc.solver.clusters ? 24.0 : 0.0;
   return 1.4 * (static_cast<double>(sc.particles.size()) *
-                    (105.0 + 32.0 + 48.0 + 32.0 + 24.0 + implicit) +
+                    (81.0 + v_prev + 32.0 + 48.0 + 32.0 + 24.0 + implicit) +
                 listed * 8.0 * listed_neighbours(sc));
 }
 

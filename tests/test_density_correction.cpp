@@ -158,3 +158,83 @@ TEST_CASE("Chebyshev acceleration reaches the tolerance in far fewer iterations"
   CHECK(cheb.max_error < 1e-3);
   CHECK(cheb.iterations * 3 < jacobi.iterations);
 }
+
+// One position-based update, written out here pair by pair over all particles
+// (no list, no kept kernel values): the density and lambda of every fluid
+// particle, the walls' Shepard average of lambda, and the displacement,
+// lambda_j dropped for a wall neighbour of an uncompressed particle.
+TEST_CASE("one position-based update matches the pair-by-pair sums", "[correction]") {
+  const bool kinds = GENERATE(false, true);  // walls listing every neighbour, or fluid only
+  BoxFixture f(0.15, 5, 3);
+  if (kinds) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind);
+  const Particles start = f.p;
+  CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
+  prm.tolerance = 0;
+  prm.max_iterations = 1;
+  const real rho0 = 1;
+  DensityCorrector dc;
+  const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
+  REQUIRE(st.iterations == 1);
+
+  const Particles& p = start;
+  const Index n = p.size();
+  const CubicSpline& k = f.kernel;
+  const real support = k.support();
+  std::vector<real> lambda(static_cast<std::size_t>(n), 0);
+  Index compressed = 0, free_of_compression = 0;
+  for (Index i = 0; i < n; ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    real rho = 0, grad2 = 0;
+    Vec3 g = Vec3::Zero();
+    for (Index j = 0; j < n; ++j) {
+      const Vec3 d = p.x[i] - p.x[j];
+      const real r = d.norm();
+      if (r >= support) continue;
+      rho += p.mass[j] * k.W(r);
+      if (j == i) continue;
+      const Vec3 gw = p.mass[j] * k.gradW(d, r);
+      g += gw;
+      if (p.kind[j] == Kind::Fluid) grad2 += gw.squaredNorm();
+    }
+    const real c = std::max(rho / rho0 - 1, real(0));
+    lambda[i] = -prm.omega * c / ((grad2 + g.squaredNorm()) / (rho0 * rho0) + prm.relaxation);
+    (c > 0 ? compressed : free_of_compression) += 1;
+  }
+  REQUIRE(compressed > 10);
+  REQUIRE(free_of_compression > 10);
+  for (Index i = 0; i < n; ++i) {
+    if (p.kind[i] != Kind::Boundary) continue;
+    real s = 0, ws = 0;
+    for (Index j = 0; j < n; ++j) {
+      const real r = (p.x[i] - p.x[j]).norm();
+      if (p.kind[j] != Kind::Fluid || r >= support) continue;
+      s += k.W(r) * lambda[j];
+      ws += k.W(r);
+    }
+    lambda[i] = ws > 0 ? s / ws : 0;
+  }
+  real worst = 0;
+  for (Index i = 0; i < n; ++i) {
+    if (p.kind[i] != Kind::Fluid) {
+      CHECK(f.p.x[i] == p.x[i]);
+      continue;
+    }
+    Vec3 d = Vec3::Zero();
+    real magnitude = 0;  // sum of |term|: what the rounding of each term scales with
+    for (Index j = 0; j < n; ++j) {
+      const Vec3 rij = p.x[i] - p.x[j];
+      const real r = rij.norm();
+      if (j == i || r >= support) continue;
+      const real lj = (p.kind[j] == Kind::Fluid || lambda[i] != 0) ? lambda[j] : real(0);
+      const Vec3 term = p.mass[j] * (lambda[i] + lj) * k.gradW(rij, r) / rho0;
+      d += term;
+      magnitude += term.norm();
+    }
+    // The same terms summed in another order, in double: a rounding of a few
+    // ulps of the terms' magnitude, and one of x (about 5) when it is added.
+    const real err = (f.p.x[i] - (p.x[i] + d)).norm();
+    CHECK(err <= 1e-13 * magnitude + 4e-15);
+    worst = std::max(worst, d.norm());
+  }
+  CHECK(worst > 1e-3);  // the update moved particles by far more than the tolerance
+}
