@@ -160,7 +160,7 @@ class Solver {
       list_layout_ = p.layout;
       // The uninterrupted run ended this step with the density current where
       // step() marks it so; the snapshot holds that density, to the bit.
-      if (prm_.correction && !prm_.clusters) mark_density_current(p);
+      if (reuses_density()) mark_density_current(p);
     }
     implicit_.restore_increment(r.viscosity_increment, p.layout);
   }
@@ -275,7 +275,7 @@ class Solver {
     if (p.kept_v_prev) p.v_prev = p.v;
     // The correction's last evaluation left every fluid density at the final
     // positions (the clusters move particles after it).
-    if (prm_.correction && !prm_.clusters)
+    if (reuses_density())
       mark_density_current(p);
     else
       density_fingerprint_ = 0;
@@ -304,6 +304,14 @@ class Solver {
   // (their fingerprint; a periodic wrap, say, changes it). It is the same sum
   // over the same pairs in the same order, so the result is the same whether
   // it is reused or summed again.
+  // Where a step leaves the density for the next: the correction's last
+  // evaluation sums it (the clusters move particles after that), and only the
+  // viscosity stage reads it (without viscosity no fingerprint is taken).
+  bool reuses_density() const {
+    return prm_.correction && !prm_.clusters && prm_.nu > 0 &&
+           prm_.viscosity != ViscosityMethod::Off;
+  }
+
   void mark_density_current(const Particles& p) {
     density_fingerprint_ = fingerprint(p);
     density_list_ = list_version_;
