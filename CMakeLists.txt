@@ -14,6 +14,7 @@ option(GLACIER_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSaniti
 option(GLACIER_THREAD_SANITIZE "Build with ThreadSanitizer (clang with libomp: scripts/tsan.sh)" OFF)
 option(GLACIER_FUZZ "Build the libFuzzer targets in fuzz/ (clang: scripts/fuzz.sh)" OFF)
 option(GLACIER_BUILD_TESTS "Build the test suite" ${PROJECT_IS_TOP_LEVEL})
+option(GLACIER_BUILD_BENCH "Build the speed benchmark glacier_bench" ON)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
@@ -75,9 +76,12 @@ endif()
 target_compile_definitions(glacier_sph PRIVATE GLACIER_VERSION="${PROJECT_VERSION}"
                            GLACIER_GIT_REVISION="${GLACIER_GIT_REVISION}")
 
-# The speed benchmark (docs/performance.md).
-add_executable(glacier_bench bench/glacier_bench.cpp)
-target_link_libraries(glacier_bench PRIVATE glacier::app CLI11::CLI11 glacier_warnings)
+# The speed benchmark (docs/performance.md). The sanitizer and fuzz presets
+# leave it out: nothing runs it there, and it is the longest file to compile.
+if(GLACIER_BUILD_BENCH)
+  add_executable(glacier_bench bench/glacier_bench.cpp)
+  target_link_libraries(glacier_bench PRIVATE glacier::app CLI11::CLI11 glacier_warnings)
+endif()
 
 if(GLACIER_BUILD_TESTS)
   enable_testing()

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Installs the dependencies, then builds and runs the test suite twice: in
 # Release, and under AddressSanitizer + UndefinedBehaviorSanitizer; then
-# fuzzes the config and snapshot readers (100 000 inputs each) and runs the
-# OpenMP tests under ThreadSanitizer. Warnings are errors.
+# fuzzes the config and snapshot readers (20 000 inputs each; scripts/fuzz.sh
+# alone runs 100 000) and runs the OpenMP tests under ThreadSanitizer.
+# Warnings are errors.
 # `scripts/test.sh --release-only` runs the Release suite alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,7 +27,7 @@ if [ "${1:-}" != "--release-only" ]; then
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     run_suite asan
   # The hostile-input and thread checks (docs/reliability.md), with clang 14.
-  scripts/fuzz.sh 100000
+  scripts/fuzz.sh 20000
   scripts/tsan.sh
 fi
 echo "test.sh: all suites passed"

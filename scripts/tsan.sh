@@ -26,6 +26,8 @@ for t in "${tests[@]}"; do
   # Of the restart tests, the thread-count determinism one: the others run the
   # same parallel stages as test_solver, for minutes under TSan.
   [ "$t" = test_restart ] && filter="[threads]"
+  # The [slow] tests are long physics runs of the same parallel loops.
+  [ "$t" = test_solver ] && filter="~[slow]~[.]"
   echo "tsan.sh: $t"
   "build/tsan/tests/$t" $filter
 done

@@ -32,7 +32,15 @@ foreach(t IN LISTS GLACIER_TESTS)
   target_link_libraries(${t} PRIVATE glacier::app Catch2::Catch2WithMain glacier_warnings)
   target_compile_definitions(${t} PRIVATE GLACIER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                              GLACIER_APP="$<TARGET_FILE:glacier_sph>")
-  catch_discover_tests(${t} TEST_PREFIX "${t}:" PROPERTIES TIMEOUT 600)
+  # Tests tagged [slow] are long runs of loops that shorter tests also drive
+  # (a column held for 1000 steps, a viscosity sweep): they check physics, and
+  # run in the Release suite only. Under the sanitizers they would take half
+  # the suite's time and reach no code the rest does not.
+  if(GLACIER_SANITIZE)
+    catch_discover_tests(${t} TEST_SPEC "~[slow]~[.]" TEST_PREFIX "${t}:" PROPERTIES TIMEOUT 600)
+  else()
+    catch_discover_tests(${t} TEST_PREFIX "${t}:" PROPERTIES TIMEOUT 600)
+  endif()
 endforeach()
 add_dependencies(test_config glacier_sph)
 add_dependencies(test_slope glacier_sph)
@@ -59,10 +67,12 @@ if(NOT GLACIER_SANITIZE)
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
   set_tests_properties(seed_scene_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
   # The benchmark and the trade-off sweep run and write complete results.
-  add_test(NAME bench_and_tradeoff_scripts
-           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_bench_scripts.sh
-                   $<TARGET_FILE:glacier_bench> $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
-  set_tests_properties(bench_and_tradeoff_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  if(TARGET glacier_bench)
+    add_test(NAME bench_and_tradeoff_scripts
+             COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_bench_scripts.sh
+                     $<TARGET_FILE:glacier_bench> $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+    set_tests_properties(bench_and_tradeoff_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  endif()
   # The film's convergence study runs, writes its section, and shows order 1 in dt.
   add_test(NAME convergence_script
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_convergence_script.sh

@@ -86,7 +86,7 @@ Scene free_scene(real dt, const Vec3& g) {
 }  // namespace
 
 TEST_CASE("viscosity from nu dt / h^2 = 1e-8 to 1e4: the column stays at rest",
-          "[extremes][viscosity]") {
+          "[extremes][viscosity][slow]") {
   // Explicit within its limit (0.125), implicit throughout. Asserted: the run
   // completes (the watchdog stops any non-finite value or runaway speed), the
   // kinetic energy stays below 1e-3 of M g H (measured at most 2.4e-4: the
@@ -127,7 +127,8 @@ TEST_CASE("viscosity from nu dt / h^2 = 1e-8 to 1e4: the column stays at rest",
   }
 }
 
-TEST_CASE("inviscid (nu = 0): 1000 steps with the density error bounded", "[extremes][viscosity]") {
+TEST_CASE("inviscid (nu = 0): 1000 steps with the density error bounded",
+          "[extremes][viscosity][slow]") {
   // Nothing damps the settling of the lattice start; the correction must
   // still hold every step to its tolerance, and the energy must not grow.
   Scene sc =

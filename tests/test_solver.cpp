@@ -375,7 +375,7 @@ ColumnResult run_column(Scene& sc, const ColumnSetup& c, bool side_walls) {
 }
 }  // namespace
 
-TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][physics]") {
+TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][physics][slow]") {
   // 8 x 8 x 20 fluid on a three-layer floor, periodic sideways, g = 1, nu = 1,
   // dt = 0.05, 200 steps.
   ColumnSetup c;
@@ -398,7 +398,7 @@ TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][phy
   CHECK_FALSE(r.inside_wall);
 }
 
-TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics]") {
+TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics][slow]") {
   // The same column between side walls. Side walls leave a slow motion near
   // the free surface at the walls (docs/validation.md): bound 1e-2 sqrt(gH),
   // measured 0.50e-2 at step 200. The fluid along the walls must not sink (a
