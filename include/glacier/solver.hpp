@@ -304,9 +304,11 @@ class Solver {
   // (their fingerprint; a periodic wrap, say, changes it). It is the same sum
   // over the same pairs in the same order, so the result is the same whether
   // it is reused or summed again.
-  // Where a step leaves the density for the next: the correction's last
-  // evaluation sums it (the clusters move particles after that), and only the
-  // viscosity stage reads it (without viscosity no fingerprint is taken).
+  //
+  // reuses_density(): whether a step leaves the density for the next. The
+  // correction's last evaluation sums it (the clusters move particles after
+  // that), and only the viscosity stage reads it (without viscosity no
+  // fingerprint is taken).
   bool reuses_density() const {
     return prm_.correction && !prm_.clusters && prm_.nu > 0 &&
            prm_.viscosity != ViscosityMethod::Off;
