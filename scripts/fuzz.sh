@@ -5,12 +5,21 @@
 # side. A crash, hang, leak or sanitizer report stops the fuzzer and this
 # script with a non-zero status; the input that caused it is left in
 # build/fuzz/findings/. About 5 minutes on 2 cores at the default.
+# The seed snapshots are written by a glacier_sph built here under the
+# sanitizers, or by the one GLACIER_SEED_APP names (scripts/test.sh passes
+# the Release build's, which saves compiling the application a third time).
 #   scripts/fuzz.sh [RUNS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:-100000}
 cmake --preset fuzz > /dev/null
-cmake --build --preset fuzz --target fuzz_config fuzz_snapshot glacier_sph
+if [ -n "${GLACIER_SEED_APP:-}" ]; then
+  cmake --build --preset fuzz --target fuzz_config fuzz_snapshot
+  seed_app=$GLACIER_SEED_APP
+else
+  cmake --build --preset fuzz --target fuzz_config fuzz_snapshot glacier_sph
+  seed_app=build/fuzz/glacier_sph
+fi
 work=build/fuzz/work
 findings=build/fuzz/findings
 rm -rf "$work"
@@ -21,7 +30,7 @@ cp configs/*.ini "$work/seed_config/"
 { cat configs/film.ini; printf '\n--\ntime.end=0.1\ncorrection.tolerance=1e-4\n'; } \
   > "$work/seed_config/film_overrides.ini"
 # Snapshots with and without particles, with a restart group, from a tiny column.
-ASAN_OPTIONS=detect_leaks=0 build/fuzz/glacier_sph configs/column.ini --quiet \
+ASAN_OPTIONS=detect_leaks=0 "$seed_app" configs/column.ini --quiet \
   --set scene.width=2 --set scene.layers=2 --set scene.wall_layers=2 --set time.end=0.1 \
   --set output.interval=0.05 --set "output.dir=$work/run" > /dev/null
 cp "$work"/run/snapshot_*.h5 "$work/seed_snapshot/"

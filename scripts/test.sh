@@ -27,7 +27,7 @@ if [ "${1:-}" != "--release-only" ]; then
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     run_suite asan
   # The hostile-input and thread checks (docs/reliability.md), with clang 14.
-  scripts/fuzz.sh 20000
+  GLACIER_SEED_APP=build/release/glacier_sph scripts/fuzz.sh 20000
   scripts/tsan.sh
 fi
 echo "test.sh: all suites passed"

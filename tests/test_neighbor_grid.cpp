@@ -117,6 +117,50 @@ TEST_CASE("periodic axes wrap with minimum-image displacements", "[grid]") {
   check_against_brute_force(random_points(200, Vec3(-1, -2, 0), Vec3(4, 2, 3), 4), spec);
 }
 
+TEST_CASE("the minimum image equals d - len round(d / len), near the box and far from it",
+          "[grid]") {
+  GridSpec spec;
+  spec.radius = 0.9;
+  spec.periodic = {true, false, true};
+  spec.lo = Vec3(-1, 0, 0);
+  spec.hi = Vec3(4, 0, 3);
+  const NeighborGrid g(spec);
+  const Vec3 len(5, 0, 3);
+  auto rounded = [&](const Vec3& d) {
+    Vec3 e = d;
+    for (int k : {0, 2}) e[k] = d[k] - len[k] * std::round(d[k] / len[k]);
+    return e;
+  };
+  std::mt19937 rng(11);
+  int checked = 0;
+  // Differences up to 1.5 periods (the select's range) and up to 40 (rounded).
+  for (real span : {1.49, 40.0}) {
+    std::uniform_real_distribution<real> u(-span, span);
+    for (int n = 0; n < 20000; ++n) {
+      const Vec3 xi(u(rng) * len.x(), u(rng) * 7, u(rng) * len.z());
+      const Vec3 xj(u(rng) * 0.1, u(rng), u(rng) * 0.1);
+      const Vec3 d = xi - xj, got = g.displacement(xi, xj), want = rounded(d);
+      REQUIRE(got.y() == d.y());  // an axis that does not wrap is untouched, bit for bit
+      for (int k : {0, 2}) {
+        // Bit for bit, but where d lies within rounding of half a period from
+        // an image: both images are then half a period away, beyond any
+        // search radius (the box is at least two radii long).
+        const real frac = std::abs(d[k] / len[k] - std::round(d[k] / len[k]));
+        if (std::abs(frac - 0.5) < 1e-12) continue;
+        REQUIRE(got[k] == want[k]);
+        REQUIRE(std::abs(got[k]) <= len[k] / 2);
+        ++checked;
+      }
+    }
+  }
+  CHECK(checked > 79000);
+  // Exactly one period apart, and the seam pair of the test above.
+  CHECK(g.displacement(Vec3(4, 0, 0), Vec3(-1, 0, 0)) == Vec3::Zero());
+  CHECK(g.displacement(Vec3(-0.9, 0, 1), Vec3(3.9, 0, 1)).x() == Approx(0.2));
+  // A non-finite difference stays non-finite.
+  CHECK(std::isnan(g.displacement(Vec3(std::nan(""), 0, 0), Vec3::Zero()).x()));
+}
+
 TEST_CASE("empty set and single particle", "[grid]") {
   GridSpec spec;
   spec.radius = 1;

@@ -61,6 +61,8 @@ class NeighborGrid {
     for (int k = 0; k < 3; ++k) {
       if (!spec_.periodic[k]) continue;
       const real len = spec_.hi[k] - spec_.lo[k];
+      period_[k] = len;
+      half_period_[k] = len / 2;
       if (!(len >= 2 * spec_.radius)) {
         std::ostringstream os;
         os << "neighbour grid: the periodic length on axis "
@@ -90,15 +92,23 @@ class NeighborGrid {
 
   /// Minimum-image displacement x_i - x_j.
   Vec3 displacement(const Vec3& xi, const Vec3& xj) const {
-    Vec3 d = xi - xj;
+    const Vec3 d = xi - xj;
     if (!any_periodic_) return d;
-    for (int k = 0; k < 3; ++k) {
-      if (spec_.periodic[k]) {
-        const real len = spec_.hi[k] - spec_.lo[k];
-        d[k] -= len * std::round(d[k] / len);
-      }
-    }
-    return d;
+    return Vec3(nearest_image(d.x(), 0), nearest_image(d.y(), 1), nearest_image(d.z(), 2));
+  }
+
+  /// The image of a difference d along axis k nearest zero: d - len round(d / len)
+  /// on a periodic axis of length len, d on one that does not wrap. Positions
+  /// binned into the box and moved less than the list's skin since lie less
+  /// than 1.5 len apart, where one period added or taken by a select gives
+  /// exactly that (the pair loops call this for every listed pair: no
+  /// division, no rounding, no branch); anything farther is rounded.
+  real nearest_image(real d, int k) const {
+    const real len = period_[k], half = half_period_[k];
+    real e = d > half ? d - len : d;
+    e = e < -half ? e + len : e;
+    if (std::abs(e) > half) e = d - len * std::round(d / len);
+    return e;
   }
 
   /// Maps a position into the periodic box on periodic axes; other axes untouched.
@@ -489,6 +499,12 @@ class NeighborGrid {
 
   GridSpec spec_;
   bool any_periodic_ = false;
+  /// Per axis: the periodic length and half of it; 0 and infinity on an axis
+  /// that does not wrap (nearest_image() then returns d untouched).
+  std::array<real, 3> period_{0, 0, 0};
+  std::array<real, 3> half_period_{std::numeric_limits<real>::infinity(),
+                                   std::numeric_limits<real>::infinity(),
+                                   std::numeric_limits<real>::infinity()};
   bool small_periodic_ = false;  ///< a periodic axis with fewer than three cells
   std::array<int, 3> dims_{1, 1, 1};
   Vec3 origin_ = Vec3::Zero();
