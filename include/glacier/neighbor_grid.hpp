@@ -102,7 +102,8 @@ class NeighborGrid {
   /// binned into the box and moved less than the list's skin since lie less
   /// than 1.5 len apart, where one period added or taken by a select gives
   /// exactly that (the pair loops call this for every listed pair: no
-  /// division, no rounding, no branch); anything farther is rounded.
+  /// division and no rounding there); anything farther (the one branch, taken
+  /// only for positions far outside the box) is rounded.
   real nearest_image(real d, int k) const {
     const real len = period_[k], half = half_period_[k];
     real e = d > half ? d - len : d;
