@@ -164,9 +164,13 @@ TEST_CASE("Chebyshev acceleration reaches the tolerance in far fewer iterations"
 // particle, the walls' Shepard average of lambda, and the displacement,
 // lambda_j dropped for a wall neighbour of an uncompressed particle.
 TEST_CASE("one position-based update matches the pair-by-pair sums", "[correction]") {
-  const bool kinds = GENERATE(false, true);  // walls listing every neighbour, or fluid only
+  // 0: walls listing every neighbour; 1: fluid only; 2: that list split, each
+  // fluid pair evaluated once and added to both (ListSplit).
+  const int list = GENERATE(0, 1, 2);
+  INFO("list " << list);
   BoxFixture f(0.15, 5, 3);
-  if (kinds) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind);
+  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list == 2);
+  REQUIRE(f.nl.split.on == (list == 2));
   const Particles start = f.p;
   CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
   prm.tolerance = 0;

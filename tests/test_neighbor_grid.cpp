@@ -270,6 +270,121 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
   }
 }
 
+TEST_CASE("a split list holds each fluid pair forward once, in phases that never share a slab",
+          "[grid]") {
+  // Fluid in the lower part, boundary everywhere. Boxes with the slab axis
+  // open, periodic with an even and with an odd number of slabs, and one so
+  // small that there is one slab.
+  struct Case {
+    Vec3 hi;
+    std::array<bool, 3> periodic;
+    real radius;
+  };
+  const Case cases[] = {{Vec3(6, 3, 2.5), {false, false, false}, 0.6},
+                        {Vec3(6, 3, 2.5), {true, true, false}, 0.6},
+                        {Vec3(6.3, 3, 2.5), {true, false, false}, 0.7},
+                        {Vec3(1.2, 1.2, 1.2), {true, true, true}, 0.55}};
+  for (const Case& c : cases) {
+    std::vector<Vec3> x = random_points(900, Vec3(0, 0, 0), c.hi, 5);
+    std::vector<Kind> kind(x.size());
+    for (std::size_t i = 0; i < x.size(); ++i)
+      kind[i] = (x[i].z() < 0.7 * c.hi.z() && i % 4 != 0) ? Kind::Fluid : Kind::Boundary;
+    GridSpec spec;
+    spec.radius = c.radius;
+    spec.periodic = c.periodic;
+    spec.hi = c.hi;
+    NeighborList serial;
+    for (Exec exec : {Exec::Serial, Exec::Parallel}) {
+      NeighborGrid g(spec);
+      g.build(x, exec);
+      NeighborList plain, nl;
+      g.build_list(x, plain, exec, &kind);
+      g.build_list(x, nl, exec, &kind, true);
+      REQUIRE(nl.split.on);
+      REQUIRE_FALSE(plain.split.on);
+      // The same neighbours as the unsplit list.
+      CHECK(from_list(nl) == from_list(plain));
+      const ListSplit& sp = nl.split;
+      const Index nslabs = static_cast<Index>(sp.slab_start.size()) - 1;
+      INFO("axis " << sp.axis << ", " << nslabs << " slabs");
+      if (c.hi.x() < 2) {
+        CHECK(sp.axis == -1);
+        CHECK(nslabs == 1);
+      } else {
+        CHECK(sp.axis == 0);  // the axis with the most cells
+        CHECK(nslabs >= 8);
+      }
+      // Each fluid particle in `order` once, ascending within its slab.
+      const Index n = static_cast<Index>(x.size());
+      std::vector<Index> slab(static_cast<std::size_t>(n), -1);
+      for (Index s = 0; s < nslabs; ++s)
+        for (Index k = sp.slab_start[s]; k < sp.slab_start[s + 1]; ++k) {
+          const Index i = sp.order[k];
+          CHECK(slab[i] == -1);
+          slab[i] = s;
+          if (k > sp.slab_start[s]) CHECK(sp.order[k - 1] < i);
+        }
+      const bool wraps = sp.axis >= 0 && spec.periodic[sp.axis];
+      auto next = [&](Index s) { return s + 1 < nslabs ? s + 1 : (wraps ? 0 : -1); };
+      // Entries: forward fluid, then boundary, then the other fluid; each
+      // fluid pair forward of exactly one of its two particles, which lies
+      // in the other's slab or the one before.
+      PairSet forward;
+      for (Index i = 0; i < n; ++i) {
+        CHECK((kind[i] == Kind::Fluid) == (slab[i] >= 0));
+        const Index* e = nl.neighbors(i);
+        if (kind[i] != Kind::Fluid) {
+          CHECK(sp.forward[i] == 0);
+          CHECK(sp.walls[i] == 0);
+          continue;
+        }
+        for (Index k = 0; k < nl.count(i); ++k) {
+          const Index j = e[k];
+          if (k < sp.forward[i]) {
+            REQUIRE(kind[j] == Kind::Fluid);
+            CHECK((slab[j] == next(slab[i]) || (slab[j] == slab[i] && j > i)));
+            CHECK(forward.insert({std::min(i, j), std::max(i, j)}).second);
+          } else if (k < sp.forward[i] + sp.walls[i]) {
+            CHECK(kind[j] == Kind::Boundary);
+          } else {
+            CHECK(kind[j] == Kind::Fluid);
+          }
+        }
+      }
+      PairSet fluid_pairs;
+      for (const auto& [i, j] : from_list(plain))
+        if (kind[i] == Kind::Fluid && kind[j] == Kind::Fluid && i < j) fluid_pairs.insert({i, j});
+      CHECK(forward == fluid_pairs);
+      CHECK(forward.size() > 500);
+      // Within a phase no two slabs write to the same one (a slab writes to
+      // itself and to the next), and every slab with fluid is in one phase.
+      std::vector<int> in_phase(static_cast<std::size_t>(nslabs), 0);
+      for (const std::vector<Index>& phase : sp.phases) {
+        std::vector<int> written(static_cast<std::size_t>(nslabs), 0);
+        for (Index s : phase) {
+          ++in_phase[s];
+          CHECK(++written[s] == 1);
+          if (next(s) >= 0) CHECK(++written[next(s)] == 1);
+        }
+      }
+      for (Index s = 0; s < nslabs; ++s)
+        CHECK(in_phase[s] == (sp.slab_start[s + 1] > sp.slab_start[s] ? 1 : 0));
+      CHECK(sp.phases[2].empty() == !(wraps && nslabs % 2 == 1));
+      if (c.hi.x() > 6.2) CHECK(nslabs % 2 == 1);  // the case of a phase of its own
+      // The same list, serial or parallel.
+      if (exec == Exec::Serial) {
+        serial = nl;
+      } else {
+        for (Index i = 0; i < n; ++i)
+          CHECK(std::equal(nl.neighbors(i), nl.neighbors(i) + nl.count(i), serial.neighbors(i),
+                           serial.neighbors(i) + serial.count(i)));
+        CHECK(sp.order == serial.split.order);
+        CHECK(sp.phases == serial.split.phases);
+      }
+    }
+  }
+}
+
 TEST_CASE("listed batches keep exactly the pairs inside r2max, in list order", "[grid]") {
   // Lists longer than one batch (about 110 neighbours at this density), so
   // both the cut inside a batch and the carry-over between batches are seen;

@@ -215,10 +215,18 @@ TEST_CASE("the density a correction leaves serves the next step while it is curr
   for (int k = 0; k < steps; ++k) {
     s.step(p);
     // The density held at the end of a step is the sum a density pass would
-    // take over the same list at the same positions, to the bit.
-    for (Index i = 0; i < p.size(); ++i)
-      if (p.kind[i] == Kind::Fluid)
-        REQUIRE(p.rho[i] == density_at(p, s.neighbor_list(), s.grid(), s.kernel(), i));
+    // take over the same list at the same positions, to the bit (over the
+    // split list, each pair once; ListSplit), and the sum over each
+    // particle's own neighbours to rounding.
+    REQUIRE(s.neighbor_list().split.on);
+    Particles q = p;
+    compute_fluid_density(q, s.neighbor_list(), s.grid(), s.kernel(), Exec::Serial);
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      REQUIRE(p.rho[i] == q.rho[i]);
+      REQUIRE(p.rho[i] ==
+              Approx(density_at(p, s.neighbor_list(), s.grid(), s.kernel(), i)).epsilon(1e-13));
+    }
   }
   // Summed afresh only after a reordering (steps 1, 9, 17, 25) or a rebuilt list.
   INFO("density passes " << s.density_passes());

@@ -80,6 +80,9 @@ struct CorrectionScratch {
   /// particles' afterwards; before the pass it holds the positions one
   /// iteration back, which the Chebyshev acceleration reads.
   std::vector<Vec3> next;
+  /// A split list's sums (ListSplit): sum_j m_j grad W_ij in the lambda pass,
+  /// then the displacement.
+  std::vector<Vec3> acc;
 };
 
 class DensityCorrector {
@@ -147,7 +150,8 @@ class DensityCorrector {
   void swap_positions_buffer(std::vector<Vec3>& buffer) { scratch_.next.swap(buffer); }
 
   std::size_t bytes() const {
-    return scratch_.lambda.capacity() * sizeof(real) + scratch_.next.capacity() * sizeof(Vec3);
+    return scratch_.lambda.capacity() * sizeof(real) +
+           (scratch_.next.capacity() + scratch_.acc.capacity()) * sizeof(Vec3);
   }
 
  private:
@@ -164,6 +168,10 @@ class DensityCorrector {
   void evaluate_lambda(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                        const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
                        Exec exec) {
+    if (nl.split.on) {
+      evaluate_lambda_split(p, nl, grid, kernel, rho0, prm, exec);
+      return;
+    }
     const real eps_r = prm.relaxation / (kernel.h * kernel.h);
     const bool newton = prm.method == CorrectionMethod::PositionBased;
     const real shift = prm.shift_step * kernel.h * kernel.h;
@@ -193,6 +201,81 @@ class DensityCorrector {
       const real c = constraint(rho, rho0, prm.clamp);
       const real grad2 = (sum_grad2 + (gx * gx + gy * gy + gz * gz)) * inv_rho0 * inv_rho0;
       scratch_.lambda[i] = newton ? -prm.omega * c / (grad2 + eps_r) : -shift * c;
+    });
+  }
+
+  // The same sums over a split list (ListSplit): each fluid pair is evaluated
+  // once, by the particle it is forward of, and its terms added to both; the
+  // boundary neighbours add to the fluid particle alone. The density goes to
+  // p.rho, sum_j m_j grad W_ij to acc and the sum of |m_j grad W_ij|^2 to
+  // lambda, which the last loop turns into lambda.
+  void evaluate_lambda_split(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                             const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                             Exec exec) {
+    const real eps_r = prm.relaxation / (kernel.h * kernel.h);
+    const bool newton = prm.method == CorrectionMethod::PositionBased;
+    const real shift = prm.shift_step * kernel.h * kernel.h;
+    const real inv_rho0 = 1 / rho0;
+    const real w0 = kernel.W(0);
+    std::vector<real>& lambda = scratch_.lambda;
+    std::vector<Vec3>& acc = scratch_.acc;
+    acc.resize(static_cast<std::size_t>(p.size()));
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      p.rho[i] = p.mass[i] * w0;
+      acc[i] = Vec3::Zero();
+      lambda[i] = 0;
+    });
+    const ListSplit& sp = nl.split;
+    for_each_split_particle(nl, exec, [&](Index i) {
+      const real mi = p.mass[i];
+      real rho = 0, gx = 0, gy = 0, gz = 0, sum_grad2 = 0;
+      const Index nf = sp.forward[i];
+      for_each_kernel_pair<KernelTerms::Both>(
+          nl, grid, kernel, p.x, i, 0, nf, [&](const KernelBatch& b) {
+            real r = rho, sx = gx, sy = gy, sz = gz, s2 = sum_grad2;
+            for (int k = 0; k < b.n; ++k) {
+              const Index j = b.j[k];
+              const real mj = p.mass[j];
+              r += mj * b.w[k];
+              const real s = mj * b.f[k];
+              sx += s * b.dx[k];
+              sy += s * b.dy[k];
+              sz += s * b.dz[k];
+              s2 += s * s * b.r2[k];
+              // grad_j W_ji = -grad_i W_ij.
+              const real t = mi * b.f[k];
+              p.rho[j] += mi * b.w[k];
+              Vec3& aj = acc[j];
+              aj.x() -= t * b.dx[k];
+              aj.y() -= t * b.dy[k];
+              aj.z() -= t * b.dz[k];
+              lambda[j] += t * t * b.r2[k];
+            }
+            rho = r, gx = sx, gy = sy, gz = sz, sum_grad2 = s2;
+          });
+      for_each_kernel_pair<KernelTerms::Both>(nl, grid, kernel, p.x, i, nf, nf + sp.walls[i],
+                                              [&](const KernelBatch& b) {
+                                                real r = rho, sx = gx, sy = gy, sz = gz;
+                                                for (int k = 0; k < b.n; ++k) {
+                                                  const real mj = p.mass[b.j[k]];
+                                                  r += mj * b.w[k];
+                                                  const real s = mj * b.f[k];
+                                                  sx += s * b.dx[k];
+                                                  sy += s * b.dy[k];
+                                                  sz += s * b.dz[k];
+                                                }
+                                                rho = r, gx = sx, gy = sy, gz = sz;
+                                              });
+      p.rho[i] += rho;
+      acc[i] += Vec3(gx, gy, gz);
+      lambda[i] += sum_grad2;
+    });
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      const real c = constraint(p.rho[i], rho0, prm.clamp);
+      const real grad2 = (lambda[i] + acc[i].squaredNorm()) * inv_rho0 * inv_rho0;
+      lambda[i] = newton ? -prm.omega * c / (grad2 + eps_r) : -shift * c;
     });
   }
 
@@ -227,6 +310,10 @@ class DensityCorrector {
   template <class Emit>
   void displace_lambda(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                        const CubicSpline& kernel, real rho0, Exec exec, Emit& emit) {
+    if (nl.split.on) {
+      displace_lambda_split(p, nl, grid, kernel, rho0, exec, emit);
+      return;
+    }
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real li = scratch_.lambda[i];
@@ -248,6 +335,61 @@ class DensityCorrector {
         dx = sx, dy = sy, dz = sz;
       });
       emit(i, Vec3(dx, dy, dz) / rho0);
+    });
+  }
+
+  // The same displacement over a split list: a fluid pair's term
+  // m_j (lambda_i + lambda_j) grad W_ij is antisymmetric but for the mass, so
+  // j takes -m_i (lambda_i + lambda_j) grad W_ij.
+  template <class Emit>
+  void displace_lambda_split(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                             const CubicSpline& kernel, real rho0, Exec exec, Emit& emit) {
+    const std::vector<real>& lambda = scratch_.lambda;
+    std::vector<Vec3>& acc = scratch_.acc;
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
+    });
+    const ListSplit& sp = nl.split;
+    for_each_split_particle(nl, exec, [&](Index i) {
+      const real li = lambda[i], mi = p.mass[i];
+      real dx = 0, dy = 0, dz = 0;
+      const Index nf = sp.forward[i];
+      for_each_kernel_pair<KernelTerms::Grad>(nl, grid, kernel, p.x, i, 0, nf,
+                                              [&](const KernelBatch& b) {
+                                                real sx = dx, sy = dy, sz = dz;
+                                                for (int k = 0; k < b.n; ++k) {
+                                                  const Index j = b.j[k];
+                                                  const real t = (li + lambda[j]) * b.f[k];
+                                                  const real s = p.mass[j] * t, u = mi * t;
+                                                  sx += s * b.dx[k];
+                                                  sy += s * b.dy[k];
+                                                  sz += s * b.dz[k];
+                                                  Vec3& aj = acc[j];
+                                                  aj.x() -= u * b.dx[k];
+                                                  aj.y() -= u * b.dy[k];
+                                                  aj.z() -= u * b.dz[k];
+                                                }
+                                                dx = sx, dy = sy, dz = sz;
+                                              });
+      // The walls, as in displace_lambda: none where i is not compressed.
+      if (li != 0) {
+        for_each_kernel_pair<KernelTerms::Grad>(
+            nl, grid, kernel, p.x, i, nf, nf + sp.walls[i], [&](const KernelBatch& b) {
+              real sx = dx, sy = dy, sz = dz;
+              for (int k = 0; k < b.n; ++k) {
+                const Index j = b.j[k];
+                const real s = p.mass[j] * (li + lambda[j]) * b.f[k];
+                sx += s * b.dx[k];
+                sy += s * b.dy[k];
+                sz += s * b.dz[k];
+              }
+              dx = sx, dy = sy, dz = sz;
+            });
+      }
+      acc[i] += Vec3(dx, dy, dz);
+    });
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] == Kind::Fluid) emit(i, acc[i] / rho0);
     });
   }
 

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <limits>
 #include <sstream>
+#include <utility>
 #include <vector>
 
 #include "glacier/error.hpp"
@@ -29,11 +30,46 @@ struct GridSpec {
 /// are stored by blocks of kBlock particles, as the search wrote them: block
 /// b holds the neighbours of particles [b kBlock, (b + 1) kBlock), those of i
 /// at first[i] .. first[i] + counts[i] in it. Each pair is held once.
+/// The split of a list that lets a pass visit each fluid–fluid pair once and
+/// add its term to both particles (build_list with `split`). Space is cut
+/// into slabs one cell thick across `axis`; a fluid neighbour j of fluid i is
+/// *forward* of i when it lies in the next slab (wrapping on a periodic axis)
+/// or in i's own slab with j > i, so each fluid pair is forward of exactly one
+/// of its two particles. A fluid particle's entries are ordered: its forward
+/// fluid neighbours, then its boundary neighbours, then the rest (each group
+/// in search order); a boundary particle's are as searched.
+///
+/// A pass over i's forward pairs writes to particles of i's slab and the next
+/// one only. Slabs are therefore visited in phases (even slabs, then odd; on a
+/// periodic axis with an odd number of slabs the last one has a phase of its
+/// own): within a phase no two slabs write to the same particle, so they run
+/// in parallel, and each slab's particles are visited in ascending order by
+/// one thread. Every particle's sums then receive their terms in an order
+/// fixed by the list alone, whatever the number of threads.
+struct ListSplit {
+  bool on = false;
+  int axis = -1;                  ///< the axis across which slabs are cut (-1: one slab)
+  std::vector<Index> forward;     ///< per particle: its leading forward fluid entries
+  std::vector<Index> walls;       ///< per particle: the boundary entries right after them
+  std::vector<Index> order;       ///< the fluid particles by slab, ascending within one
+  std::vector<Index> slab_start;  ///< slab s holds order[slab_start[s] .. slab_start[s + 1])
+  std::array<std::vector<Index>, 3> phases;  ///< each phase's slabs, most fluid first
+
+  std::size_t bytes() const {
+    std::size_t b =
+        (forward.capacity() + walls.capacity() + order.capacity() + slab_start.capacity()) *
+        sizeof(Index);
+    for (const auto& ph : phases) b += ph.capacity() * sizeof(Index);
+    return b;
+  }
+};
+
 struct NeighborList {
   std::vector<std::vector<Index>> blocks;
   std::vector<Index> first;   ///< offset of i's neighbours in its block
   std::vector<Index> counts;  ///< number of i's neighbours
   real radius = 0;
+  ListSplit split;  ///< in use where split.on (build_list with `split`)
 
   Index size() const { return static_cast<Index>(counts.size()); }
   Index count(Index i) const { return counts[i]; }
@@ -45,7 +81,7 @@ struct NeighborList {
     return n;
   }
   std::size_t bytes() const {
-    std::size_t b = (first.capacity() + counts.capacity()) * sizeof(Index);
+    std::size_t b = (first.capacity() + counts.capacity()) * sizeof(Index) + split.bytes();
     for (const auto& blk : blocks) b += blk.capacity() * sizeof(Index);
     return b;
   }
@@ -83,7 +119,7 @@ class NeighborGrid {
   const std::vector<Index>& cell_counts() const { return cell_count_; }
   std::size_t bytes() const {
     std::size_t b = (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
-                     cell_of_.capacity() + hist_.capacity()) *
+                     cell_of_.capacity() + hist_.capacity() + slab_of_.capacity()) *
                         sizeof(Index) +
                     cell_fluid_.capacity() +
                     (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
@@ -186,8 +222,11 @@ class NeighborGrid {
   /// fluid particles always list every neighbour. Each particle's
   /// neighbourhood is searched once, in blocks handed out on demand, each block
   /// writing to its own buffer, which the list keeps (no join, no copy).
+  ///
+  /// With `split` (and `kind`), fluid particles' entries are also ordered and
+  /// scheduled for the passes that visit each fluid pair once (ListSplit).
   void build_list(const std::vector<Vec3>& x, NeighborList& out, Exec exec,
-                  const std::vector<Kind>* kind = nullptr) {
+                  const std::vector<Kind>* kind = nullptr, bool split = false) {
     const Index n = static_cast<Index>(x.size());
     out.radius = spec_.radius;
     out.first.resize(static_cast<std::size_t>(n));
@@ -197,20 +236,33 @@ class NeighborGrid {
       for (Index i = 0; i < n; ++i)
         if ((*kind)[i] == Kind::Fluid) cell_fluid_[cell_of_[i]] = 1;
     }
+    ListSplit& sp = out.split;
+    sp.on = split && kind != nullptr;
+    if (sp.on) {
+      choose_slabs(sp, *kind, n, exec);
+      sp.forward.resize(static_cast<std::size_t>(n));
+      sp.walls.resize(static_cast<std::size_t>(n));
+    } else {
+      sp = ListSplit();
+    }
     const Index nblocks = (n + kBlock - 1) / kBlock;
     out.blocks.resize(static_cast<std::size_t>(nblocks));
     auto search = [&](Index b) {
       std::vector<Index>& buf = out.blocks[b];
       buf.clear();
-      std::vector<Index> tmp;  // one particle's candidates, kept ones first
+      std::vector<Index> tmp;          // one particle's candidates, kept ones first
+      std::vector<Index> walls, back;  // the split: a fluid particle's other entries
       const Index end = std::min<Index>(n, (b + 1) * kBlock);
       for (Index i = b * kBlock; i < end; ++i) {
         const std::size_t before = buf.size();
         if (kind && (*kind)[i] != Kind::Fluid) {
           if (stencil_has_fluid(cell_of_[i]))
             append_rows(x, i, buf, tmp, [&](Index j) { return (*kind)[j] == Kind::Fluid; });
+          if (sp.on) sp.forward[i] = sp.walls[i] = 0;
         } else {
           append_rows(x, i, buf, tmp, [](Index) { return true; });
+          if (sp.on)
+            order_entries(sp, *kind, i, buf.data() + before, buf.size() - before, walls, back);
         }
         out.first[i] = static_cast<Index>(before);
         out.counts[i] = static_cast<Index>(buf.size() - before);
@@ -302,19 +354,113 @@ class NeighborGrid {
     small_periodic_ = false;
     for (int k = 0; k < 3; ++k)
       small_periodic_ = small_periodic_ || (spec_.periodic[k] && dims_[k] < 3);
+    // Cells are numbered with the axis of most cells slowest (ties: z, then
+    // y), so that a slab of cells across it, which the split list's passes
+    // visit one at a time (ListSplit), is one contiguous run of cells, and
+    // of particles once they are sorted by cell.
+    int slow = 2;
+    for (int k = 1; k >= 0; --k)
+      if (dims_[k] > dims_[slow]) slow = k;
+    ax_[2] = slow;
+    ax_[0] = slow == 0 ? 1 : 0;
+    ax_[1] = slow == 2 ? 1 : 2;
+  }
+
+  // The number of a cell from its coordinates by axis, and back: ax_[0]
+  // runs fastest, ax_[2] slowest.
+  Index cell_number(const std::array<int, 3>& c) const {
+    return static_cast<Index>(
+        (static_cast<Index>(c[ax_[2]]) * dims_[ax_[1]] + c[ax_[1]]) * dims_[ax_[0]] + c[ax_[0]]);
+  }
+  std::array<int, 3> cell_coords(Index cell) const {
+    std::array<int, 3> c{};
+    c[ax_[0]] = static_cast<int>(cell % dims_[ax_[0]]);
+    c[ax_[1]] = static_cast<int>((cell / dims_[ax_[0]]) % dims_[ax_[1]]);
+    c[ax_[2]] = static_cast<int>(cell / (static_cast<Index>(dims_[ax_[0]]) * dims_[ax_[1]]));
+    return c;
+  }
+
+  // The split's slabs: cut across the slowest axis of the cell numbering,
+  // the one with the most cells (one slab where that is a periodic axis of
+  // fewer than three cells, whose next slab and the one before would be the
+  // same); slab_of_ holds each particle's slab, the fluid particles are
+  // counted into slabs, and the slabs into phases.
+  void choose_slabs(ListSplit& sp, const std::vector<Kind>& kind, Index n, Exec exec) {
+    const int slow = ax_[2];
+    sp.axis = (spec_.periodic[slow] && dims_[slow] < 3) ? -1 : slow;
+    const int d = sp.axis < 0 ? 1 : dims_[sp.axis];
+    slabs_ = d;
+    slab_wraps_ = sp.axis >= 0 && spec_.periodic[sp.axis];
+    slab_of_.resize(static_cast<std::size_t>(n));
+    // The slowest axis's coordinate is the cell's number over a slab's cells.
+    const Index per_slab = static_cast<Index>(dims_[ax_[0]]) * dims_[ax_[1]];
+    const bool one = sp.axis < 0;
+    parallel_for(exec, n, [&](Index i) { slab_of_[i] = one ? 0 : cell_of_[i] / per_slab; });
+    // The fluid particles by slab: a stable counting sort (serial, so the
+    // order is the list's alone).
+    sp.slab_start.assign(static_cast<std::size_t>(d) + 1, 0);
+    for (Index i = 0; i < n; ++i)
+      if (kind[i] == Kind::Fluid) ++sp.slab_start[slab_of_[i] + 1];
+    for (int s = 0; s < d; ++s) sp.slab_start[s + 1] += sp.slab_start[s];
+    sp.order.resize(static_cast<std::size_t>(sp.slab_start[d]));
+    std::vector<Index> fill(sp.slab_start.begin(), sp.slab_start.end() - 1);
+    for (Index i = 0; i < n; ++i)
+      if (kind[i] == Kind::Fluid) sp.order[fill[slab_of_[i]]++] = i;
+    for (auto& ph : sp.phases) ph.clear();
+    for (int s = 0; s < d; ++s) {
+      if (sp.slab_start[s + 1] == sp.slab_start[s]) continue;
+      const int phase = (slab_wraps_ && d % 2 == 1 && s == d - 1) ? 2 : s % 2;
+      sp.phases[phase].push_back(s);
+    }
+    // Most fluid first, so that the largest slabs do not come last (the
+    // order of slabs within a phase changes no result).
+    for (auto& ph : sp.phases)
+      std::stable_sort(ph.begin(), ph.end(), [&](Index a, Index b) {
+        return sp.slab_start[a + 1] - sp.slab_start[a] > sp.slab_start[b + 1] - sp.slab_start[b];
+      });
+  }
+
+  // Orders fluid particle i's entries e[0 .. count) as the split wants them:
+  // forward fluid, boundary, the other fluid (each group in search order).
+  void order_entries(ListSplit& sp, const std::vector<Kind>& kind, Index i, Index* e,
+                     std::size_t count, std::vector<Index>& walls, std::vector<Index>& back) const {
+    const Index si = slab_of_[i];
+    const Index next = si + 1 < slabs_ ? si + 1 : (slab_wraps_ ? 0 : -1);
+    if (walls.size() < count) walls.resize(2 * count);
+    if (back.size() < count) back.resize(2 * count);
+    // Each entry is written to all three groups and each group's end advanced
+    // by whether it belongs there (no branch); the forward group is written
+    // in place, never ahead of the entry being read.
+    std::size_t nf = 0, nw = 0, nb = 0;
+    for (std::size_t k = 0; k < count; ++k) {
+      const Index j = e[k];
+      const Index sj = slab_of_[j];
+      const bool fluid = kind[j] == Kind::Fluid;
+      const bool fwd = fluid & ((sj == next) | ((sj == si) & (j > i)));
+      e[nf] = j;
+      walls[nw] = j;
+      back[nb] = j;
+      nf += fwd;
+      nw += !fluid;
+      nb += fluid & !fwd;
+    }
+    std::copy(walls.begin(), walls.begin() + static_cast<std::ptrdiff_t>(nw), e + nf);
+    std::copy(back.begin(), back.begin() + static_cast<std::ptrdiff_t>(nb), e + nf + nw);
+    sp.forward[i] = static_cast<Index>(nf);
+    sp.walls[i] = static_cast<Index>(nw);
   }
 
   // The cell of a position (wrapped into the box on periodic axes).
   Index cell_index(const Vec3& p) const {
-    std::array<long, 3> c{};
+    std::array<int, 3> c{};
     for (int k = 0; k < 3; ++k) {
       // p is wrapped into the box on periodic axes, so clamping only absorbs
       // rounding at the far face, on every axis.
       long ck = static_cast<long>(std::floor((p[k] - origin_[k]) * inv_cell_[k]));
       ck = std::clamp(ck, 0L, static_cast<long>(dims_[k] - 1));
-      c[k] = ck;
+      c[k] = static_cast<int>(ck);
     }
-    return static_cast<Index>((c[2] * dims_[1] + c[1]) * dims_[0] + c[0]);
+    return cell_number(c);
   }
 
   // Appends to buf every j != i within the radius of x_i for which keep(j)
@@ -338,9 +484,10 @@ class NeighborGrid {
     const real r2max = spec_.radius * spec_.radius;
     const Vec3 xi = wrap(x[i]);
     const Index cell = cell_of_[i];
-    const int c[3] = {static_cast<int>(cell % dims_[0]),
-                      static_cast<int>((cell / dims_[0]) % dims_[1]),
-                      static_cast<int>(cell / (dims_[0] * dims_[1]))};
+    const std::array<int, 3> c = cell_coords(cell);
+    // Rows of cells run along a0 (consecutive cell numbers), over a1 and a2.
+    const int a0 = ax_[0], a1 = ax_[1], a2 = ax_[2];
+    const int n0 = dims_[a0];
     // The least distance on axis k from x_i to the cells at offset o: the
     // face of i's own cell on that side. A cell clamped at the edge of an open
     // axis only extends outwards, away from x_i, so the bound holds there too.
@@ -354,8 +501,9 @@ class NeighborGrid {
     };
     const real reach = r2max * (1 + 1e-9);
     std::size_t found = 0;  // kept so far, at the front of tmp
-    const real left = least(0, -1), right = least(0, 1);
-    auto scan = [&](Index first_cell, Index last_cell, real sx, real sy, real sz) {
+    const real left = least(a0, -1), right = least(a0, 1);
+    auto scan = [&](Index first_cell, Index last_cell, const Vec3& shift) {
+      const real sx = shift.x(), sy = shift.y(), sz = shift.z();
       const Index begin = cell_start_[first_cell], end = cell_start_[last_cell + 1];
       if (end <= begin) return;
       const std::size_t need = found + static_cast<std::size_t>(end - begin);
@@ -371,28 +519,30 @@ class NeighborGrid {
       }
       found = k;
     };
-    for (int oz = -1; oz <= 1; ++oz) {
-      int qz = c[2] + oz;
-      real sz = 0;
-      if (!wrap_axis(2, qz, sz)) continue;
-      const real dz = least(2, oz);
-      for (int oy = -1; oy <= 1; ++oy) {
-        int qy = c[1] + oy;
-        real sy = 0;
-        if (!wrap_axis(1, qy, sy)) continue;
-        const real dy = least(1, oy), d2 = dy * dy + dz * dz;
+    Vec3 shift = Vec3::Zero();
+    for (int o2 = -1; o2 <= 1; ++o2) {
+      int q2 = c[a2] + o2;
+      if (!wrap_axis(a2, q2, shift[a2])) continue;
+      const real e2 = least(a2, o2);
+      for (int o1 = -1; o1 <= 1; ++o1) {
+        int q1 = c[a1] + o1;
+        if (!wrap_axis(a1, q1, shift[a1])) continue;
+        const real e1 = least(a1, o1), d2 = e1 * e1 + e2 * e2;
         if (d2 >= reach) continue;
-        const Index row = (static_cast<Index>(qz) * dims_[1] + qy) * dims_[0];
-        const int x0 = c[0] - (d2 + left * left < reach ? 1 : 0);
-        const int x1 = c[0] + (d2 + right * right < reach ? 1 : 0);
-        if (!spec_.periodic[0]) {
-          scan(row + std::max(x0, 0), row + std::min(x1, dims_[0] - 1), 0, sy, sz);
+        const Index row = (static_cast<Index>(q2) * dims_[a1] + q1) * n0;
+        const int x0 = c[a0] - (d2 + left * left < reach ? 1 : 0);
+        const int x1 = c[a0] + (d2 + right * right < reach ? 1 : 0);
+        shift[a0] = 0;
+        if (!spec_.periodic[a0]) {
+          scan(row + std::max(x0, 0), row + std::min(x1, n0 - 1), shift);
         } else {
-          const real len = spec_.hi[0] - spec_.lo[0];
-          const int lo = std::max(x0, 0), hi = std::min(x1, dims_[0] - 1);
-          scan(row + lo, row + hi, 0, sy, sz);
-          if (x0 < 0) scan(row + dims_[0] - 1, row + dims_[0] - 1, -len, sy, sz);
-          if (x1 >= dims_[0]) scan(row, row, len, sy, sz);
+          const real len = spec_.hi[a0] - spec_.lo[a0];
+          const int lo = std::max(x0, 0), hi = std::min(x1, n0 - 1);
+          scan(row + lo, row + hi, shift);
+          shift[a0] = -len;
+          if (x0 < 0) scan(row + n0 - 1, row + n0 - 1, shift);
+          shift[a0] = len;
+          if (x1 >= n0) scan(row, row, shift);
         }
       }
     }
@@ -429,12 +579,9 @@ class NeighborGrid {
 
   template <class F>
   void for_each_stencil_cell(Index cell, F&& f) const {
-    const int cx = cell % dims_[0];
-    const int cy = (cell / dims_[0]) % dims_[1];
-    const int cz = cell / (dims_[0] * dims_[1]);
     std::array<std::array<int, 3>, 3> idx{};
     std::array<int, 3> cnt{};
-    const std::array<int, 3> cc{cx, cy, cz};
+    const std::array<int, 3> cc = cell_coords(cell);
     for (int k = 0; k < 3; ++k) {
       cnt[k] = 0;
       for (int o = -1; o <= 1; ++o) {
@@ -449,10 +596,16 @@ class NeighborGrid {
         if (!seen) idx[k][cnt[k]++] = q;
       }
     }
-    for (int a = 0; a < cnt[2]; ++a)
-      for (int b = 0; b < cnt[1]; ++b)
-        for (int e = 0; e < cnt[0]; ++e)
-          f(static_cast<Index>((idx[2][a] * dims_[1] + idx[1][b]) * dims_[0] + idx[0][e]));
+    const int a0 = ax_[0], a1 = ax_[1], a2 = ax_[2];
+    std::array<int, 3> q{};
+    for (int a = 0; a < cnt[a2]; ++a)
+      for (int b = 0; b < cnt[a1]; ++b)
+        for (int e = 0; e < cnt[a0]; ++e) {
+          q[a2] = idx[a2][a];
+          q[a1] = idx[a1][b];
+          q[a0] = idx[a0][e];
+          f(cell_number(q));
+        }
   }
 
   // Stable counting sort of particle indices by cell. With several threads each
@@ -508,6 +661,7 @@ class NeighborGrid {
                                    std::numeric_limits<real>::infinity()};
   bool small_periodic_ = false;  ///< a periodic axis with fewer than three cells
   std::array<int, 3> dims_{1, 1, 1};
+  std::array<int, 3> ax_{0, 1, 2};  ///< axes from fastest to slowest in the cell numbering
   Vec3 origin_ = Vec3::Zero();
   Vec3 cell_size_ = Vec3::Ones();
   Vec3 inv_cell_ = Vec3::Ones();
@@ -518,6 +672,9 @@ class NeighborGrid {
   std::vector<Index> hist_;
   std::vector<real> px_, py_, pz_;        ///< wrapped positions in sorted order
   std::vector<std::uint8_t> cell_fluid_;  ///< cells holding fluid (build_list with kinds)
+  std::vector<Index> slab_of_;            ///< each particle's slab (build_list with split)
+  Index slabs_ = 1;                       ///< the split's number of slabs
+  bool slab_wraps_ = false;               ///< whether the split's axis is periodic
 };
 
 }  // namespace glacier
@@ -558,13 +715,16 @@ struct PairBatch {
 /// listed pair is written and the batch's end advanced by whether it is kept,
 /// so the drop costs no branch. With r2max = infinity it visits the same
 /// pairs, in the same order, as for_each_listed_neighbor.
+///
+/// The overload with `begin` and `end` visits i's entries [begin, end) only
+/// (the groups of a split list, ListSplit).
 template <class F>
 inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
-                                  const std::vector<Vec3>& x, Index i, real r2max, PairBatch& batch,
-                                  F&& f) {
+                                  const std::vector<Vec3>& x, Index i, Index begin, Index end,
+                                  real r2max, PairBatch& batch, F&& f) {
   const Vec3& xi = x[i];
-  const Index* js = nl.neighbors(i);
-  const Index count = nl.counts[i];
+  const Index* js = nl.neighbors(i) + begin;
+  const Index count = end - begin;
   // The periodic test is taken once, out of the pair loop.
   auto run = [&](auto&& displacement) {
     for (Index k0 = 0; k0 < count; k0 += PairBatch::kMax) {
@@ -589,6 +749,28 @@ inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& gr
     run([&](const Vec3& xj) { return grid.displacement(xi, xj); });
   else
     run([&](const Vec3& xj) -> Vec3 { return xi - xj; });
+}
+
+template <class F>
+inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
+                                  const std::vector<Vec3>& x, Index i, real r2max, PairBatch& batch,
+                                  F&& f) {
+  for_each_listed_batch(nl, grid, x, i, 0, nl.counts[i], r2max, batch, std::forward<F>(f));
+}
+
+/// Runs f(i) for every fluid particle i of a split list (ListSplit), slab by
+/// slab in the split's phases: f may add terms to any particle of i's slab and
+/// of the next one, and each particle receives them in an order fixed by the
+/// list, whatever the number of threads.
+template <class F>
+inline void for_each_split_particle(const NeighborList& nl, Exec exec, F&& f) {
+  const ListSplit& sp = nl.split;
+  for (const std::vector<Index>& phase : sp.phases) {
+    parallel_tasks(exec, static_cast<Index>(phase.size()), [&](Index t) {
+      const Index s = phase[t];
+      for (Index k = sp.slab_start[s]; k < sp.slab_start[s + 1]; ++k) f(sp.order[k]);
+    });
+  }
 }
 
 }  // namespace glacier

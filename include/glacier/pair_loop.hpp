@@ -4,6 +4,8 @@
 // vectorized loop.
 #pragma once
 
+#include <utility>
+
 #include "glacier/kernel.hpp"
 #include "glacier/neighbor_grid.hpp"
 
@@ -33,13 +35,16 @@ struct KernelBatch : PairBatch {
 /// is reached through the closure's pointer, which the compiler must assume
 /// the loop's loads (m_j, x_j: doubles too) may alias, so it would load and
 /// store it on every pair, and the chain of additions would wait on memory.
+///
+/// The overload with `begin` and `end` visits i's entries [begin, end) only
+/// (the groups of a split list, ListSplit).
 template <KernelTerms T, class F>
 inline void for_each_kernel_pair(const NeighborList& nl, const NeighborGrid& grid,
                                  const CubicSpline& kernel, const std::vector<Vec3>& x, Index i,
-                                 F&& f) {
+                                 Index begin, Index end, F&& f) {
   KernelBatch b;
   const real support = kernel.support();
-  for_each_listed_batch(nl, grid, x, i, support * support, b, [&](const PairBatch&) {
+  for_each_listed_batch(nl, grid, x, i, begin, end, support * support, b, [&](const PairBatch&) {
     if constexpr (T == KernelTerms::W) {
       kernel.W_batch(b.r2, b.w, b.n);
     } else if constexpr (T == KernelTerms::Grad) {
@@ -49,6 +54,13 @@ inline void for_each_kernel_pair(const NeighborList& nl, const NeighborGrid& gri
     }
     f(static_cast<const KernelBatch&>(b));
   });
+}
+
+template <KernelTerms T, class F>
+inline void for_each_kernel_pair(const NeighborList& nl, const NeighborGrid& grid,
+                                 const CubicSpline& kernel, const std::vector<Vec3>& x, Index i,
+                                 F&& f) {
+  for_each_kernel_pair<T>(nl, grid, kernel, x, i, 0, nl.counts[i], std::forward<F>(f));
 }
 
 }  // namespace glacier

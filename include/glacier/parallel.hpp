@@ -30,6 +30,19 @@ void parallel_for(Exec exec, Index n, F&& f) {
   }
 }
 
+/// f(t) for each task t in [0, n), one task at a time handed to whichever
+/// thread is free (for a few large, uneven tasks, where parallel_for's blocks
+/// of kBlock would give them all to one thread).
+template <class F>
+void parallel_tasks(Exec exec, Index n, F&& f) {
+  if (exec == Exec::Parallel) {
+#pragma omp parallel for schedule(dynamic, 1)
+    for (Index t = 0; t < n; ++t) f(t);
+  } else {
+    for (Index t = 0; t < n; ++t) f(t);
+  }
+}
+
 /// Sum of f(i) over i in [0, n): partial sums over fixed blocks of kBlock
 /// indices, added in block order. The rounding is therefore the same serially
 /// and with any number of threads.

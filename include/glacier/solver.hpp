@@ -155,7 +155,8 @@ class Solver {
       const CorrectionParams& cp = prm_.correction_params;
       const bool boundary_pairs = prm_.correction && cp.method == CorrectionMethod::GradientShift &&
                                   cp.shift_weight == ShiftWeight::Paper;
-      grid_.build_list(x_list_, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind);
+      grid_.build_list(x_list_, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind,
+                       prm_.correction);
       ++list_version_;
       list_layout_ = p.layout;
       // The uninterrupted run ended this step with the density current where
@@ -393,12 +394,14 @@ class Solver {
   }
 
   // Boundary particles list only fluid neighbours, except for the paper's
-  // shift, which compares the densities of boundary particles too.
+  // shift, which compares the densities of boundary particles too. With the
+  // correction on (and not the paper's shift) the list is split, so that its
+  // passes and the density pass evaluate each fluid pair once (ListSplit).
   void build_list(Particles& p) {
     const CorrectionParams& cp = prm_.correction_params;
     const bool boundary_pairs = prm_.correction && cp.method == CorrectionMethod::GradientShift &&
                                 cp.shift_weight == ShiftWeight::Paper;
-    grid_.build_list(p.x, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind);
+    grid_.build_list(p.x, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind, prm_.correction);
     x_list_ = p.x;
     ++builds_;
     ++list_version_;
