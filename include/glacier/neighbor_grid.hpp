@@ -465,7 +465,7 @@ class NeighborGrid {
 
   // Appends to buf every j != i within the radius of x_i for which keep(j)
   // holds. The 3 x 3 rows of cells around i's cell are contiguous runs of the
-  // sorted positions (cells are numbered x fastest); a run that crosses a
+  // sorted positions (cells are numbered along ax_[0] fastest); a run that crosses a
   // periodic seam is split, and each part carries the image shift of its
   // cells, so the distance is a plain difference. Each candidate is written
   // and the end advanced by whether it is kept: about one candidate in six is
