@@ -26,10 +26,6 @@ struct GridSpec {
   Vec3 hi = Vec3::Zero();
 };
 
-/// Neighbour lists, self excluded, all at distance < radius when built. They
-/// are stored by blocks of kBlock particles, as the search wrote them: block
-/// b holds the neighbours of particles [b kBlock, (b + 1) kBlock), those of i
-/// at first[i] .. first[i] + counts[i] in it. Each pair is held once.
 /// The split of a list that lets a pass visit each fluid–fluid pair once and
 /// add its term to both particles (build_list with `split`). Space is cut
 /// into slabs one cell thick across `axis`; a fluid neighbour j of fluid i is
@@ -64,6 +60,10 @@ struct ListSplit {
   }
 };
 
+/// Neighbour lists, self excluded, all at distance < radius when built. They
+/// are stored by blocks of kBlock particles, as the search wrote them: block
+/// b holds the neighbours of particles [b kBlock, (b + 1) kBlock), those of i
+/// at first[i] .. first[i] + counts[i] in it. Each pair is held once.
 struct NeighborList {
   std::vector<std::vector<Index>> blocks;
   std::vector<Index> first;   ///< offset of i's neighbours in its block
