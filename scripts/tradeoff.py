@@ -12,8 +12,8 @@ problem (error against wall time) and a CSV of every run:
   dam_break   the coarse dam break to t = 0.4 s: surge-front position against
               the finest run, and the mean density error
 
-Sweeps: density tolerance, iteration cap, correction method and Chebyshev
-acceleration, time step (CFL number; for the film, the fraction of the explicit
+Sweeps: density tolerance, iteration cap, correction method, Chebyshev
+acceleration and the kept denominator (correction.denominator), time step (CFL number; for the film, the fraction of the explicit
 viscous limit), explicit against implicit viscosity (the film, at up to 16x the
 explicit limit), resolution, and the accuracy presets.
 
@@ -60,6 +60,9 @@ def sweeps():
                      {"correction.tolerance": "1e-4", "correction.max_iterations": cap}))
     runs.append(("film", "method", "gradient_shift", {"correction.method": "gradient_shift"}))
     runs.append(("film", "method", "pbf + chebyshev 0.9", {"correction.chebyshev": 0.9}))
+    runs.append(("film", "method", "pbf, denominator kept", {"correction.denominator": "first"}))
+    runs.append(("film", "method", "pbf + chebyshev 0.9, denominator kept",
+                 {"correction.chebyshev": 0.9, "correction.denominator": "first"}))
     for frac in [0.25, 0.5, 0.9]:
         runs.append(("film", "dt / viscous limit", str(frac), {"time.dt": frac * FILM_LIMIT}))
     # Implicit viscosity has no viscous limit: dt up to 16x it (0.02, just
@@ -79,6 +82,9 @@ def sweeps():
                      {"correction.tolerance": "1e-4", "correction.max_iterations": cap}))
     runs.append(("column", "method", "gradient_shift", {"correction.method": "gradient_shift"}))
     runs.append(("column", "method", "pbf + chebyshev 0.9", {"correction.chebyshev": 0.9}))
+    runs.append(("column", "method", "pbf, denominator kept", {"correction.denominator": "first"}))
+    runs.append(("column", "method", "pbf + chebyshev 0.9, denominator kept",
+                 {"correction.chebyshev": 0.9, "correction.denominator": "first"}))
     for cfl in [0.1, 0.25, 0.5]:
         runs.append(("column", "cfl (adaptive)", str(cfl),
                      {"time.dt_policy": "adaptive", "time.cfl": cfl, "time.dt": 0.2}))
@@ -94,6 +100,8 @@ def sweeps():
     runs.append(("dam_break", "method", "gradient_shift",
                  {**dam, "correction.method": "gradient_shift", "correction.chebyshev": 0}))
     runs.append(("dam_break", "method", "pbf, plain Jacobi", {**dam, "correction.chebyshev": 0}))
+    runs.append(("dam_break", "method", "pbf, denominator kept",
+                 {**dam, "correction.denominator": "first"}))
     for cfl in [0.1, 0.2, 0.3, 0.4, 0.5]:
         runs.append(("dam_break", "cfl", str(cfl), {**dam, "time.cfl": cfl}))
     for s in [0.1, 0.07, 0.05]:

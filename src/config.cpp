@@ -347,6 +347,10 @@ const std::vector<ParamSpec>& parameter_specs() {
       real_param("correction.chebyshev", "0", "", 0, 0.9999,
                  "Chebyshev acceleration of the correction's Jacobi iteration: the estimated "
                  "spectral radius rho (0: plain Jacobi; not with shift_weight = paper)"),
+      choice_param("correction.denominator", {"each", "first"},
+                   "pbf: the denominator sum |grad C|^2 + eps_r of lambda, summed at each "
+                   "iteration, or kept from the step's first (later iterations sum only the "
+                   "density: about 10 % faster each, a few more of them)"),
       real_param("correction.shift_step", "1.0", "", 0, 10,
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},

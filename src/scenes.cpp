@@ -313,6 +313,8 @@ Scene make_scene(const Config& cfg) {
   cp.relaxation = cfg.real_value("correction.relaxation");
   cp.shift_step = cfg.real_value("correction.shift_step");
   cp.chebyshev_rho = cfg.real_value("correction.chebyshev");
+  cp.denominator =
+      cfg.string_value("correction.denominator") == "each" ? Denominator::Each : Denominator::First;
   cp.shift_weight = cfg.string_value("correction.shift_weight") == "kernel" ? ShiftWeight::Kernel
                                                                             : ShiftWeight::Paper;
   sp.clusters = cfg.bool_value("clusters.enabled");

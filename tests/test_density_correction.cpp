@@ -61,15 +61,30 @@ TEST_CASE("a lattice perturbed by 10% converges below 0.1%", "[correction]") {
     CHECK(st.iterations >= 145);  // measured 161 (omega = 0.6)
     CHECK(st.iterations <= 180);
   }
-  SECTION("gradient shift, kernel weight") {
-    prm.method = CorrectionMethod::GradientShift;
+  SECTION("position-based, the denominator kept from the first evaluation") {
+    prm.denominator = Denominator::First;
     BoxFixture f(0.1);
     DensityCorrector dc;
     const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, 1.0, prm, Exec::Parallel);
     INFO("iterations " << st.iterations << ", max " << st.max_error);
     CHECK(st.converged);
-    CHECK(st.iterations >= 185);  // measured 208 (alpha = 1)
-    CHECK(st.iterations <= 230);
+    CHECK(st.max_error < 1e-3);
+    CHECK(st.iterations >= 165);  // measured 184, against 161 with the fresh denominator
+    CHECK(st.iterations <= 205);
+  }
+  SECTION("gradient shift, kernel weight") {
+    prm.method = CorrectionMethod::GradientShift;
+    // On the full list and on a split one (fluid pairs evaluated once).
+    for (const bool split : {false, true}) {
+      BoxFixture f(0.1);
+      if (split) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, true);
+      DensityCorrector dc;
+      const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, 1.0, prm, Exec::Parallel);
+      INFO("split " << split << ": iterations " << st.iterations << ", max " << st.max_error);
+      CHECK(st.converged);
+      CHECK(st.iterations >= 185);  // measured 208 (alpha = 1)
+      CHECK(st.iterations <= 230);
+    }
   }
   SECTION("gradient shift, the paper's literal weight stalls") {
     prm.method = CorrectionMethod::GradientShift;
@@ -163,29 +178,15 @@ TEST_CASE("Chebyshev acceleration reaches the tolerance in far fewer iterations"
 // (no list, no kept kernel values): the density and lambda of every fluid
 // particle, the walls' Shepard average of lambda, and the displacement,
 // lambda_j dropped for a wall neighbour of an uncompressed particle.
-TEST_CASE("one position-based update matches the pair-by-pair sums", "[correction]") {
-  // 0: walls listing every neighbour; 1: fluid only; 2: that list split, each
-  // fluid pair evaluated once and added to both (ListSplit).
-  const int list = GENERATE(0, 1, 2);
-  INFO("list " << list);
-  BoxFixture f(0.15, 5, 3);
-  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list == 2);
-  REQUIRE(f.nl.split.on == (list == 2));
-  const Particles start = f.p;
-  CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
-  prm.tolerance = 0;
-  prm.max_iterations = 1;
-  const real rho0 = 1;
-  DensityCorrector dc;
-  const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
-  REQUIRE(st.iterations == 1);
-
-  const Particles& p = start;
+namespace {
+// The clamped constraint C_i and the denominator sum_k |grad_k C_i|^2 + eps_r
+// of every fluid particle, pair by pair.
+void reference_constraint(const Particles& p, const CubicSpline& k, real rho0,
+                          const CorrectionParams& prm, std::vector<real>& c,
+                          std::vector<real>& denom) {
   const Index n = p.size();
-  const CubicSpline& k = f.kernel;
-  const real support = k.support();
-  std::vector<real> lambda(static_cast<std::size_t>(n), 0);
-  Index compressed = 0, free_of_compression = 0;
+  c.assign(static_cast<std::size_t>(n), 0);
+  denom.assign(static_cast<std::size_t>(n), 0);
   for (Index i = 0; i < n; ++i) {
     if (p.kind[i] != Kind::Fluid) continue;
     real rho = 0, grad2 = 0;
@@ -193,16 +194,32 @@ TEST_CASE("one position-based update matches the pair-by-pair sums", "[correctio
     for (Index j = 0; j < n; ++j) {
       const Vec3 d = p.x[i] - p.x[j];
       const real r = d.norm();
-      if (r >= support) continue;
+      if (r >= k.support()) continue;
       rho += p.mass[j] * k.W(r);
       if (j == i) continue;
       const Vec3 gw = p.mass[j] * k.gradW(d, r);
       g += gw;
       if (p.kind[j] == Kind::Fluid) grad2 += gw.squaredNorm();
     }
-    const real c = std::max(rho / rho0 - 1, real(0));
-    lambda[i] = -prm.omega * c / ((grad2 + g.squaredNorm()) / (rho0 * rho0) + prm.relaxation);
-    (c > 0 ? compressed : free_of_compression) += 1;
+    c[i] = std::max(rho / rho0 - 1, real(0));
+    denom[i] = (grad2 + g.squaredNorm()) / (rho0 * rho0) + prm.relaxation;
+  }
+}
+
+// Checks that `moved` is `start` after one update with lambda_i = -omega C_i /
+// denom_i, pair by pair; returns the largest displacement.
+real check_reference_update(const Particles& start, const Particles& moved, const CubicSpline& k,
+                            real rho0, const CorrectionParams& prm, const std::vector<real>& c,
+                            const std::vector<real>& denom) {
+  const Particles& p = start;
+  const Index n = p.size();
+  const real support = k.support();
+  std::vector<real> lambda(static_cast<std::size_t>(n), 0);
+  Index compressed = 0, free_of_compression = 0;
+  for (Index i = 0; i < n; ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    lambda[i] = -prm.omega * c[i] / denom[i];
+    (c[i] > 0 ? compressed : free_of_compression) += 1;
   }
   REQUIRE(compressed > 10);
   REQUIRE(free_of_compression > 10);
@@ -220,7 +237,7 @@ TEST_CASE("one position-based update matches the pair-by-pair sums", "[correctio
   real worst = 0;
   for (Index i = 0; i < n; ++i) {
     if (p.kind[i] != Kind::Fluid) {
-      CHECK(f.p.x[i] == p.x[i]);
+      CHECK(moved.x[i] == p.x[i]);
       continue;
     }
     Vec3 d = Vec3::Zero();
@@ -236,9 +253,71 @@ TEST_CASE("one position-based update matches the pair-by-pair sums", "[correctio
     }
     // The same terms summed in another order, in double: a rounding of a few
     // ulps of the terms' magnitude, and one of x (about 5) when it is added.
-    const real err = (f.p.x[i] - (p.x[i] + d)).norm();
+    const real err = (moved.x[i] - (p.x[i] + d)).norm();
     CHECK(err <= 1e-13 * magnitude + 4e-15);
     worst = std::max(worst, d.norm());
   }
-  CHECK(worst > 1e-3);  // the update moved particles by far more than the tolerance
+  return worst;
+}
+}  // namespace
+
+TEST_CASE("one position-based update matches the pair-by-pair sums", "[correction]") {
+  // 0: walls listing every neighbour; 1: fluid only; 2: that list split, each
+  // fluid pair evaluated once and added to both (ListSplit).
+  const int list = GENERATE(0, 1, 2);
+  INFO("list " << list);
+  BoxFixture f(0.15, 5, 3);
+  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list == 2);
+  REQUIRE(f.nl.split.on == (list == 2));
+  const Particles start = f.p;
+  CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
+  prm.tolerance = 0;
+  prm.max_iterations = 1;
+  const real rho0 = 1;
+  DensityCorrector dc;
+  const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
+  REQUIRE(st.iterations == 1);
+  std::vector<real> c, denom;
+  reference_constraint(start, f.kernel, rho0, prm, c, denom);
+  // The update moved particles by far more than the tolerance.
+  CHECK(check_reference_update(start, f.p, f.kernel, rho0, prm, c, denom) > 1e-3);
+}
+
+// With the denominator kept (Denominator::First), the second update's lambda
+// is the constraint at the once-moved positions over the denominator at the
+// starting ones.
+TEST_CASE("a kept denominator is the first evaluation's, pair by pair", "[correction]") {
+  const int list = GENERATE(0, 1, 2);
+  INFO("list " << list);
+  BoxFixture f(0.15, 5, 3);
+  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list == 2);
+  const Particles start = f.p;
+  CorrectionParams prm;
+  prm.tolerance = 0;
+  prm.max_iterations = 1;
+  const real rho0 = 1;
+  DensityCorrector dc;
+  // The first update is the same whatever the denominator's policy.
+  Particles once = start;
+  dc.apply(once, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
+  prm.denominator = Denominator::First;
+  Particles once_kept = start;
+  dc.apply(once_kept, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
+  CHECK(once_kept.x == once.x);
+
+  prm.max_iterations = 2;
+  Particles twice = start;
+  const CorrectionStats st = dc.apply(twice, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
+  REQUIRE(st.iterations == 2);
+  std::vector<real> c0, denom0, c1, denom1;
+  reference_constraint(start, f.kernel, rho0, prm, c0, denom0);
+  reference_constraint(once, f.kernel, rho0, prm, c1, denom1);
+  CHECK(check_reference_update(once, twice, f.kernel, rho0, prm, c1, denom0) > 1e-4);
+  // The denominators moved enough between the two that a wrong one shows:
+  // the update with the fresh one lies far from the kept one's.
+  real changed = 0;
+  for (Index i = 0; i < start.size(); ++i)
+    if (start.kind[i] == Kind::Fluid)
+      changed = std::max(changed, std::abs(denom1[i] / denom0[i] - 1));
+  CHECK(changed > 1e-2);
 }

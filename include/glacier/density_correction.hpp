@@ -45,6 +45,13 @@ enum class CorrectionMethod { PositionBased, GradientShift };
 /// the density error, the default) or the paper's literal sqrt(r) weight.
 enum class ShiftWeight { Kernel, Paper };
 enum class ErrorNorm { Max, Mean };
+/// Where the position-based lambda's denominator sum_k |grad_k C_i|^2 + eps_r
+/// is taken: at every evaluation (Newton-Jacobi on the constraint, the
+/// default), or once, at the step's first evaluation, and kept for the step's
+/// later ones, which then sum only the density. Kept, each iteration is a
+/// Jacobi step on a diagonal fixed at the provisional positions, as implicit
+/// incompressible SPH fixes its diagonal for a step.
+enum class Denominator { Each, First };
 
 struct CorrectionParams {
   CorrectionMethod method = CorrectionMethod::PositionBased;
@@ -63,7 +70,8 @@ struct CorrectionParams {
   /// iteration, 0 for plain Jacobi. Each update becomes
   /// x_{k+1} = w_{k+1} (x_jacobi - x_{k-1}) + x_{k-1}, w from rho.
   real chebyshev_rho = 0;
-  int chebyshev_delay = 2;  ///< plain iterations before the acceleration starts
+  int chebyshev_delay = 2;                      ///< plain iterations before the acceleration starts
+  Denominator denominator = Denominator::Each;  ///< position-based method only
 };
 
 struct CorrectionStats {
@@ -83,6 +91,9 @@ struct CorrectionScratch {
   /// A split list's sums (ListSplit): sum_j m_j grad W_ij in the lambda pass,
   /// then the displacement.
   std::vector<Vec3> acc;
+  /// The position-based denominators kept from the step's first evaluation
+  /// (Denominator::First only).
+  std::vector<real> denom;
 };
 
 class DensityCorrector {
@@ -101,6 +112,12 @@ class DensityCorrector {
     const bool paper_shift =
         prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
     const bool cheb = prm.chebyshev_rho > 0 && !paper_shift;
+    const bool newton = prm.method == CorrectionMethod::PositionBased;
+    // The evaluations that need the density alone: the kernel-weighted shift's
+    // (its lambda is a fixed multiple of the constraint), and a position-based
+    // one after the first where the denominator is kept.
+    const bool keep_denom = newton && prm.denominator == Denominator::First;
+    if (keep_denom) scratch_.denom.resize(static_cast<std::size_t>(n));
     real w = 1;
     // Boundary entries are never written: they hold the fixed positions.
     scratch_.next = p.x;
@@ -120,8 +137,10 @@ class DensityCorrector {
       if (refresh) refresh();
       if (paper_shift)
         evaluate_density_all(p, nl, grid, kernel, rho0, prm, exec);
+      else if (!newton || (keep_denom && it > 0))
+        evaluate_lambda_from_density(p, nl, grid, kernel, rho0, prm, exec);
       else
-        evaluate_lambda(p, nl, grid, kernel, rho0, prm, exec);
+        evaluate_lambda(p, nl, grid, kernel, rho0, prm, keep_denom, exec);
       measure(p, rho0, prm, nfluid, exec, st);
       const real err = (prm.norm == ErrorNorm::Max) ? st.max_error : st.mean_error;
       st.converged = err < prm.tolerance;
@@ -150,7 +169,7 @@ class DensityCorrector {
   void swap_positions_buffer(std::vector<Vec3>& buffer) { scratch_.next.swap(buffer); }
 
   std::size_t bytes() const {
-    return scratch_.lambda.capacity() * sizeof(real) +
+    return (scratch_.lambda.capacity() + scratch_.denom.capacity()) * sizeof(real) +
            (scratch_.next.capacity() + scratch_.acc.capacity()) * sizeof(Vec3);
   }
 
@@ -160,21 +179,18 @@ class DensityCorrector {
     return clamp ? std::max(c, real(0)) : c;
   }
 
-  // Fused pass: density, constraint and lambda of every fluid particle. The
-  // position-based method scales lambda by the constraint's curvature (a Jacobi
-  // Newton step); the gradient shift takes a fixed step alpha h^2 down the
-  // gradient of E = 1/2 sum_i C_i^2, whose gradient at x_i is
-  // sum_j V_j (C_i + C_j) grad W_ij -- the same displacement pass serves both.
+  // Fused pass of the position-based method: density, constraint and lambda of
+  // every fluid particle, lambda scaled by the constraint's curvature (a Jacobi
+  // Newton step). With `keep` the denominator is also stored for the step's
+  // later evaluations (Denominator::First).
   void evaluate_lambda(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
-                       const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
+                       const CubicSpline& kernel, real rho0, const CorrectionParams& prm, bool keep,
                        Exec exec) {
     if (nl.split.on) {
-      evaluate_lambda_split(p, nl, grid, kernel, rho0, prm, exec);
+      evaluate_lambda_split(p, nl, grid, kernel, rho0, prm, keep, exec);
       return;
     }
     const real eps_r = prm.relaxation / (kernel.h * kernel.h);
-    const bool newton = prm.method == CorrectionMethod::PositionBased;
-    const real shift = prm.shift_step * kernel.h * kernel.h;
     const real inv_rho0 = 1 / rho0;
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
@@ -199,8 +215,9 @@ class DensityCorrector {
       });
       p.rho[i] = rho;
       const real c = constraint(rho, rho0, prm.clamp);
-      const real grad2 = (sum_grad2 + (gx * gx + gy * gy + gz * gz)) * inv_rho0 * inv_rho0;
-      scratch_.lambda[i] = newton ? -prm.omega * c / (grad2 + eps_r) : -shift * c;
+      const real denom = (sum_grad2 + (gx * gx + gy * gy + gz * gz)) * inv_rho0 * inv_rho0 + eps_r;
+      if (keep) scratch_.denom[i] = denom;
+      scratch_.lambda[i] = -prm.omega * c / denom;
     });
   }
 
@@ -211,10 +228,8 @@ class DensityCorrector {
   // lambda, which the last loop turns into lambda.
   void evaluate_lambda_split(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                              const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
-                             Exec exec) {
+                             bool keep, Exec exec) {
     const real eps_r = prm.relaxation / (kernel.h * kernel.h);
-    const bool newton = prm.method == CorrectionMethod::PositionBased;
-    const real shift = prm.shift_step * kernel.h * kernel.h;
     const real inv_rho0 = 1 / rho0;
     const real w0 = kernel.W(0);
     std::vector<real>& lambda = scratch_.lambda;
@@ -274,8 +289,27 @@ class DensityCorrector {
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real c = constraint(p.rho[i], rho0, prm.clamp);
-      const real grad2 = (lambda[i] + acc[i].squaredNorm()) * inv_rho0 * inv_rho0;
-      lambda[i] = newton ? -prm.omega * c / (grad2 + eps_r) : -shift * c;
+      const real denom = (lambda[i] + acc[i].squaredNorm()) * inv_rho0 * inv_rho0 + eps_r;
+      if (keep) scratch_.denom[i] = denom;
+      lambda[i] = -prm.omega * c / denom;
+    });
+  }
+
+  // Lambda from the density alone: the position-based method with the
+  // denominator kept from the step's first evaluation, or the kernel-weighted
+  // gradient shift, which takes a fixed step alpha h^2 down the gradient of
+  // E = 1/2 sum_i C_i^2; that gradient at x_i is sum_j V_j (C_i + C_j) grad W_ij,
+  // so the position-based displacement pass serves both.
+  void evaluate_lambda_from_density(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                                    const CubicSpline& kernel, real rho0,
+                                    const CorrectionParams& prm, Exec exec) {
+    compute_fluid_density(p, nl, grid, kernel, exec);
+    const bool newton = prm.method == CorrectionMethod::PositionBased;
+    const real shift = prm.shift_step * kernel.h * kernel.h;
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      const real c = constraint(p.rho[i], rho0, prm.clamp);
+      scratch_.lambda[i] = newton ? -prm.omega * c / scratch_.denom[i] : -shift * c;
     });
   }
 
@@ -346,6 +380,8 @@ class DensityCorrector {
                              const CubicSpline& kernel, real rho0, Exec exec, Emit& emit) {
     const std::vector<real>& lambda = scratch_.lambda;
     std::vector<Vec3>& acc = scratch_.acc;
+    // Sized here too: a lambda taken from the density alone sizes nothing.
+    acc.resize(static_cast<std::size_t>(p.size()));
     parallel_for(exec, p.size(), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
     });
