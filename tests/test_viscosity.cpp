@@ -126,3 +126,59 @@ TEST_CASE("explicit viscous time-step limit", "[viscosity]") {
   CHECK(explicit_viscous_dt_limit(0.1, 2.0) == Approx(0.125 * 0.01 / 2.0));
   CHECK(std::isinf(explicit_viscous_dt_limit(0.1, 0)));
 }
+
+// The explicit step over a split list (each fluid pair evaluated once and
+// added to both particles) against the same step over the full list, where
+// each particle sums its own pairs through laplacian_morris: a perturbed
+// lattice of fluid on a floor of boundary particles, random velocities, the
+// walls' mirrored velocities.
+TEST_CASE("the viscous step over a split list matches the full list's", "[viscosity]") {
+  const real s = 0.1;
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3(0, 0, 0.5 * s), 8, 7, 6, s, 1, id);
+  add_lattice(p, Kind::Boundary, Vec3(0, 0, -2.5 * s), 8, 7, 3, s, 1, id);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<real> U(-1, 1);
+  auto draw = [&] {
+    const real z = U(rng), y = U(rng), x = U(rng);
+    return Vec3(x, y, z);
+  };
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) {
+      p.x[i] += 0.15 * s * draw();
+      p.v[i] = draw();
+      p.mass[i] = 1 + 0.2 * U(rng);  // unequal masses: the pair term is not symmetric in them
+    }
+  GridSpec gs;
+  gs.radius = 2.2 * s;
+  NeighborGrid grid(gs);
+  grid.build(p.x, Exec::Serial);
+  const CubicSpline kernel(s);
+  NeighborList full, split;
+  grid.build_list(p.x, full, Exec::Serial, &p.kind, false);
+  grid.build_list(p.x, split, Exec::Serial, &p.kind, true);
+  REQUIRE(split.split.on);
+  compute_fluid_density(p, full, grid, kernel, Exec::Serial);
+  std::vector<Vec3> u;
+  wall_velocity_field(p, full, grid, kernel, WallVelocity::Mirrored, u, Exec::Serial);
+  const Vec3 g(0, 0, -9.81);
+  const real nu = 0.05, dt = 1e-3;
+  Particles a = p, b = p;
+  std::vector<Vec3> scratch;
+  apply_viscous_step(a, u, full, grid, kernel, nu, g, dt, scratch, Exec::Parallel);
+  CHECK(scratch.empty());  // no split: the scratch is not touched
+  apply_viscous_step(b, u, split, grid, kernel, nu, g, dt, scratch, Exec::Parallel);
+  real largest = 0;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) largest = std::max(largest, (a.v[i] - p.v[i] - dt * g).norm());
+  REQUIRE(largest > 1e-3);  // the viscous part of the update is far from rounding
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) {
+      CHECK(b.v[i] == p.v[i]);
+      continue;
+    }
+    // The same terms in another order: a rounding of a few ulps of the sums.
+    CHECK((b.v[i] - a.v[i]).norm() <= 1e-12 * largest);
+  }
+}

@@ -167,6 +167,8 @@ class DensityCorrector {
   /// buffer of the same size that is dead during the correction lends it here
   /// (and takes it back afterwards) instead of both keeping one.
   void swap_positions_buffer(std::vector<Vec3>& buffer) { scratch_.next.swap(buffer); }
+  /// The same for the split passes' sums (dead outside the correction).
+  void swap_sums_buffer(std::vector<Vec3>& buffer) { scratch_.acc.swap(buffer); }
 
   std::size_t bytes() const {
     return (scratch_.lambda.capacity() + scratch_.denom.capacity()) * sizeof(real) +

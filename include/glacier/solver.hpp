@@ -208,7 +208,12 @@ class Solver {
     }
     if (prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0) {
       wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec);
-      apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, prm_.gravity, dt, prm_.exec);
+      // Over a split list the step sums into the correction's sums buffer,
+      // dead until the correction.
+      corrector_.swap_sums_buffer(visc_sums_);
+      apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, prm_.gravity, dt, visc_sums_,
+                         prm_.exec);
+      corrector_.swap_sums_buffer(visc_sums_);
     } else {
       const Vec3 dv = dt * prm_.gravity;
       parallel_for(prm_.exec, n, [&](Index i) {
@@ -520,6 +525,7 @@ class Solver {
   UnionFind uf_;
   ClusterSet clusters_;
   std::vector<Vec3> x_old_, x_list_, u_visc_;
+  std::vector<Vec3> visc_sums_;  ///< empty but during the viscous step (the corrector's sums)
   std::vector<std::uint8_t> eligible_;
   std::vector<Vec3> rigid_momentum_;
   std::vector<real> rigid_mass_;

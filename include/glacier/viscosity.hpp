@@ -14,6 +14,7 @@
 #include "glacier/kernel.hpp"
 #include "glacier/neighbor_grid.hpp"
 #include "glacier/pair_loop.hpp"
+#include "glacier/parallel.hpp"
 #include "glacier/particles.hpp"
 
 namespace glacier {
@@ -96,13 +97,73 @@ inline void add_viscous_acceleration(const Particles& p, const std::vector<Vec3>
 /// for every fluid particle, with u from wall_velocity_field (the Laplacian
 /// reads u, never v, so updating v as it goes is safe). Rounds exactly as
 /// accumulating g + nu lap(u) into an acceleration buffer and adding dt times
-/// it, without the buffer.
+/// it. Over a split list (ListSplit) each fluid pair is evaluated once, by the
+/// particle it is forward of, and its term added to both: the Morris pair term
+/// is antisymmetric but for the mass, m_j c (u_i - u_j) to i and
+/// -m_i c (u_i - u_j) to j with c symmetric. `sums` is scratch there (resized;
+/// any dead buffer of Vec3 serves); without a split it is not touched.
 inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const NeighborList& nl,
                                const NeighborGrid& grid, const CubicSpline& kernel, real nu,
-                               const Vec3& g, real dt, Exec exec) {
+                               const Vec3& g, real dt, std::vector<Vec3>& sums, Exec exec) {
+  if (!nl.split.on) {
+    parallel_for(exec, p.size(), [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      const Vec3 acc = g + nu * laplacian_morris(p, u, nl, grid, kernel, i);
+      p.v[i] += dt * acc;
+    });
+    return;
+  }
+  const real eta2 = real(0.01) * kernel.h * kernel.h;
+  sums.resize(static_cast<std::size_t>(p.size()));
+  parallel_for(exec, p.size(), [&](Index i) {
+    if (p.kind[i] == Kind::Fluid) sums[i] = Vec3::Zero();
+  });
+  const ListSplit& sp = nl.split;
+  for_each_split_particle(nl, exec, [&](Index i) {
+    const real rho_i = p.rho[i], mi = p.mass[i];
+    const Vec3 ui = u[i];
+    real lx = 0, ly = 0, lz = 0;
+    const Index nf = sp.forward[i];
+    for_each_kernel_pair<KernelTerms::Grad>(
+        nl, grid, kernel, p.x, i, 0, nf, [&](const KernelBatch& b) {
+          real sx = lx, sy = ly, sz = lz;  // copied into the batch loop and back (pair_loop.hpp)
+          for (int k = 0; k < b.n; ++k) {
+            const Index j = b.j[k];
+            const real rho_j = p.rho[j];
+            const real c =
+                (rho_i + rho_j) / (rho_i * rho_j) * (b.f[k] * b.r2[k]) / (b.r2[k] + eta2);
+            const real dux = ui.x() - u[j].x(), duy = ui.y() - u[j].y(), duz = ui.z() - u[j].z();
+            const real w = p.mass[j] * c, t = mi * c;
+            sx += w * dux;
+            sy += w * duy;
+            sz += w * duz;
+            Vec3& sj = sums[j];
+            sj.x() -= t * dux;
+            sj.y() -= t * duy;
+            sj.z() -= t * duz;
+          }
+          lx = sx, ly = sy, lz = sz;
+        });
+    // The walls, with the velocity wall_velocity_field gave them: to i alone.
+    for_each_kernel_pair<KernelTerms::Grad>(
+        nl, grid, kernel, p.x, i, nf, nf + sp.walls[i], [&](const KernelBatch& b) {
+          real sx = lx, sy = ly, sz = lz;
+          for (int k = 0; k < b.n; ++k) {
+            const Index j = b.j[k];
+            const real rho_j = p.rho[j];
+            const real w = p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * (b.f[k] * b.r2[k]) /
+                           (b.r2[k] + eta2);
+            sx += w * (ui.x() - u[j].x());
+            sy += w * (ui.y() - u[j].y());
+            sz += w * (ui.z() - u[j].z());
+          }
+          lx = sx, ly = sy, lz = sz;
+        });
+    sums[i] += Vec3(lx, ly, lz);
+  });
   parallel_for(exec, p.size(), [&](Index i) {
     if (p.kind[i] != Kind::Fluid) return;
-    const Vec3 acc = g + nu * laplacian_morris(p, u, nl, grid, kernel, i);
+    const Vec3 acc = g + nu * sums[i];
     p.v[i] += dt * acc;
   });
 }
