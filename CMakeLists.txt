@@ -66,15 +66,18 @@ target_compile_definitions(glacier_app PRIVATE GLACIER_VERSION="${PROJECT_VERSIO
 
 add_executable(glacier_sph apps/glacier_sph.cpp)
 target_link_libraries(glacier_sph PRIVATE glacier::app CLI11::CLI11 glacier_warnings)
-# The revision the build was configured from, stored in every snapshot.
-execute_process(COMMAND git rev-parse --short=12 HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-                OUTPUT_VARIABLE GLACIER_GIT_REVISION OUTPUT_STRIP_TRAILING_WHITESPACE
-                ERROR_QUIET RESULT_VARIABLE git_rc)
-if(NOT git_rc EQUAL 0 OR GLACIER_GIT_REVISION STREQUAL "")
-  set(GLACIER_GIT_REVISION "unknown")
-endif()
-target_compile_definitions(glacier_sph PRIVATE GLACIER_VERSION="${PROJECT_VERSION}"
-                           GLACIER_GIT_REVISION="${GLACIER_GIT_REVISION}")
+# The revision the sources are at when the build runs, stored in every
+# snapshot: a header regenerated at each build (rewritten only when it changes).
+set(GLACIER_REVISION_HEADER ${PROJECT_BINARY_DIR}/generated/glacier/git_revision.hpp)
+add_custom_target(glacier_git_revision
+                  COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DOUT=${GLACIER_REVISION_HEADER}
+                          -P ${PROJECT_SOURCE_DIR}/cmake/git_revision.cmake
+                  BYPRODUCTS ${GLACIER_REVISION_HEADER}
+                  COMMENT "git revision"
+                  VERBATIM)
+add_dependencies(glacier_sph glacier_git_revision)
+target_include_directories(glacier_sph PRIVATE ${PROJECT_BINARY_DIR}/generated)
+target_compile_definitions(glacier_sph PRIVATE GLACIER_VERSION="${PROJECT_VERSION}")
 
 # The speed benchmark (docs/performance.md). The sanitizer and fuzz presets
 # leave it out: nothing runs it there, and it is the longest file to compile.

@@ -19,6 +19,7 @@
 
 #include "glacier/config.hpp"
 #include "glacier/error.hpp"
+#include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
 #include "glacier/output.hpp"
 #include "glacier/recorder.hpp"
 #include "glacier/restart.hpp"
@@ -288,6 +289,8 @@ int main(int argc, char** argv) {
   app.add_flag("-q,--quiet", quiet, "no progress on stdout");
   app.add_flag("--print-config-doc", print_doc,
                "print docs/config.md (the key reference) and exit");
+  app.set_version_flag("--version", "glacier_sph " GLACIER_VERSION " (" GLACIER_GIT_REVISION ")",
+                       "print the version and the git revision built from, and exit");
   // Every config key is also an option --section.key, listed by --help.
   std::map<std::string, std::string> cli_values;
   for (const ParamSpec& p : parameter_specs()) {

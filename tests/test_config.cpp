@@ -9,6 +9,7 @@
 
 #include "glacier/config.hpp"
 #include "glacier/error.hpp"
+#include "glacier/output.hpp"
 #include "glacier/scenes.hpp"
 
 using namespace glacier;
@@ -161,6 +162,7 @@ TEST_CASE("the executable's exit codes", "[config][app]") {
   };
   CHECK(run(cfg + " --dry-run") == kExitOk);
   CHECK(run("--help") == kExitOk);
+  CHECK(run("--version") == kExitOk);
   CHECK(run(cfg + " --no-such-flag") == kExitUsage);
   CHECK(run("") == kExitUsage);
   CHECK(run(cfg + " --dry-run --set physics.nu=-1") == kExitConfig);
@@ -222,4 +224,43 @@ TEST_CASE("scene.resolution refines the film, the column and the dam break", "[c
   CHECK(precise.real_value("scene.resolution") == 1);
   CHECK(precise.real_value("correction.chebyshev") == Approx(0.95));
   CHECK(precise.real_value("correction.tolerance") == Approx(1e-3));  // set in the file
+}
+
+// The revision a snapshot records is the one --version prints, and, in a git
+// checkout, the commit the sources are at: it is read when the executable is
+// built, not when the build was configured (a build configured at an older
+// commit used to stamp that one).
+TEST_CASE("snapshots record the revision the executable was built from", "[config][app]") {
+  const std::string exe = GLACIER_APP;
+  const fs::path dir = fs::temp_directory_path() / "glacier_revision";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const fs::path version = dir / "version.txt";
+  REQUIRE(std::system((exe + " --version > \"" + version.string() + "\"").c_str()) == 0);
+  const std::string printed = slurp(version);
+  const std::string prefix = "glacier_sph ";
+  REQUIRE(printed.rfind(prefix, 0) == 0);
+  const std::size_t open = printed.find('('), close = printed.find(')');
+  REQUIRE(open != std::string::npos);
+  REQUIRE(close > open + 1);
+  const std::string revision = printed.substr(open + 1, close - open - 1);
+  const std::string cfg = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
+  const fs::path out = dir / "run";
+  REQUIRE(std::system((exe + " " + cfg + " --quiet --set time.end=0.01 --set \"output.dir=" +
+                       out.string() + "\" > /dev/null 2>&1")
+                          .c_str()) == 0);
+  const SnapshotMeta meta = read_snapshot((out / "snapshot_000000.h5").string()).meta;
+  CHECK(meta.git_revision == revision);
+  // The sources' commit, where git can tell it.
+  const fs::path head = dir / "head.txt";
+  const std::string git = "git -C \"" + std::string(GLACIER_SOURCE_DIR) +
+                          "\" rev-parse --short=12 HEAD > \"" + head.string() + "\" 2> /dev/null";
+  if (std::system(git.c_str()) == 0) {
+    const std::string commit = slurp(head).substr(0, 12);
+    INFO("built from " << revision << ", sources at " << commit
+                       << " (a commit since the last build? rebuild, then test)");
+    CHECK(revision.rfind(commit, 0) == 0);
+  } else {
+    CHECK(revision == "unknown");
+  }
 }
