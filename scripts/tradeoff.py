@@ -13,9 +13,10 @@ problem (error against wall time) and a CSV of every run:
               the finest run, and the mean density error
 
 Sweeps: density tolerance, iteration cap, correction method, Chebyshev
-acceleration and the kept denominator (correction.denominator), time step (CFL number; for the film, the fraction of the explicit
-viscous limit), explicit against implicit viscosity (the film, at up to 16x the
-explicit limit), resolution, and the accuracy presets.
+acceleration and the kept denominator (correction.denominator), time step
+(CFL number; for the film, the fraction of the explicit viscous limit),
+explicit against implicit viscosity (the film, at up to 16x the explicit
+limit), resolution, and the accuracy presets.
 
     .venv/bin/python scripts/tradeoff.py                  # every sweep, ~7 min on 2 cores (--repeats 3: ~20)
     .venv/bin/python scripts/tradeoff.py --only film      # one problem
