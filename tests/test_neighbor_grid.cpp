@@ -241,7 +241,8 @@ TEST_CASE("three periodic cells: both seam images of a row are searched", "[grid
 
 TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[grid]") {
   // Fluid in the lower half, boundary everywhere: boundary particles far from
-  // the fluid get empty lists without a search.
+  // the fluid get empty lists. A boundary particle's list is the transpose of
+  // the fluid lists, so it ascends, and it is the same serial or parallel.
   std::vector<Vec3> x = random_points(700, Vec3(0, 0, 0), Vec3(4, 3, 6), 11);
   std::vector<Kind> kind(x.size());
   for (std::size_t i = 0; i < x.size(); ++i)
@@ -253,6 +254,7 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
       spec.periodic = {true, true, false};
       spec.hi = Vec3(4, 3, 0);
     }
+    NeighborList serial;
     for (Exec exec : {Exec::Serial, Exec::Parallel}) {
       NeighborGrid g(spec);
       g.build(x, exec);
@@ -262,10 +264,26 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
       NeighborList nl;
       g.build_list(x, nl, exec, &kind);
       CHECK(from_list(nl) == expect);
-      Index empty_boundary = 0;
-      for (Index i = 0; i < nl.size(); ++i)
-        empty_boundary += kind[i] == Kind::Boundary && nl.count(i) == 0;
+      Index empty_boundary = 0, listed_boundary = 0;
+      for (Index i = 0; i < nl.size(); ++i) {
+        if (kind[i] != Kind::Boundary) continue;
+        empty_boundary += nl.count(i) == 0;
+        listed_boundary += nl.count(i) > 1;
+        const Index* e = nl.neighbors(i);
+        for (Index k = 0; k < nl.count(i); ++k) {
+          CHECK(kind[e[k]] == Kind::Fluid);
+          if (k > 0) CHECK(e[k - 1] < e[k]);
+        }
+      }
       CHECK(empty_boundary > 100);  // the boundary above z = 2.6 sees no fluid
+      CHECK(listed_boundary > 50);  // lists long enough to show their order
+      if (exec == Exec::Serial) {
+        serial = nl;
+      } else {
+        for (Index i = 0; i < nl.size(); ++i)
+          CHECK(std::equal(nl.neighbors(i), nl.neighbors(i) + nl.count(i), serial.neighbors(i),
+                           serial.neighbors(i) + serial.count(i)));
+      }
     }
   }
 }

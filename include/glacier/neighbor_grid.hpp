@@ -33,7 +33,7 @@ struct GridSpec {
 /// or in i's own slab with j > i, so each fluid pair is forward of exactly one
 /// of its two particles. A fluid particle's entries are ordered: its forward
 /// fluid neighbours, then its boundary neighbours, then the rest (each group
-/// in search order); a boundary particle's are as searched.
+/// in search order); a boundary particle's (its fluid neighbours) ascend.
 ///
 /// A pass over i's forward pairs writes to particles of i's slab and the next
 /// one only. Slabs are therefore visited in phases (even slabs, then odd; on a
@@ -121,7 +121,6 @@ class NeighborGrid {
     std::size_t b = (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
                      cell_of_.capacity() + hist_.capacity() + slab_of_.capacity()) *
                         sizeof(Index) +
-                    cell_fluid_.capacity() +
                     (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
     return b;
   }
@@ -216,12 +215,14 @@ class NeighborGrid {
   }
 
   /// Builds the neighbour lists of every particle from the binned state.
-  /// With `kind`, a boundary particle lists only its fluid neighbours (every
-  /// stage that reads a boundary particle's list averages fluid around it), and
-  /// one with no fluid in its 27 cells gets an empty list without a search;
-  /// fluid particles always list every neighbour. Each particle's
-  /// neighbourhood is searched once, in blocks handed out on demand, each block
-  /// writing to its own buffer, which the list keeps (no join, no copy).
+  /// Fluid particles always list every neighbour. With `kind`, a boundary
+  /// particle lists only its fluid neighbours (every stage that reads a
+  /// boundary particle's list averages fluid around it), in ascending order:
+  /// its list is the transpose of the fluid lists' boundary entries, so only
+  /// the fluid particles' neighbourhoods are searched. Without `kind` every
+  /// particle is searched. The searches run in blocks handed out on demand,
+  /// each block writing to its own buffer, which the list keeps (no join, no
+  /// copy); the transpose is appended to those buffers in one serial pass.
   ///
   /// With `split` (and `kind`), fluid particles' entries are also ordered and
   /// scheduled for the passes that visit each fluid pair once (ListSplit).
@@ -231,11 +232,6 @@ class NeighborGrid {
     out.radius = spec_.radius;
     out.first.resize(static_cast<std::size_t>(n));
     out.counts.resize(static_cast<std::size_t>(n));
-    if (kind) {
-      cell_fluid_.assign(cell_count_.size(), 0);
-      for (Index i = 0; i < n; ++i)
-        if ((*kind)[i] == Kind::Fluid) cell_fluid_[cell_of_[i]] = 1;
-    }
     ListSplit& sp = out.split;
     sp.on = split && kind != nullptr;
     if (sp.on) {
@@ -256,9 +252,7 @@ class NeighborGrid {
       for (Index i = b * kBlock; i < end; ++i) {
         const std::size_t before = buf.size();
         if (kind && (*kind)[i] != Kind::Fluid) {
-          if (stencil_has_fluid(cell_of_[i]))
-            append_rows(x, i, buf, tmp, [&](Index j) { return (*kind)[j] == Kind::Fluid; });
-          if (sp.on) sp.forward[i] = sp.walls[i] = 0;
+          if (sp.on) sp.forward[i] = sp.walls[i] = 0;  // its list: transpose_boundary_lists
         } else {
           append_rows(x, i, buf, tmp, [](Index) { return true; });
           if (sp.on)
@@ -267,10 +261,7 @@ class NeighborGrid {
         out.first[i] = static_cast<Index>(before);
         out.counts[i] = static_cast<Index>(buf.size() - before);
       }
-      // Particles change blocks when they are reordered, so a block's buffer
-      // would keep the largest size it ever had; the list's memory would creep
-      // towards the sum of those high-water marks.
-      if (buf.capacity() > buf.size() + buf.size() / 4 + kBlock) buf.shrink_to_fit();
+      if (!kind) trim(buf);
     };
     if (exec == Exec::Parallel) {
 #pragma omp parallel for schedule(dynamic)
@@ -278,9 +269,65 @@ class NeighborGrid {
     } else {
       for (Index b = 0; b < nblocks; ++b) search(b);
     }
+    if (kind) transpose_boundary_lists(out, *kind);
   }
 
  private:
+  // Particles change blocks when they are reordered, so a block's buffer
+  // would keep the largest size it ever had; the list's memory would creep
+  // towards the sum of those high-water marks.
+  static void trim(std::vector<Index>& buf) {
+    if (buf.capacity() > buf.size() + buf.size() / 4 + kBlock) buf.shrink_to_fit();
+  }
+
+  // Gives each boundary particle the fluid particles that list it, in
+  // ascending order, appended to its block's buffer after the fluid lists
+  // there. A fluid list holds every neighbour within the radius, so this is
+  // the set a search from the boundary particle finds (up to the rounding of
+  // the distance at the radius itself, which the list's skin makes
+  // immaterial). One serial count and one serial fill over the fluid lists'
+  // boundary entries (with a split list, one run per fluid particle): the
+  // order is the list's alone, whatever the number of threads, and no search
+  // is run from the boundary, most of whose particles see no fluid at all.
+  void transpose_boundary_lists(NeighborList& out, const std::vector<Kind>& kind) const {
+    const Index n = out.size();
+    const ListSplit& sp = out.split;
+    // Calls f(j) for each boundary entry j of fluid particle i, in list order.
+    auto for_each_wall = [&](Index i, auto&& f) {
+      const Index* e = out.neighbors(i);
+      if (sp.on) {
+        for (Index k = sp.forward[i], end = sp.forward[i] + sp.walls[i]; k < end; ++k) f(e[k]);
+      } else {
+        for (Index k = 0; k < out.counts[i]; ++k)
+          if (kind[e[k]] != Kind::Fluid) f(e[k]);
+      }
+    };
+    for (Index i = 0; i < n; ++i)
+      if (kind[i] != Kind::Fluid) out.counts[i] = 0;
+    for (Index i = 0; i < n; ++i)
+      if (kind[i] == Kind::Fluid) for_each_wall(i, [&](Index j) { ++out.counts[j]; });
+    // Each block's boundary lists after its fluid lists; `first` is the
+    // fill's cursor until the fill is done.
+    const Index nblocks = static_cast<Index>(out.blocks.size());
+    for (Index b = 0; b < nblocks; ++b) {
+      std::vector<Index>& buf = out.blocks[b];
+      std::size_t size = buf.size();
+      for (Index i = b * kBlock, end = std::min<Index>(n, (b + 1) * kBlock); i < end; ++i) {
+        if (kind[i] == Kind::Fluid) continue;
+        out.first[i] = static_cast<Index>(size);
+        size += static_cast<std::size_t>(out.counts[i]);
+      }
+      if (size > buf.capacity()) buf.reserve(size + size / 8 + 64);
+      buf.resize(size);
+    }
+    for (Index i = 0; i < n; ++i)
+      if (kind[i] == Kind::Fluid)
+        for_each_wall(i, [&](Index j) { out.blocks[j / kBlock][out.first[j]++] = i; });
+    for (Index i = 0; i < n; ++i)
+      if (kind[i] != Kind::Fluid) out.first[i] -= out.counts[i];
+    for (std::vector<Index>& buf : out.blocks) trim(buf);
+  }
+
   void check_finite(const std::vector<Vec3>& x, Exec exec) const {
     const Index n = static_cast<Index>(x.size());
     Index bad = n;
@@ -571,12 +618,6 @@ class NeighborGrid {
     return true;
   }
 
-  bool stencil_has_fluid(Index cell) const {
-    bool any = false;
-    for_each_stencil_cell(cell, [&](Index c) { any = any || cell_fluid_[c] != 0; });
-    return any;
-  }
-
   template <class F>
   void for_each_stencil_cell(Index cell, F&& f) const {
     std::array<std::array<int, 3>, 3> idx{};
@@ -670,11 +711,10 @@ class NeighborGrid {
   std::vector<Index> sorted_;
   std::vector<Index> cell_of_;
   std::vector<Index> hist_;
-  std::vector<real> px_, py_, pz_;        ///< wrapped positions in sorted order
-  std::vector<std::uint8_t> cell_fluid_;  ///< cells holding fluid (build_list with kinds)
-  std::vector<Index> slab_of_;            ///< each particle's slab (build_list with split)
-  Index slabs_ = 1;                       ///< the split's number of slabs
-  bool slab_wraps_ = false;               ///< whether the split's axis is periodic
+  std::vector<real> px_, py_, pz_;  ///< wrapped positions in sorted order
+  std::vector<Index> slab_of_;      ///< each particle's slab (build_list with split)
+  Index slabs_ = 1;                 ///< the split's number of slabs
+  bool slab_wraps_ = false;         ///< whether the split's axis is periodic
 };
 
 }  // namespace glacier
