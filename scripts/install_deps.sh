@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 / Ubuntu packages glacier_sph builds, tests and runs
-# with (clang 14 and LLVM OpenMP only for the fuzz and ThreadSanitizer checks).
+# with (clang 14 and LLVM OpenMP only for the sanitizer, fuzz and ThreadSanitizer
+# builds).
 # Idempotent; uses sudo when not run as root.
 set -euo pipefail
 SUDO=""

@@ -106,8 +106,11 @@ const std::string kApp = GLACIER_APP;
 // The kill-and-resume tests run the executable a dozen times over; under the
 // sanitizers that takes minutes and tests nothing the other restart cases do
 // not (the same write, read and restore code). They run in the Release suite.
+// (gcc defines __SANITIZE_*__; clang answers __has_feature.)
 #if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
 constexpr bool kSanitized = true;
+#elif defined(__has_feature)
+constexpr bool kSanitized = __has_feature(address_sanitizer) || __has_feature(thread_sanitizer);
 #else
 constexpr bool kSanitized = false;
 #endif

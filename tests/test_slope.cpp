@@ -294,9 +294,11 @@ TEST_CASE("the pillar deflects the ice around it and no ice enters it", "[slope]
 }
 
 TEST_CASE("a short run of the shipped obstacle_slope config forms clusters and fluid",
-          "[slope][app]") {
+          "[slope][app][slow]") {
   // The shipped config, shortened: the pillar moved up to the initial ice so
-  // that the ice meets it within a short run, and a shorter bed.
+  // that the ice meets it within a short run, and a shorter bed. [slow]: over
+  // a minute under the sanitizers, where the seed scene's stages are run by
+  // test_restart's restart of it and the executable's by the film's.
   namespace fs = std::filesystem;
   const fs::path out = fs::temp_directory_path() / "glacier_obstacle_slope_short";
   fs::remove_all(out);
