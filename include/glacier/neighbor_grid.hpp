@@ -222,7 +222,7 @@ class NeighborGrid {
   /// the fluid particles' neighbourhoods are searched. Without `kind` every
   /// particle is searched. The searches run in blocks handed out on demand,
   /// each block writing to its own buffer, which the list keeps (no join, no
-  /// copy); the transpose is appended to those buffers in one serial pass.
+  /// copy); the transpose is appended to those buffers afterwards.
   ///
   /// With `split` (and `kind`), fluid particles' entries are also ordered and
   /// scheduled for the passes that visit each fluid pair once (ListSplit).
@@ -269,7 +269,7 @@ class NeighborGrid {
     } else {
       for (Index b = 0; b < nblocks; ++b) search(b);
     }
-    if (kind) transpose_boundary_lists(out, *kind);
+    if (kind) transpose_boundary_lists(out, *kind, exec);
   }
 
  private:
@@ -285,13 +285,17 @@ class NeighborGrid {
   // there. A fluid list holds every neighbour within the radius, so this is
   // the set a search from the boundary particle finds (up to the rounding of
   // the distance at the radius itself, which the list's skin makes
-  // immaterial). One serial count and one serial fill over the fluid lists'
-  // boundary entries (with a split list, one run per fluid particle): the
-  // order is the list's alone, whatever the number of threads, and no search
-  // is run from the boundary, most of whose particles see no fluid at all.
-  void transpose_boundary_lists(NeighborList& out, const std::vector<Kind>& kind) const {
+  // immaterial), and no search is run from the boundary, most of whose
+  // particles see no fluid at all. Each thread owns a contiguous range of
+  // blocks and walks every fluid list's boundary entries (with a split list,
+  // one run per fluid particle) in ascending order, counting, then filling,
+  // those that fall in its range: no atomics, and each list ascends whatever
+  // the number of threads. Every thread reads all the boundary entries; the
+  // writes are divided.
+  void transpose_boundary_lists(NeighborList& out, const std::vector<Kind>& kind, Exec exec) const {
     const Index n = out.size();
     const ListSplit& sp = out.split;
+    const Index nblocks = static_cast<Index>(out.blocks.size());
     // Calls f(j) for each boundary entry j of fluid particle i, in list order.
     auto for_each_wall = [&](Index i, auto&& f) {
       const Index* e = out.neighbors(i);
@@ -302,30 +306,60 @@ class NeighborGrid {
           if (kind[e[k]] != Kind::Fluid) f(e[k]);
       }
     };
-    for (Index i = 0; i < n; ++i)
-      if (kind[i] != Kind::Fluid) out.counts[i] = 0;
-    for (Index i = 0; i < n; ++i)
-      if (kind[i] == Kind::Fluid) for_each_wall(i, [&](Index j) { ++out.counts[j]; });
-    // Each block's boundary lists after its fluid lists; `first` is the
-    // fill's cursor until the fill is done.
-    const Index nblocks = static_cast<Index>(out.blocks.size());
-    for (Index b = 0; b < nblocks; ++b) {
-      std::vector<Index>& buf = out.blocks[b];
-      std::size_t size = buf.size();
-      for (Index i = b * kBlock, end = std::min<Index>(n, (b + 1) * kBlock); i < end; ++i) {
-        if (kind[i] == Kind::Fluid) continue;
-        out.first[i] = static_cast<Index>(size);
-        size += static_cast<std::size_t>(out.counts[i]);
+    // Calls f(j) for every boundary entry j in [lo, hi), fluid lists in order.
+    auto walk = [&](Index lo, Index hi, auto&& f) {
+      for (Index i = 0; i < n; ++i)
+        if (kind[i] == Kind::Fluid)
+          for_each_wall(i, [&](Index j) {
+            if (j >= lo && j < hi) f(j, i);
+          });
+    };
+    // Four phases over the boundary lists of blocks [b0, b1): count; lay out
+    // each block (its boundary lists after its fluid lists; `first` is the
+    // fill's cursor until the fill is done); fill; set `first` back and trim.
+    // With threads, a barrier separates the phases: a layout may move a
+    // block's buffer, and so its fluid lists, which every thread's walk reads.
+    auto phase = [&](int k, Index b0, Index b1) {
+      const Index lo = b0 * kBlock, hi = std::min<Index>(n, b1 * kBlock);
+      if (k == 0) {
+        for (Index i = lo; i < hi; ++i)
+          if (kind[i] != Kind::Fluid) out.counts[i] = 0;
+        walk(lo, hi, [&](Index j, Index) { ++out.counts[j]; });
+      } else if (k == 1) {
+        for (Index b = b0; b < b1; ++b) {
+          std::vector<Index>& buf = out.blocks[b];
+          std::size_t size = buf.size();
+          for (Index i = b * kBlock, end = std::min<Index>(n, (b + 1) * kBlock); i < end; ++i) {
+            if (kind[i] == Kind::Fluid) continue;
+            out.first[i] = static_cast<Index>(size);
+            size += static_cast<std::size_t>(out.counts[i]);
+          }
+          if (size > buf.capacity()) buf.reserve(size + size / 8 + 64);
+          buf.resize(size);
+        }
+      } else if (k == 2) {
+        walk(lo, hi, [&](Index j, Index i) { out.blocks[j / kBlock][out.first[j]++] = i; });
+      } else {
+        for (Index i = lo; i < hi; ++i)
+          if (kind[i] != Kind::Fluid) out.first[i] -= out.counts[i];
+        for (Index b = b0; b < b1; ++b) trim(out.blocks[b]);
       }
-      if (size > buf.capacity()) buf.reserve(size + size / 8 + 64);
-      buf.resize(size);
+    };
+    const int nt = exec == Exec::Parallel ? std::max(1, omp_get_max_threads()) : 1;
+    if (nt == 1 || nblocks < 2) {
+      for (int k = 0; k < 4; ++k) phase(k, 0, nblocks);
+      return;
     }
-    for (Index i = 0; i < n; ++i)
-      if (kind[i] == Kind::Fluid)
-        for_each_wall(i, [&](Index j) { out.blocks[j / kBlock][out.first[j]++] = i; });
-    for (Index i = 0; i < n; ++i)
-      if (kind[i] != Kind::Fluid) out.first[i] -= out.counts[i];
-    for (std::vector<Index>& buf : out.blocks) trim(buf);
+#pragma omp parallel num_threads(nt)
+    {
+      const long long t = omp_get_thread_num(), T = omp_get_num_threads();
+      const Index b0 = static_cast<Index>(nblocks * t / T);
+      const Index b1 = static_cast<Index>(nblocks * (t + 1) / T);
+      for (int k = 0; k < 4; ++k) {
+        phase(k, b0, b1);
+#pragma omp barrier
+      }
+    }
   }
 
   void check_finite(const std::vector<Vec3>& x, Exec exec) const {
