@@ -74,10 +74,12 @@ TEST_CASE("a lattice perturbed by 10% converges below 0.1%", "[correction]") {
   }
   SECTION("gradient shift, kernel weight") {
     prm.method = CorrectionMethod::GradientShift;
-    // On the full list and on a split one (fluid pairs evaluated once).
-    for (const bool split : {false, true}) {
+    // On the full list, on a split one (fluid pairs evaluated once) and on a
+    // half one (the split's pairs alone).
+    for (const int split : {0, 1, 2}) {
       BoxFixture f(0.1);
-      if (split) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, true);
+      if (split == 2) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
+      if (split > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, true, split == 2);
       DensityCorrector dc;
       const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, 1.0, prm, Exec::Parallel);
       INFO("split " << split << ": iterations " << st.iterations << ", max " << st.max_error);
@@ -263,12 +265,14 @@ real check_reference_update(const Particles& start, const Particles& moved, cons
 
 TEST_CASE("one position-based update matches the pair-by-pair sums", "[correction]") {
   // 0: walls listing every neighbour; 1: fluid only; 2: that list split, each
-  // fluid pair evaluated once and added to both (ListSplit).
-  const int list = GENERATE(0, 1, 2);
+  // fluid pair evaluated once and added to both (ListSplit); 3: a half list.
+  const int list = GENERATE(0, 1, 2, 3);
   INFO("list " << list);
   BoxFixture f(0.15, 5, 3);
-  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list == 2);
-  REQUIRE(f.nl.split.on == (list == 2));
+  if (list == 3) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
+  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list >= 2, list == 3);
+  REQUIRE(f.nl.split.on == (list >= 2));
+  REQUIRE(f.nl.split.half == (list == 3));
   const Particles start = f.p;
   CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
   prm.tolerance = 0;
@@ -287,10 +291,11 @@ TEST_CASE("one position-based update matches the pair-by-pair sums", "[correctio
 // is the constraint at the once-moved positions over the denominator at the
 // starting ones.
 TEST_CASE("a kept denominator is the first evaluation's, pair by pair", "[correction]") {
-  const int list = GENERATE(0, 1, 2);
+  const int list = GENERATE(0, 1, 2, 3);  // as in the test above
   INFO("list " << list);
   BoxFixture f(0.15, 5, 3);
-  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list == 2);
+  if (list == 3) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
+  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list >= 2, list == 3);
   const Particles start = f.p;
   CorrectionParams prm;
   prm.tolerance = 0;

@@ -311,7 +311,7 @@ TEST_CASE("a split list holds each fluid pair forward once, in phases that never
     spec.radius = c.radius;
     spec.periodic = c.periodic;
     spec.hi = c.hi;
-    NeighborList serial;
+    NeighborList serial, serial_half;
     for (Exec exec : {Exec::Serial, Exec::Parallel}) {
       NeighborGrid g(spec);
       g.build(x, exec);
@@ -360,7 +360,7 @@ TEST_CASE("a split list holds each fluid pair forward once, in phases that never
           const Index j = e[k];
           if (k < sp.forward[i]) {
             REQUIRE(kind[j] == Kind::Fluid);
-            CHECK((slab[j] == next(slab[i]) || (slab[j] == slab[i] && j > i)));
+            CHECK((slab[j] == next(slab[i]) || (slab[j] == slab[i] && g.slot(j) > g.slot(i))));
             CHECK(forward.insert({std::min(i, j), std::max(i, j)}).second);
           } else if (k < sp.forward[i] + sp.walls[i]) {
             CHECK(kind[j] == Kind::Boundary);
@@ -398,6 +398,63 @@ TEST_CASE("a split list holds each fluid pair forward once, in phases that never
                            serial.neighbors(i) + serial.count(i)));
         CHECK(sp.order == serial.split.order);
         CHECK(sp.phases == serial.split.phases);
+      }
+
+      // The half list, from the grid binned by kind: a fluid particle's
+      // forward neighbours and its boundary ones, nothing else; every fluid
+      // pair forward of one of its particles; the boundary lists as before.
+      NeighborList refused;
+      CHECK_THROWS_AS(g.build_list(x, refused, exec, &kind, true, true), std::logic_error);
+      NeighborGrid gk(spec);
+      gk.build(x, exec, &kind);
+      REQUIRE(gk.binned_by_kind());
+      for (Index k = 1; k < n; ++k)  // every boundary particle sorted before every fluid one
+        CHECK(!(kind[gk.cell_order()[k - 1]] == Kind::Fluid &&
+                kind[gk.cell_order()[k]] != Kind::Fluid));
+      NeighborList half;
+      gk.build_list(x, half, exec, &kind, true, true);
+      REQUIRE(half.split.half);
+      const ListSplit& hp = half.split;
+      CHECK(hp.order == sp.order);
+      PairSet half_forward;
+      std::size_t entries = 0;
+      for (Index i = 0; i < n; ++i) {
+        const Index* e = half.neighbors(i);
+        std::vector<Index> got(e, e + half.count(i)), want;
+        entries += got.size();
+        const Index* pe = plain.neighbors(i);
+        if (kind[i] != Kind::Fluid) {
+          CHECK(hp.forward[i] == 0);
+          CHECK(hp.walls[i] == 0);
+          CHECK(std::is_sorted(got.begin(), got.end()));
+          want.assign(pe, pe + plain.count(i));
+          std::sort(want.begin(), want.end());
+          CHECK(got == want);
+          continue;
+        }
+        REQUIRE(half.count(i) == hp.forward[i] + hp.walls[i]);
+        for (Index k = 0; k < hp.forward[i]; ++k) {
+          const Index j = e[k];
+          REQUIRE(kind[j] == Kind::Fluid);
+          CHECK((slab[j] == next(slab[i]) || (slab[j] == slab[i] && gk.slot(j) > gk.slot(i))));
+          CHECK(half_forward.insert({std::min(i, j), std::max(i, j)}).second);
+        }
+        std::vector<Index> walls(e + hp.forward[i], e + half.count(i));
+        for (Index k = 0; k < plain.count(i); ++k)
+          if (kind[pe[k]] != Kind::Fluid) want.push_back(pe[k]);
+        std::sort(walls.begin(), walls.end());
+        std::sort(want.begin(), want.end());
+        CHECK(walls == want);
+      }
+      CHECK(half_forward == fluid_pairs);
+      CHECK(entries < plain.pairs());
+      if (exec == Exec::Serial) {
+        serial_half = half;
+      } else {
+        for (Index i = 0; i < n; ++i)
+          CHECK(std::equal(half.neighbors(i), half.neighbors(i) + half.count(i),
+                           serial_half.neighbors(i),
+                           serial_half.neighbors(i) + serial_half.count(i)));
       }
     }
   }

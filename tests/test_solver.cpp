@@ -217,15 +217,21 @@ TEST_CASE("the density a correction leaves serves the next step while it is curr
     // The density held at the end of a step is the sum a density pass would
     // take over the same list at the same positions, to the bit (over the
     // split list, each pair once; ListSplit), and the sum over each
-    // particle's own neighbours to rounding.
+    // particle's own neighbours, found afresh, to rounding. (The solver's
+    // list is a half one: a fluid particle's entries are not all of its
+    // neighbours.)
     REQUIRE(s.neighbor_list().split.on);
+    REQUIRE(s.neighbor_list().split.half);
     Particles q = p;
     compute_fluid_density(q, s.neighbor_list(), s.grid(), s.kernel(), Exec::Serial);
+    NeighborGrid fresh(s.grid().spec());
+    fresh.build(p.x, Exec::Serial);
+    NeighborList whole;
+    fresh.build_list(p.x, whole, Exec::Serial, &p.kind);
     for (Index i = 0; i < p.size(); ++i) {
       if (p.kind[i] != Kind::Fluid) continue;
       REQUIRE(p.rho[i] == q.rho[i]);
-      REQUIRE(p.rho[i] ==
-              Approx(density_at(p, s.neighbor_list(), s.grid(), s.kernel(), i)).epsilon(1e-13));
+      REQUIRE(p.rho[i] == Approx(density_at(p, whole, fresh, s.kernel(), i)).epsilon(1e-13));
     }
   }
   // Summed afresh only after a reordering (steps 1, 9, 17, 25) or a rebuilt list.

@@ -155,10 +155,15 @@ TEST_CASE("the viscous step over a split list matches the full list's", "[viscos
   NeighborGrid grid(gs);
   grid.build(p.x, Exec::Serial);
   const CubicSpline kernel(s);
-  NeighborList full, split;
+  NeighborList full, split, half;
   grid.build_list(p.x, full, Exec::Serial, &p.kind, false);
   grid.build_list(p.x, split, Exec::Serial, &p.kind, true);
   REQUIRE(split.split.on);
+  // A half list (ListSplit::half) holds the split's groups alone.
+  NeighborGrid by_kind(gs);
+  by_kind.build(p.x, Exec::Serial, &p.kind);
+  by_kind.build_list(p.x, half, Exec::Serial, &p.kind, true, true);
+  REQUIRE(half.split.half);
   compute_fluid_density(p, full, grid, kernel, Exec::Serial);
   std::vector<Vec3> u;
   wall_velocity_field(p, full, grid, kernel, WallVelocity::Mirrored, u, Exec::Serial);
@@ -169,6 +174,8 @@ TEST_CASE("the viscous step over a split list matches the full list's", "[viscos
   apply_viscous_step(a, u, full, grid, kernel, nu, g, dt, scratch, Exec::Parallel);
   CHECK(scratch.empty());  // no split: the scratch is not touched
   apply_viscous_step(b, u, split, grid, kernel, nu, g, dt, scratch, Exec::Parallel);
+  Particles c = p;
+  apply_viscous_step(c, u, half, by_kind, kernel, nu, g, dt, scratch, Exec::Parallel);
   real largest = 0;
   for (Index i = 0; i < p.size(); ++i)
     if (p.kind[i] == Kind::Fluid) largest = std::max(largest, (a.v[i] - p.v[i] - dt * g).norm());
@@ -176,9 +183,11 @@ TEST_CASE("the viscous step over a split list matches the full list's", "[viscos
   for (Index i = 0; i < p.size(); ++i) {
     if (p.kind[i] != Kind::Fluid) {
       CHECK(b.v[i] == p.v[i]);
+      CHECK(c.v[i] == p.v[i]);
       continue;
     }
     // The same terms in another order: a rounding of a few ulps of the sums.
     CHECK((b.v[i] - a.v[i]).norm() <= 1e-12 * largest);
+    CHECK((c.v[i] - a.v[i]).norm() <= 1e-12 * largest);
   }
 }

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cassert>
 #include <cmath>
 #include <limits>
 #include <sstream>
@@ -30,10 +31,18 @@ struct GridSpec {
 /// add its term to both particles (build_list with `split`). Space is cut
 /// into slabs one cell thick across `axis`; a fluid neighbour j of fluid i is
 /// *forward* of i when it lies in the next slab (wrapping on a periodic axis)
-/// or in i's own slab with j > i, so each fluid pair is forward of exactly one
-/// of its two particles. A fluid particle's entries are ordered: its forward
-/// fluid neighbours, then its boundary neighbours, then the rest (each group
-/// in search order); a boundary particle's (its fluid neighbours) ascend.
+/// or in i's own slab and after i in the grid's sorted order
+/// (NeighborGrid::slot), so each fluid pair is forward of exactly one of its
+/// two particles. A fluid particle's entries are ordered: its forward fluid
+/// neighbours, then its boundary neighbours, then the rest (each group in
+/// search order); a boundary particle's (its fluid neighbours) ascend.
+///
+/// A *half* list (`half`) leaves the rest out: a fluid particle lists only
+/// its forward and boundary neighbours, and its search visits only the cells
+/// where those can lie (the boundary particles of the 27 cells, the fluid of
+/// the half of them that is forward). Every pass over a fluid pair must then
+/// be a split pass; a loop over a fluid particle's whole list would miss the
+/// neighbours it is forward of.
 ///
 /// A pass over i's forward pairs writes to particles of i's slab and the next
 /// one only. Slabs are therefore visited in phases (even slabs, then odd; on a
@@ -44,6 +53,7 @@ struct GridSpec {
 /// fixed by the list alone, whatever the number of threads.
 struct ListSplit {
   bool on = false;
+  bool half = false;              ///< the fluid lists hold no backward entries
   int axis = -1;                  ///< the axis across which slabs are cut (-1: one slab)
   std::vector<Index> forward;     ///< per particle: its leading forward fluid entries
   std::vector<Index> walls;       ///< per particle: the boundary entries right after them
@@ -114,14 +124,23 @@ class NeighborGrid {
   /// Whether any axis wraps (displacement() is then more than a difference).
   bool any_periodic() const { return any_periodic_; }
   const std::array<int, 3>& dims() const { return dims_; }
-  Index cell_count() const { return static_cast<Index>(cell_count_.size()); }
+  Index cell_count() const { return ncell_; }
+  /// Where each run of the sorted order starts, and its length. Binned
+  /// without kinds there is one run per cell (index c); binned by kind
+  /// (build with `kind`) the boundary particles of cell c are run c and its
+  /// fluid particles run cell_count() + c.
   const std::vector<Index>& cell_start() const { return cell_start_; }
   const std::vector<Index>& cell_counts() const { return cell_count_; }
+  /// Whether the last build sorted the boundary particles apart from the fluid.
+  bool binned_by_kind() const { return by_kind_; }
+  /// Particle i's place in the sorted order (cell_order()[slot(i)] == i).
+  Index slot(Index i) const { return slot_of_[i]; }
   std::size_t bytes() const {
-    std::size_t b = (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
-                     cell_of_.capacity() + hist_.capacity() + slab_of_.capacity()) *
-                        sizeof(Index) +
-                    (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
+    std::size_t b =
+        (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
+         cell_of_.capacity() + hist_.capacity() + slab_of_.capacity() + slot_of_.capacity()) *
+            sizeof(Index) +
+        (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
     return b;
   }
 
@@ -159,30 +178,36 @@ class NeighborGrid {
     return p;
   }
 
-  /// Bins the positions. Throws NumericalError naming the first particle whose
-  /// position is not finite.
-  void build(const std::vector<Vec3>& x, Exec exec) {
+  /// Bins the positions. With `kind`, every boundary particle is sorted
+  /// before every fluid one (each kind in cell order), which a half list's
+  /// search needs (build_list). Throws NumericalError naming the first
+  /// particle whose position is not finite.
+  void build(const std::vector<Vec3>& x, Exec exec, const std::vector<Kind>* kind = nullptr) {
     const Index n = static_cast<Index>(x.size());
     check_finite(x, exec);
     layout(x, exec);
     cell_of_.resize(static_cast<std::size_t>(n));
     parallel_for(exec, n, [&](Index i) { cell_of_[i] = cell_index(wrap(x[i])); });
-    counting_sort(n, exec);
+    by_kind_ = kind != nullptr;
+    counting_sort(n, kind, exec);
     // Positions in sorted order, wrapped into the periodic box: the list
-    // search reads each cell row as one contiguous run.
+    // search reads each cell row as one contiguous run (one per kind).
     px_.resize(static_cast<std::size_t>(n));
     py_.resize(static_cast<std::size_t>(n));
     pz_.resize(static_cast<std::size_t>(n));
+    slot_of_.resize(static_cast<std::size_t>(n));
     parallel_for(exec, n, [&](Index s) {
       const Vec3 q = wrap(x[sorted_[s]]);
       px_[s] = q.x();
       py_[s] = q.y();
       pz_[s] = q.z();
+      slot_of_[sorted_[s]] = s;
     });
   }
 
-  /// Particle indices in cell order (stable within a cell): the permutation that
-  /// Particles::permute applies for locality.
+  /// Particle indices in cell order (stable within a cell; binned by kind,
+  /// the boundary particles first): the permutation that Particles::permute
+  /// applies for locality.
   const std::vector<Index>& cell_order() const { return sorted_; }
 
   /// Call after the particles were permuted by cell_order(): the grid then
@@ -192,6 +217,7 @@ class NeighborGrid {
     for (std::size_t m = 0; m < sorted_.size(); ++m) {
       cell[m] = cell_of_[static_cast<std::size_t>(sorted_[m])];
       sorted_[m] = static_cast<Index>(m);
+      slot_of_[m] = static_cast<Index>(m);
     }
     cell_of_.swap(cell);
   }
@@ -203,13 +229,15 @@ class NeighborGrid {
     const real r2max = spec_.radius * spec_.radius;
     const Vec3& xi = x[i];
     for_each_stencil_cell(cell_of_[i], [&](Index c) {
-      const Index end = cell_start_[c] + cell_count_[c];
-      for (Index s = cell_start_[c]; s < end; ++s) {
-        const Index j = sorted_[s];
-        if (j == i) continue;
-        const Vec3 d = displacement(xi, x[j]);
-        const real r2 = d.squaredNorm();
-        if (r2 < r2max) f(j, d, r2);
+      for (Index run = c; run < static_cast<Index>(cell_count_.size()); run += ncell_) {
+        const Index end = cell_start_[run] + cell_count_[run];
+        for (Index s = cell_start_[run]; s < end; ++s) {
+          const Index j = sorted_[s];
+          if (j == i) continue;
+          const Vec3 d = displacement(xi, x[j]);
+          const real r2 = d.squaredNorm();
+          if (r2 < r2max) f(j, d, r2);
+        }
       }
     });
   }
@@ -225,15 +253,21 @@ class NeighborGrid {
   /// copy); the transpose is appended to those buffers afterwards.
   ///
   /// With `split` (and `kind`), fluid particles' entries are also ordered and
-  /// scheduled for the passes that visit each fluid pair once (ListSplit).
+  /// scheduled for the passes that visit each fluid pair once (ListSplit);
+  /// with `half` as well, the fluid lists leave out the pairs a fluid
+  /// particle is not forward of, and the search does not look for them. A
+  /// half list needs the grid binned by kind (build with `kind`).
   void build_list(const std::vector<Vec3>& x, NeighborList& out, Exec exec,
-                  const std::vector<Kind>* kind = nullptr, bool split = false) {
+                  const std::vector<Kind>* kind = nullptr, bool split = false, bool half = false) {
     const Index n = static_cast<Index>(x.size());
     out.radius = spec_.radius;
     out.first.resize(static_cast<std::size_t>(n));
     out.counts.resize(static_cast<std::size_t>(n));
     ListSplit& sp = out.split;
     sp.on = split && kind != nullptr;
+    sp.half = sp.on && half;
+    if (sp.half && !by_kind_)
+      throw std::logic_error("neighbour grid: a half list needs the grid binned by kind");
     if (sp.on) {
       choose_slabs(sp, *kind, n, exec);
       sp.forward.resize(static_cast<std::size_t>(n));
@@ -253,10 +287,13 @@ class NeighborGrid {
         const std::size_t before = buf.size();
         if (kind && (*kind)[i] != Kind::Fluid) {
           if (sp.on) sp.forward[i] = sp.walls[i] = 0;  // its list: transpose_boundary_lists
+        } else if (sp.half && !small_periodic_) {
+          append_half_rows(x, sp, i, buf, tmp, walls);
         } else {
           append_rows(x, i, buf, tmp, [](Index) { return true; });
           if (sp.on)
             order_entries(sp, *kind, i, buf.data() + before, buf.size() - before, walls, back);
+          if (sp.half) buf.resize(before + static_cast<std::size_t>(sp.forward[i] + sp.walls[i]));
         }
         out.first[i] = static_cast<Index>(before);
         out.counts[i] = static_cast<Index>(buf.size() - before);
@@ -517,7 +554,7 @@ class NeighborGrid {
       const Index j = e[k];
       const Index sj = slab_of_[j];
       const bool fluid = kind[j] == Kind::Fluid;
-      const bool fwd = fluid & ((sj == next) | ((sj == si) & (j > i)));
+      const bool fwd = fluid & ((sj == next) | ((sj == si) & (slot_of_[j] > slot_of_[i])));
       e[nf] = j;
       walls[nw] = j;
       back[nb] = j;
@@ -544,62 +581,34 @@ class NeighborGrid {
     return cell_number(c);
   }
 
-  // Appends to buf every j != i within the radius of x_i for which keep(j)
-  // holds. The 3 x 3 rows of cells around i's cell are contiguous runs of the
-  // sorted positions (cells are numbered along ax_[0] fastest); a run that crosses a
-  // periodic seam is split, and each part carries the image shift of its
-  // cells, so the distance is a plain difference. Each candidate is written
-  // and the end advanced by whether it is kept: about one candidate in six is
-  // a neighbour, in no predictable pattern, so a branch there would be
-  // mispredicted once per neighbour. An axis with fewer than three periodic
-  // cells falls back to the minimum-image search.
-  template <class Keep>
-  void append_rows(const std::vector<Vec3>& x, Index i, std::vector<Index>& buf,
-                   std::vector<Index>& tmp, Keep keep) const {
-    if (small_periodic_) {
-      for_each_neighbor(x, i, [&](Index j, const Vec3&, real) {
-        if (keep(j)) buf.push_back(j);
-      });
-      return;
-    }
+  // Calls f(o2, first_cell, last_cell, shift) for each row of i's 3 x 3 x 3
+  // stencil that can hold a neighbour: the cells [first_cell, last_cell] of
+  // one row along ax_[0], o2 the row's offset along ax_[2] (the split's slab
+  // axis), `shift` the image offset of its particles. The 3 x 3 rows of cells
+  // around i's cell are contiguous runs of the sorted positions (cells are
+  // numbered along ax_[0] fastest, one run per kind when binned by kind); a
+  // run that crosses a periodic seam is split, and each part carries the
+  // image shift of its cells, so the distance is a plain difference. Rows,
+  // and the end cells of a row, that lie wholly beyond the radius are skipped
+  // (a margin keeps rounding in the bound from dropping a neighbour; the
+  // distance test itself is exact). Not for an axis with fewer than three
+  // periodic cells (small_periodic_).
+  template <class F>
+  void for_each_row(Index i, const Vec3& xi, F&& f) const {
     const real r2max = spec_.radius * spec_.radius;
-    const Vec3 xi = wrap(x[i]);
-    const Index cell = cell_of_[i];
-    const std::array<int, 3> c = cell_coords(cell);
-    // Rows of cells run along a0 (consecutive cell numbers), over a1 and a2.
+    const std::array<int, 3> c = cell_coords(cell_of_[i]);
     const int a0 = ax_[0], a1 = ax_[1], a2 = ax_[2];
     const int n0 = dims_[a0];
     // The least distance on axis k from x_i to the cells at offset o: the
     // face of i's own cell on that side. A cell clamped at the edge of an open
     // axis only extends outwards, away from x_i, so the bound holds there too.
-    // Rows, and the end cells of a row, that lie wholly beyond the radius are
-    // skipped (a margin keeps rounding in the bound from dropping a
-    // neighbour; the distance test itself is exact).
     auto least = [&](int k, int o) {
       if (o == 0) return real(0);
       const real face = origin_[k] + (c[k] + (o > 0 ? 1 : 0)) * cell_size_[k];
       return std::max(real(0), o > 0 ? face - xi[k] : xi[k] - face);
     };
     const real reach = r2max * (1 + 1e-9);
-    std::size_t found = 0;  // kept so far, at the front of tmp
     const real left = least(a0, -1), right = least(a0, 1);
-    auto scan = [&](Index first_cell, Index last_cell, const Vec3& shift) {
-      const real sx = shift.x(), sy = shift.y(), sz = shift.z();
-      const Index begin = cell_start_[first_cell], end = cell_start_[last_cell + 1];
-      if (end <= begin) return;
-      const std::size_t need = found + static_cast<std::size_t>(end - begin);
-      if (tmp.size() < need) tmp.resize(2 * need);
-      Index* out = tmp.data();
-      std::size_t k = found;
-      const real ax = xi.x() - sx, ay = xi.y() - sy, az = xi.z() - sz;
-      for (Index s = begin; s < end; ++s) {
-        const real dx = ax - px_[s], dy = ay - py_[s], dz = az - pz_[s];
-        const Index j = sorted_[s];
-        out[k] = j;
-        k += static_cast<std::size_t>((dx * dx + dy * dy + dz * dz < r2max) & (j != i) & keep(j));
-      }
-      found = k;
-    };
     Vec3 shift = Vec3::Zero();
     for (int o2 = -1; o2 <= 1; ++o2) {
       int q2 = c[a2] + o2;
@@ -615,23 +624,104 @@ class NeighborGrid {
         const int x1 = c[a0] + (d2 + right * right < reach ? 1 : 0);
         shift[a0] = 0;
         if (!spec_.periodic[a0]) {
-          scan(row + std::max(x0, 0), row + std::min(x1, n0 - 1), shift);
+          f(o2, row + std::max(x0, 0), row + std::min(x1, n0 - 1), shift);
         } else {
           const real len = spec_.hi[a0] - spec_.lo[a0];
           const int lo = std::max(x0, 0), hi = std::min(x1, n0 - 1);
-          scan(row + lo, row + hi, shift);
+          f(o2, row + lo, row + hi, shift);
           shift[a0] = -len;
-          if (x0 < 0) scan(row + n0 - 1, row + n0 - 1, shift);
+          if (x0 < 0) f(o2, row + n0 - 1, row + n0 - 1, shift);
           shift[a0] = len;
-          if (x1 >= n0) scan(row, row, shift);
+          if (x1 >= n0) f(o2, row, row, shift);
         }
       }
     }
-    // A block's buffer grows by an eighth, not by doubling: half the list's
-    // memory was spare room before (docs/performance.md).
+  }
+
+  // Writes to tmp[found ..] the j in sorted slots [begin, end) within the
+  // radius of xi (x_i already wrapped; `shift` the image offset of the run)
+  // with j != i and keep(j), and returns the new end. Each candidate is
+  // written and the end advanced by whether it is kept: about one candidate
+  // in six is a neighbour, in no predictable pattern, so a branch there would
+  // be mispredicted once per neighbour.
+  template <class Keep>
+  std::size_t scan_run(const Vec3& xi, Index i, Index begin, Index end, const Vec3& shift,
+                       std::vector<Index>& tmp, std::size_t found, Keep keep) const {
+    if (end <= begin) return found;
+    const real r2max = spec_.radius * spec_.radius;
+    const std::size_t need = found + static_cast<std::size_t>(end - begin);
+    if (tmp.size() < need) tmp.resize(2 * need);
+    Index* out = tmp.data();
+    std::size_t k = found;
+    const real ax = xi.x() - shift.x(), ay = xi.y() - shift.y(), az = xi.z() - shift.z();
+    for (Index s = begin; s < end; ++s) {
+      const real dx = ax - px_[s], dy = ay - py_[s], dz = az - pz_[s];
+      const Index j = sorted_[s];
+      out[k] = j;
+      k += static_cast<std::size_t>((dx * dx + dy * dy + dz * dz < r2max) & (j != i) & keep(j));
+    }
+    return k;
+  }
+
+  // A block's buffer grows by an eighth, not by doubling: half the list's
+  // memory was spare room before (docs/performance.md).
+  static void append_found(std::vector<Index>& buf, const std::vector<Index>& tmp,
+                           std::size_t found) {
     const std::size_t need = buf.size() + found;
     if (need > buf.capacity()) buf.reserve(need + need / 8 + 64);
     buf.insert(buf.end(), tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(found));
+  }
+
+  // Appends to buf every j != i within the radius of x_i for which keep(j)
+  // holds, row by row of the stencil (for_each_row), each kind's run of a
+  // row in turn. An axis with fewer than three periodic cells falls back to
+  // the minimum-image search.
+  template <class Keep>
+  void append_rows(const std::vector<Vec3>& x, Index i, std::vector<Index>& buf,
+                   std::vector<Index>& tmp, Keep keep) const {
+    if (small_periodic_) {
+      for_each_neighbor(x, i, [&](Index j, const Vec3&, real) {
+        if (keep(j)) buf.push_back(j);
+      });
+      return;
+    }
+    const Vec3 xi = wrap(x[i]);
+    const Index runs = static_cast<Index>(cell_count_.size());
+    std::size_t found = 0;  // kept so far, at the front of tmp
+    for_each_row(i, xi, [&](int, Index first_cell, Index last_cell, const Vec3& shift) {
+      for (Index base = 0; base < runs; base += ncell_)
+        found = scan_run(xi, i, cell_start_[base + first_cell], cell_start_[base + last_cell + 1],
+                         shift, tmp, found, keep);
+    });
+    append_found(buf, tmp, found);
+  }
+
+  // A half list's entries of fluid particle i (ListSplit), searched in the
+  // grid binned by kind: its forward fluid neighbours, from the fluid runs of
+  // the rows in the next slab (o2 = 1) and of those in its own slab (o2 = 0)
+  // from the slot after i's on, then its boundary neighbours, from the
+  // boundary runs of every row (gathered in `wtmp` as the rows are visited).
+  // Sets the split's counts of i.
+  void append_half_rows(const std::vector<Vec3>& x, ListSplit& sp, Index i, std::vector<Index>& buf,
+                        std::vector<Index>& tmp, std::vector<Index>& wtmp) const {
+    const Vec3 xi = wrap(x[i]);
+    const Index after = slot_of_[i] + 1;
+    auto all = [](Index) { return true; };
+    std::size_t nf = 0, nw = 0;
+    for_each_row(i, xi, [&](int o2, Index first_cell, Index last_cell, const Vec3& shift) {
+      nw = scan_run(xi, i, cell_start_[first_cell], cell_start_[last_cell + 1], shift, wtmp, nw,
+                    all);
+      if (o2 < 0) return;
+      const Index begin = cell_start_[ncell_ + first_cell];
+      const Index end = cell_start_[ncell_ + last_cell + 1];
+      nf = scan_run(xi, i, o2 == 0 ? std::max(begin, after) : begin, end, shift, tmp, nf, all);
+    });
+    sp.forward[i] = static_cast<Index>(nf);
+    sp.walls[i] = static_cast<Index>(nw);
+    const std::size_t need = buf.size() + nf + nw;  // grown by an eighth, as in append_found
+    if (need > buf.capacity()) buf.reserve(need + need / 8 + 64);
+    buf.insert(buf.end(), tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(nf));
+    buf.insert(buf.end(), wtmp.begin(), wtmp.begin() + static_cast<std::ptrdiff_t>(nw));
   }
 
   // Maps a neighbour cell coordinate q on axis k into the grid. Returns false
@@ -683,36 +773,43 @@ class NeighborGrid {
         }
   }
 
-  // Stable counting sort of particle indices by cell. With several threads each
-  // thread counts and scatters its own contiguous chunk, so the order is the
-  // same as the serial sort whatever the thread count.
-  void counting_sort(Index n, Exec exec) {
+  // Stable counting sort of particle indices by cell (by kind, boundary
+  // first, then by cell, with `kind`). With several threads each thread
+  // counts and scatters its own contiguous chunk, so the order is the same as
+  // the serial sort whatever the thread count.
+  void counting_sort(Index n, const std::vector<Kind>* kind, Exec exec) {
     const std::size_t ncell = static_cast<std::size_t>(dims_[0]) * dims_[1] * dims_[2];
-    cell_count_.assign(ncell, 0);
-    cell_start_.assign(ncell + 1, 0);
+    ncell_ = static_cast<Index>(ncell);
+    const std::size_t nrun = kind ? 2 * ncell : ncell;
+    // The run of particle i: its cell, after every boundary run if it is fluid.
+    auto run_of = [&](Index i) {
+      return kind && (*kind)[i] == Kind::Fluid ? ncell_ + cell_of_[i] : cell_of_[i];
+    };
+    cell_count_.assign(nrun, 0);
+    cell_start_.assign(nrun + 1, 0);
     sorted_.resize(static_cast<std::size_t>(n));
     const int nt = (exec == Exec::Parallel) ? std::max(1, omp_get_max_threads()) : 1;
     if (nt == 1 || n < 4096) {
-      for (Index i = 0; i < n; ++i) ++cell_count_[cell_of_[i]];
-      for (std::size_t c = 0; c < ncell; ++c) cell_start_[c + 1] = cell_start_[c] + cell_count_[c];
+      for (Index i = 0; i < n; ++i) ++cell_count_[run_of(i)];
+      for (std::size_t c = 0; c < nrun; ++c) cell_start_[c + 1] = cell_start_[c] + cell_count_[c];
       std::vector<Index> fill(cell_start_.begin(), cell_start_.end() - 1);
-      for (Index i = 0; i < n; ++i) sorted_[fill[cell_of_[i]]++] = i;
+      for (Index i = 0; i < n; ++i) sorted_[fill[run_of(i)]++] = i;
       return;
     }
-    hist_.assign(static_cast<std::size_t>(nt) * ncell, 0);
+    hist_.assign(static_cast<std::size_t>(nt) * nrun, 0);
     auto chunk = [&](int t) { return static_cast<Index>((static_cast<long long>(n) * t) / nt); };
 #pragma omp parallel num_threads(nt)
     {
       const int t = omp_get_thread_num();
-      Index* h = hist_.data() + static_cast<std::size_t>(t) * ncell;
-      for (Index i = chunk(t); i < chunk(t + 1); ++i) ++h[cell_of_[i]];
+      Index* h = hist_.data() + static_cast<std::size_t>(t) * nrun;
+      for (Index i = chunk(t); i < chunk(t + 1); ++i) ++h[run_of(i)];
     }
-    for (std::size_t c = 0; c < ncell; ++c) {
+    for (std::size_t c = 0; c < nrun; ++c) {
       Index run = cell_start_[c];
       for (int t = 0; t < nt; ++t) {
-        Index& h = hist_[static_cast<std::size_t>(t) * ncell + c];
+        Index& h = hist_[static_cast<std::size_t>(t) * nrun + c];
         const Index cnt = h;
-        h = run;  // becomes this thread's write offset in cell c
+        h = run;  // becomes this thread's write offset in run c
         run += cnt;
       }
       cell_count_[c] = run - cell_start_[c];
@@ -721,8 +818,8 @@ class NeighborGrid {
 #pragma omp parallel num_threads(nt)
     {
       const int t = omp_get_thread_num();
-      Index* h = hist_.data() + static_cast<std::size_t>(t) * ncell;
-      for (Index i = chunk(t); i < chunk(t + 1); ++i) sorted_[h[cell_of_[i]]++] = i;
+      Index* h = hist_.data() + static_cast<std::size_t>(t) * nrun;
+      for (Index i = chunk(t); i < chunk(t + 1); ++i) sorted_[h[run_of(i)]++] = i;
     }
   }
 
@@ -740,9 +837,12 @@ class NeighborGrid {
   Vec3 origin_ = Vec3::Zero();
   Vec3 cell_size_ = Vec3::Ones();
   Vec3 inv_cell_ = Vec3::Ones();
-  std::vector<Index> cell_start_;
+  Index ncell_ = 0;                ///< cells in the grid
+  bool by_kind_ = false;           ///< the last build sorted boundary before fluid
+  std::vector<Index> cell_start_;  ///< per run (cell_start()), and one past the last
   std::vector<Index> cell_count_;
   std::vector<Index> sorted_;
+  std::vector<Index> slot_of_;  ///< each particle's place in sorted_
   std::vector<Index> cell_of_;
   std::vector<Index> hist_;
   std::vector<real> px_, py_, pz_;  ///< wrapped positions in sorted order
@@ -758,9 +858,13 @@ namespace glacier {
 /// Calls f(j, r_ij, r2) for each listed neighbour j of i, with r_ij the current
 /// minimum-image displacement. Listed pairs may lie beyond the kernel support
 /// (the list carries a skin); kernels return zero there.
+///
+/// Not for a fluid particle of a half list (ListSplit::half), whose list
+/// holds only some of its neighbours.
 template <class F>
 inline void for_each_listed_neighbor(const NeighborList& nl, const NeighborGrid& grid,
                                      const std::vector<Vec3>& x, Index i, F&& f) {
+  assert(!nl.split.half || nl.split.forward[i] + nl.split.walls[i] == 0);
   const Vec3& xi = x[i];
   const Index* js = nl.neighbors(i);
   const Index count = nl.counts[i];
@@ -829,6 +933,7 @@ template <class F>
 inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
                                   const std::vector<Vec3>& x, Index i, real r2max, PairBatch& batch,
                                   F&& f) {
+  assert(!nl.split.half || nl.split.forward[i] + nl.split.walls[i] == 0);  // whole lists only
   for_each_listed_batch(nl, grid, x, i, 0, nl.counts[i], r2max, batch, std::forward<F>(f));
 }
 

@@ -4,6 +4,7 @@
 // vectorized loop.
 #pragma once
 
+#include <cassert>
 #include <utility>
 
 #include "glacier/kernel.hpp"
@@ -60,6 +61,8 @@ template <KernelTerms T, class F>
 inline void for_each_kernel_pair(const NeighborList& nl, const NeighborGrid& grid,
                                  const CubicSpline& kernel, const std::vector<Vec3>& x, Index i,
                                  F&& f) {
+  // A fluid particle's list in a half list holds only some of its neighbours.
+  assert(!nl.split.half || nl.split.forward[i] + nl.split.walls[i] == 0);
   for_each_kernel_pair<T>(nl, grid, kernel, x, i, 0, nl.counts[i], std::forward<F>(f));
 }
 

@@ -151,13 +151,8 @@ class Solver {
     since_sort_ = r.since_sort;
     if (r.list_position.size() == static_cast<std::size_t>(p.size()) && p.size() > 0) {
       x_list_ = r.list_position;
-      grid_.build(x_list_, prm_.exec);
-      const CorrectionParams& cp = prm_.correction_params;
-      const bool boundary_pairs = prm_.correction && cp.method == CorrectionMethod::GradientShift &&
-                                  cp.shift_weight == ShiftWeight::Paper;
-      grid_.build_list(x_list_, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind,
-                       prm_.correction);
-      ++list_version_;
+      bin(x_list_, p);
+      list_from_grid(x_list_, p);
       list_layout_ = p.layout;
       // The uninterrupted run ended this step with the density current where
       // step() marks it so; the snapshot holds that density, to the bit.
@@ -185,7 +180,7 @@ class Solver {
     if (prm_.periodic[0] || prm_.periodic[1] || prm_.periodic[2])
       parallel_for(prm_.exec, n, [&](Index i) { p.x[i] = grid_.wrap(p.x[i]); });
     if (p.layout != list_layout_ || list_.size() != n || since_sort_ >= prm_.sort_interval) {
-      grid_.build(p.x, prm_.exec);
+      bin(p.x, p);
       const std::uint64_t before = p.layout;
       p.permute(grid_.cell_order());
       implicit_.permute(grid_.cell_order(), before, p.layout);
@@ -394,22 +389,45 @@ class Solver {
                                       : real(0);
     });
     if (moved2 <= limit2) return;
-    grid_.build(p.x, prm_.exec);
+    bin(p.x, p);
     build_list(p);
   }
 
   // Boundary particles list only fluid neighbours, except for the paper's
-  // shift, which compares the densities of boundary particles too. With the
-  // correction on (and not the paper's shift) the list is split, so that its
-  // passes and the density pass evaluate each fluid pair once (ListSplit).
-  void build_list(Particles& p) {
+  // shift, which compares the densities of boundary particles too.
+  bool boundary_pairs() const {
     const CorrectionParams& cp = prm_.correction_params;
-    const bool boundary_pairs = prm_.correction && cp.method == CorrectionMethod::GradientShift &&
-                                cp.shift_weight == ShiftWeight::Paper;
-    grid_.build_list(p.x, list_, prm_.exec, boundary_pairs ? nullptr : &p.kind, prm_.correction);
+    return prm_.correction && cp.method == CorrectionMethod::GradientShift &&
+           cp.shift_weight == ShiftWeight::Paper;
+  }
+  // With the correction on (and not the paper's shift) the list is split, so
+  // that its passes, the density pass and the explicit viscous step evaluate
+  // each fluid pair once (ListSplit). It is a half list, which leaves out
+  // the pairs a fluid particle is not forward of and does not search for
+  // them, unless a stage reads whole fluid lists: the clusters and the
+  // implicit viscosity do.
+  bool split_list() const {
+    return prm_.correction && !boundary_pairs();
+  }
+  bool half_list() const {
+    return split_list() && !prm_.clusters && prm_.viscosity != ViscosityMethod::Implicit;
+  }
+
+  // Bins positions x of particles p; by kind where the list will be half.
+  void bin(const std::vector<Vec3>& x, const Particles& p) {
+    grid_.build(x, prm_.exec, half_list() ? &p.kind : nullptr);
+  }
+
+  void list_from_grid(const std::vector<Vec3>& x, const Particles& p) {
+    grid_.build_list(x, list_, prm_.exec, boundary_pairs() ? nullptr : &p.kind, split_list(),
+                     half_list());
+    ++list_version_;
+  }
+
+  void build_list(Particles& p) {
+    list_from_grid(p.x, p);
     x_list_ = p.x;
     ++builds_;
-    ++list_version_;
   }
 
   // The clusters of the previous step (compact ids in p.cluster; particles
