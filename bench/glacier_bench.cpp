@@ -3,6 +3,8 @@
 //                                   per-stage ms per step, particle-steps/s,
 //                                   iterations, density errors, memory
 //   glacier_bench neighbors         the neighbour search alone: bin + list
+//                                   (the whole list, and the half list the
+//                                   solver builds for its split passes)
 // The output stage is timed apart: one snapshot of the final state per run.
 // Each measurement is repeated; thread counts alternate within each repeat so
 // that the runs compared are measured side by side, and the speedup is the
@@ -333,6 +335,24 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
       r["build_us_per_particle"] = 1e6 * std::chrono::duration<double>(t1 - t0).count() / y.size();
       r["query_us_per_particle"] = 1e6 * std::chrono::duration<double>(t2 - t1).count() / y.size();
       r["total_us_per_particle"] = r["build_us_per_particle"] + r["query_us_per_particle"];
+      // The half list of the same state (ListSplit::half), every particle
+      // fluid: the grid binned by kind, each pair found and held once, by
+      // the particle it is forward of, as the solver's split passes read it.
+      const std::vector<Kind> kind(y.size(), Kind::Fluid);
+      NeighborGrid half_grid(spec);
+      NeighborList half;
+      const auto t3 = std::chrono::steady_clock::now();
+      half_grid.build(y, Exec::Parallel, &kind);
+      const auto t4 = std::chrono::steady_clock::now();
+      half_grid.build_list(y, half, Exec::Parallel, &kind, true, true);
+      const auto t5 = std::chrono::steady_clock::now();
+      r["half_entries_per_particle"] = static_cast<double>(half.pairs()) / y.size();
+      r["half_build_us_per_particle"] =
+          1e6 * std::chrono::duration<double>(t4 - t3).count() / y.size();
+      r["half_query_us_per_particle"] =
+          1e6 * std::chrono::duration<double>(t5 - t4).count() / y.size();
+      r["half_total_us_per_particle"] =
+          r["half_build_us_per_particle"] + r["half_query_us_per_particle"];
       runs[t].push_back(r);
       table.rows.emplace_back("neighbors", r);
     }
@@ -344,14 +364,19 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
                    "mean_neighbours",
                    "build_us_per_particle",
                    "query_us_per_particle",
-                   "total_us_per_particle"};
+                   "total_us_per_particle",
+                   "half_entries_per_particle",
+                   "half_build_us_per_particle",
+                   "half_query_us_per_particle",
+                   "half_total_us_per_particle"};
   if (!csv.empty()) table.write_csv(csv, "bench");
   const Row& any = runs.begin()->second.front();
   std::cout << "neighbour search: " << static_cast<long>(any.at("particles")) << " particles, "
             << std::setprecision(3) << any.at("mean_neighbours")
             << " neighbours each on average, medians of " << repeats << " runs\n";
   print_medians(runs, threads,
-                {"build_us_per_particle", "query_us_per_particle", "total_us_per_particle"},
+                {"build_us_per_particle", "query_us_per_particle", "total_us_per_particle",
+                 "half_entries_per_particle", "half_total_us_per_particle"},
                 "total_us_per_particle");
   return kExitOk;
 }
@@ -385,7 +410,9 @@ int main(int argc, char** argv) {
   scene->add_option("--end", end, "simulated end time (overrides time.end)")
       ->check(CLI::Range(0.0, 1e30));
 
-  auto* nb = app.add_subcommand("neighbors", "the neighbour search alone: bin + list");
+  auto* nb = app.add_subcommand(
+      "neighbors",
+      "the neighbour search alone: bin + list (whole, then half as the solver builds)");
   long particles = 64000;
   double neighbours = 30;
   nb->add_option("--particles", particles, "particles on a jittered lattice")
