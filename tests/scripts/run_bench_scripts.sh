@@ -34,6 +34,9 @@ assert len(nb) == 4
 for r in nb:
     assert 27 < float(r["mean_neighbours"]) < 33, r["mean_neighbours"]
     assert float(r["total_us_per_particle"]) > 0
+    # The half list holds each pair once: half the whole list's entries.
+    assert abs(2 * float(r["half_entries_per_particle"]) - float(r["mean_neighbours"])) < 1e-6, r
+    assert float(r["half_total_us_per_particle"]) > 0
 print("glacier_bench: CSV rows complete")
 PY
 py="$src/.venv/bin/python"
