@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <set>
 
 #include "glacier/density.hpp"
 #include "glacier/kernel.hpp"
@@ -195,6 +196,67 @@ TEST_CASE("the last step's velocity is kept only where clusters read it", "[solv
     } else {
       CHECK(p.v_prev.empty());
       CHECK(p.v_prev.capacity() == 0);
+    }
+  }
+}
+
+// A half list (ListSplit::half) holds only the pairs a fluid particle is
+// forward of, which only the split passes read: a stage that reads a fluid
+// particle's whole list (the clusters, the implicit viscosity) must get a
+// whole one, holding every neighbour inside the support.
+TEST_CASE("the list is half only where no stage reads whole fluid lists", "[solver]") {
+  struct Case {
+    const char* name;
+    bool correction, clusters, implicit, paper_shift, split, half;
+  };
+  const Case cases[] = {{"correction, explicit viscosity", true, false, false, false, true, true},
+                        {"with clusters", true, true, false, false, true, false},
+                        {"with implicit viscosity", true, false, true, false, true, false},
+                        {"the paper's shift", true, false, false, true, false, false},
+                        {"no correction", false, false, false, false, false, false}};
+  for (const Case& c : cases) {
+    INFO(c.name);
+    Particles p;
+    std::uint64_t id = 0;
+    add_lattice(p, Kind::Fluid, Vec3::Zero(), 5, 5, 5, 1, 1, id);
+    add_lattice(p, Kind::Boundary, Vec3(-3, -3, -3), 11, 11, 3, 1, 1, id);
+    SolverParams sp;
+    sp.dt = 0.05;
+    sp.nu = 0.1;
+    sp.correction = c.correction;
+    sp.clusters = c.clusters;
+    sp.cluster_epsilon = 1e-3;
+    if (c.implicit) sp.viscosity = ViscosityMethod::Implicit;
+    if (c.paper_shift) {
+      sp.correction_params.method = CorrectionMethod::GradientShift;
+      sp.correction_params.shift_weight = ShiftWeight::Paper;
+    }
+    Solver s(sp);
+    for (int k = 0; k < 3; ++k) s.step(p);
+    const NeighborList& nl = s.neighbor_list();
+    REQUIRE(nl.split.on == c.split);
+    REQUIRE(nl.split.half == c.half);
+    // Every fluid particle's list holds every neighbour inside the support
+    // unless it is half, where it holds about half of its fluid ones.
+    GridSpec gs = s.grid().spec();
+    gs.radius = s.kernel().support();
+    NeighborGrid fresh(gs);
+    fresh.build(p.x, Exec::Serial);
+    std::size_t missing = 0, fluid_pairs = 0;
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      const std::set<Index> listed(nl.neighbors(i), nl.neighbors(i) + nl.count(i));
+      fresh.for_each_neighbor(p.x, i, [&](Index j, const Vec3&, real) {
+        if (p.kind[j] == Kind::Fluid) ++fluid_pairs;
+        if (!listed.count(j)) ++missing;
+      });
+    }
+    REQUIRE(fluid_pairs > 1000);
+    if (c.half) {
+      CHECK(missing * 3 > fluid_pairs);  // the backward half of the fluid pairs
+      CHECK(missing * 5 < 3 * fluid_pairs);
+    } else {
+      CHECK(missing == 0);
     }
   }
 }
