@@ -341,6 +341,7 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
       const std::vector<Kind> kind(y.size(), Kind::Fluid);
       NeighborGrid half_grid(spec);
       NeighborList half;
+      half_grid.build(y, Exec::Parallel, &kind);  // warm, as the whole list's grid is
       const auto t3 = std::chrono::steady_clock::now();
       half_grid.build(y, Exec::Parallel, &kind);
       const auto t4 = std::chrono::steady_clock::now();
