@@ -200,6 +200,18 @@ TEST_CASE("the last step's velocity is kept only where clusters read it", "[solv
   }
 }
 
+namespace {
+// A cube of n^3 fluid particles at spacing 1 on a floor of boundary particles
+// three layers thick, reaching three spacings past the cube on every side.
+Particles block_on_floor(int n) {
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3::Zero(), n, n, n, 1, 1, id);
+  add_lattice(p, Kind::Boundary, Vec3(-3, -3, -3), n + 6, n + 6, 3, 1, 1, id);
+  return p;
+}
+}  // namespace
+
 // A half list (ListSplit::half) holds only the pairs a fluid particle is
 // forward of, which only the split passes read: a stage that reads a fluid
 // particle's whole list (the clusters, the implicit viscosity) must get a
@@ -216,10 +228,7 @@ TEST_CASE("the list is half only where no stage reads whole fluid lists", "[solv
                         {"no correction", false, false, false, false, false, false}};
   for (const Case& c : cases) {
     INFO(c.name);
-    Particles p;
-    std::uint64_t id = 0;
-    add_lattice(p, Kind::Fluid, Vec3::Zero(), 5, 5, 5, 1, 1, id);
-    add_lattice(p, Kind::Boundary, Vec3(-3, -3, -3), 11, 11, 3, 1, 1, id);
+    Particles p = block_on_floor(5);
     SolverParams sp;
     sp.dt = 0.05;
     sp.nu = 0.1;
@@ -263,10 +272,7 @@ TEST_CASE("the list is half only where no stage reads whole fluid lists", "[solv
 
 TEST_CASE("the density a correction leaves serves the next step while it is current", "[solver]") {
   // A 6^3 block settling on a floor three layers thick.
-  Particles p;
-  std::uint64_t id = 0;
-  add_lattice(p, Kind::Fluid, Vec3::Zero(), 6, 6, 6, 1, 1, id);
-  add_lattice(p, Kind::Boundary, Vec3(-3, -3, -3), 12, 12, 3, 1, 1, id);
+  Particles p = block_on_floor(6);
   SolverParams sp;
   sp.dt = 0.05;
   sp.gravity = Vec3(0, 0, -1);
