@@ -243,7 +243,8 @@ class NeighborGrid {
   }
 
   /// Builds the neighbour lists of every particle from the binned state.
-  /// Fluid particles always list every neighbour. With `kind`, a boundary
+  /// Fluid particles list every neighbour (a half list: only their forward
+  /// and boundary ones; see below). With `kind`, a boundary
   /// particle lists only its fluid neighbours (every stage that reads a
   /// boundary particle's list averages fluid around it), in ascending order:
   /// its list is the transpose of the fluid lists' boundary entries, so only
@@ -319,7 +320,8 @@ class NeighborGrid {
 
   // Gives each boundary particle the fluid particles that list it, in
   // ascending order, appended to its block's buffer after the fluid lists
-  // there. A fluid list holds every neighbour within the radius, so this is
+  // there. A fluid list holds every boundary neighbour within the radius
+  // (a half list too), so this is
   // the set a search from the boundary particle finds (up to the rounding of
   // the distance at the radius itself, which the list's skin makes
   // immaterial), and no search is run from the boundary, most of whose
