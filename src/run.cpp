@@ -110,7 +110,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     first = resume->step;
     // The last step's largest fluid speed, as that step computed it.
     const Particles& p = sc.particles;
-    max_speed = parallel_max(sc.solver.exec, p.size(), 0, [&](Index i) {
+    max_speed = parallel_max(sc.solver.exec, p.span(Kind::Fluid), 0, [&](Index i) {
       return p.kind[i] == Kind::Fluid ? p.v[i].norm() : real(0);
     });
   }

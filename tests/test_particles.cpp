@@ -67,3 +67,40 @@ TEST_CASE("without clusters v_prev is not kept, and every other field still foll
   p.add(Kind::Fluid, Vec3(30, 0, 0), 1, 1, 30);
   CHECK(p.v_prev.size() == 21);
 }
+
+TEST_CASE("span holds every particle of a kind and no more than it must", "[particles]") {
+  Particles p;
+  CHECK(p.span(Kind::Fluid).size() == 0);
+  const Kind B = Kind::Boundary, F = Kind::Fluid;
+  // Sorted by kind, boundary first (as the grid bins for half lists), then
+  // mixed, then each kind alone, at either end.
+  const std::vector<std::vector<Kind>> layouts = {
+      {B, B, B, F, F}, {F, B, F, B, B, F, B}, {F, F, F}, {B}, {F, B, B, B}, {B, B, F}};
+  for (const auto& kinds : layouts) {
+    Particles q;
+    for (std::size_t i = 0; i < kinds.size(); ++i)
+      q.add(kinds[i], Vec3::Zero(), 1, 1, static_cast<std::uint64_t>(i));
+    for (const Kind k : {F, B}) {
+      const IndexRange r = q.span(k);
+      const Index n = q.count(k);
+      INFO("layout of " << kinds.size() << ", kind " << static_cast<int>(k));
+      if (n == 0) {
+        CHECK(r.size() == 0);
+        continue;
+      }
+      // It starts and ends at one of the kind, so no smaller range holds them all.
+      REQUIRE(r.size() >= n);
+      CHECK(q.kind[r.begin] == k);
+      CHECK(q.kind[r.end - 1] == k);
+      for (Index i = 0; i < q.size(); ++i)
+        if (q.kind[i] == k) CHECK((i >= r.begin && i < r.end));
+    }
+  }
+  Particles sorted;
+  for (int i = 0; i < 4; ++i) sorted.add(B, Vec3::Zero(), 1, 1, i);
+  for (int i = 0; i < 3; ++i) sorted.add(F, Vec3::Zero(), 1, 1, 4 + i);
+  CHECK(sorted.span(F).begin == 4);
+  CHECK(sorted.span(F).end == 7);
+  CHECK(sorted.span(B).begin == 0);
+  CHECK(sorted.span(B).end == 4);
+}

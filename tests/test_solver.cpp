@@ -1,18 +1,22 @@
 // One time step and the two physics checks of REFERENCE §2: a hydrostatic
 // column and a Newtonian film on an incline.
 #include <sys/wait.h>
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iterator>
+#include <random>
 #include <set>
 
 #include "glacier/density.hpp"
 #include "glacier/kernel.hpp"
 #include "glacier/lattice.hpp"
 #include "glacier/output.hpp"
+#include "glacier/parallel.hpp"
 #include "glacier/run.hpp"
 #include "glacier/scenes.hpp"
 #include "glacier/solver.hpp"
@@ -266,6 +270,70 @@ TEST_CASE("the list is half only where no stage reads whole fluid lists", "[solv
       CHECK(missing * 5 < 3 * fluid_pairs);
     } else {
       CHECK(missing == 0);
+    }
+  }
+}
+
+TEST_CASE("parallel_top2 gives the two largest values, a repeated maximum twice", "[solver]") {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<real> u(0, 1);
+  for (const Index n : {0, 1, 2, 255, 256, 257, 5000}) {
+    for (const bool repeat_max : {false, true}) {
+      INFO("n = " << n << (repeat_max ? ", the maximum twice" : ""));
+      std::vector<real> v(static_cast<std::size_t>(n));
+      for (real& x : v) x = u(rng);
+      // The maximum again, in a different block of kBlock values.
+      if (repeat_max && n > 1) v[0] = v[n - 1] = 2;
+      std::vector<real> sorted = v;
+      std::sort(sorted.begin(), sorted.end(), std::greater<real>());
+      const real first = n > 0 ? sorted[0] : -1, second = n > 1 ? sorted[1] : -1;
+      for (const Exec e : {Exec::Serial, Exec::Parallel}) {
+        const auto [a, b] = parallel_top2(e, n, -1, [&](Index i) { return v[i]; });
+        CHECK(a == first);
+        CHECK(b == second);
+      }
+    }
+  }
+}
+
+TEST_CASE("a list is reused while the two largest moves since it was built fit in the skin",
+          "[solver]") {
+  // h = 1: support 2, skin 0.2, so the list holds the pairs within 2.2 where
+  // it was built. Two particles start 2.21 apart, unlisted, and close in along
+  // x at constant speed (no gravity, no viscosity, no correction).
+  struct Case {
+    const char* name;
+    real u_a, u_b;     // each one's move per step, toward the other
+    int rebuilt_step;  // the first step after the first that rebuilds
+  };
+  // Both moving 0.06 a step: after one step the moves sum to 0.12 (the list
+  // serves; twice the largest move, 0.12 too, would also let it), after two
+  // to 0.24 > 0.2, and the pair, now 1.97 apart, is inside the support.
+  // One moving 0.16 a step, the other at rest: after one step 0.16 fits the
+  // skin (twice the largest, 0.32, would rebuild), after two 0.32 does not.
+  const Case cases[] = {{"both moving", 0.06, 0.06, 2}, {"one moving", 0.16, 0, 2}};
+  for (const Case& c : cases) {
+    INFO(c.name);
+    Particles p;
+    p.add(Kind::Fluid, Vec3(0, 0, 0), 1, 1, 0);
+    p.add(Kind::Fluid, Vec3(2.21, 0, 0), 1, 1, 1);
+    SolverParams sp;
+    sp.dt = 1;
+    sp.gravity = Vec3::Zero();
+    sp.correction = false;
+    sp.sort_interval = 1000;
+    p.v[0] = Vec3(c.u_a, 0, 0);
+    p.v[1] = Vec3(-c.u_b, 0, 0);
+    Solver s(sp);
+    for (int k = 0; k < 4; ++k) {
+      INFO("step " << k);
+      const real d = (p.x[1] - p.x[0]).norm();  // where this step's list serves
+      const StepStats st = s.step(p);
+      CHECK(st.list_builds == (k == 0 || k == c.rebuilt_step ? 1 : 0));
+      // Inside the support means listed, and a pair is listed both ways.
+      const NeighborList& nl = s.neighbor_list();
+      const bool listed = nl.count(0) == 1 && nl.count(1) == 1;
+      if (d < s.kernel().support()) CHECK(listed);
     }
   }
 }

@@ -30,13 +30,13 @@ inline real density_at(const Particles& p, const NeighborList& nl, const Neighbo
 inline void compute_fluid_density(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                                   const CubicSpline& kernel, Exec exec) {
   if (!nl.split.on) {
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.rho[i] = density_at(p, nl, grid, kernel, i);
     });
     return;
   }
   const real w0 = kernel.W(0);
-  parallel_for(exec, p.size(), [&](Index i) {
+  parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] == Kind::Fluid) p.rho[i] = p.mass[i] * w0;
   });
   const ListSplit& sp = nl.split;

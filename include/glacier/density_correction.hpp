@@ -194,7 +194,7 @@ class DensityCorrector {
     }
     const real eps_r = prm.relaxation / (kernel.h * kernel.h);
     const real inv_rho0 = 1 / rho0;
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       real rho = p.mass[i] * kernel.W(0);
       real gx = 0, gy = 0, gz = 0;  // sum_j m_j grad W_ij
@@ -237,7 +237,7 @@ class DensityCorrector {
     std::vector<real>& lambda = scratch_.lambda;
     std::vector<Vec3>& acc = scratch_.acc;
     acc.resize(static_cast<std::size_t>(p.size()));
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       p.rho[i] = p.mass[i] * w0;
       acc[i] = Vec3::Zero();
@@ -288,7 +288,7 @@ class DensityCorrector {
       acc[i] += Vec3(gx, gy, gz);
       lambda[i] += sum_grad2;
     });
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real c = constraint(p.rho[i], rho0, prm.clamp);
       const real denom = (lambda[i] + acc[i].squaredNorm()) * inv_rho0 * inv_rho0 + eps_r;
@@ -308,7 +308,7 @@ class DensityCorrector {
     compute_fluid_density(p, nl, grid, kernel, exec);
     const bool newton = prm.method == CorrectionMethod::PositionBased;
     const real shift = prm.shift_step * kernel.h * kernel.h;
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real c = constraint(p.rho[i], rho0, prm.clamp);
       scratch_.lambda[i] = newton ? -prm.omega * c / scratch_.denom[i] : -shift * c;
@@ -324,7 +324,7 @@ class DensityCorrector {
   // terms, which carry lambda_i + lambda_j, outweigh the wall.
   void extrapolate_boundary_lambda(const Particles& p, const NeighborList& nl,
                                    const NeighborGrid& grid, const CubicSpline& kernel, Exec exec) {
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Boundary), [&](Index i) {
       if (p.kind[i] != Kind::Boundary) return;
       real sum = 0, wsum = 0;
       for_each_kernel_pair<KernelTerms::W>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
@@ -350,7 +350,7 @@ class DensityCorrector {
       displace_lambda_split(p, nl, grid, kernel, rho0, exec, emit);
       return;
     }
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real li = scratch_.lambda[i];
       real dx = 0, dy = 0, dz = 0;
@@ -384,7 +384,7 @@ class DensityCorrector {
     std::vector<Vec3>& acc = scratch_.acc;
     // Sized here too: a lambda taken from the density alone sizes nothing.
     acc.resize(static_cast<std::size_t>(p.size()));
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
     });
     const ListSplit& sp = nl.split;
@@ -426,7 +426,7 @@ class DensityCorrector {
       }
       acc[i] += Vec3(dx, dy, dz);
     });
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) emit(i, acc[i] / rho0);
     });
   }
@@ -454,7 +454,7 @@ class DensityCorrector {
                             Exec exec, Emit& emit) {
     const real support = kernel.support();
     const real step = prm.shift_step * kernel.h * kernel.h;
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const real rho_i = scratch_.lambda[i];
       Vec3 num = Vec3::Zero();
@@ -477,8 +477,8 @@ class DensityCorrector {
       const real c = constraint(p.rho[i], rho0, prm.clamp);
       return std::abs(c);
     };
-    st.max_error = parallel_max(exec, p.size(), 0, err);
-    st.mean_error = nfluid > 0 ? parallel_sum(exec, p.size(), err) / nfluid : 0;
+    st.max_error = parallel_max(exec, p.span(Kind::Fluid), 0, err);
+    st.mean_error = nfluid > 0 ? parallel_sum(exec, p.span(Kind::Fluid), err) / nfluid : 0;
   }
 
   CorrectionScratch scratch_;

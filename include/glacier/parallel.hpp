@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <utility>
 #include <vector>
 
 #include "glacier/types.hpp"
@@ -20,14 +21,28 @@ enum class Exec { Serial, Parallel };
 
 inline constexpr int kBlock = 256;
 
+/// The indices [begin, end): a loop over the particles of one kind runs over
+/// the range that holds them all (Particles::span), not over every particle.
+struct IndexRange {
+  Index begin = 0;
+  Index end = 0;
+  Index size() const { return end > begin ? end - begin : 0; }
+};
+
 template <class F>
-void parallel_for(Exec exec, Index n, F&& f) {
+void parallel_for(Exec exec, IndexRange r, F&& f) {
+  const Index begin = r.begin, end = std::max(r.begin, r.end);
   if (exec == Exec::Parallel) {
 #pragma omp parallel for schedule(dynamic, kBlock)
-    for (Index i = 0; i < n; ++i) f(i);
+    for (Index i = begin; i < end; ++i) f(i);
   } else {
-    for (Index i = 0; i < n; ++i) f(i);
+    for (Index i = begin; i < end; ++i) f(i);
   }
+}
+
+template <class F>
+void parallel_for(Exec exec, Index n, F&& f) {
+  parallel_for(exec, IndexRange{0, n}, std::forward<F>(f));
 }
 
 /// f(t) for each task t in [0, n), one task at a time handed to whichever
@@ -43,17 +58,19 @@ void parallel_tasks(Exec exec, Index n, F&& f) {
   }
 }
 
-/// Sum of f(i) over i in [0, n): partial sums over fixed blocks of kBlock
-/// indices, added in block order. The rounding is therefore the same serially
-/// and with any number of threads.
+/// Sum of f(i) over i in r: partial sums over fixed blocks of kBlock indices
+/// from r.begin, added in block order. The rounding is therefore the same
+/// serially and with any number of threads.
 template <class F>
-real parallel_sum(Exec exec, Index n, F&& f) {
+real parallel_sum(Exec exec, IndexRange r, F&& f) {
+  const Index n = r.size();
   const Index nblocks = (n + kBlock - 1) / kBlock;
   std::vector<real> partial(static_cast<std::size_t>(nblocks), 0);
   auto block = [&](Index b) {
-    const Index end = std::min<Index>(n, (b + 1) * kBlock);
+    const Index begin = r.begin + b * kBlock;
+    const Index end = r.begin + std::min<Index>(n, (b + 1) * kBlock);
     real s = 0;
-    for (Index i = b * kBlock; i < end; ++i) s += f(i);
+    for (Index i = begin; i < end; ++i) s += f(i);
     partial[b] = s;
   };
   if (exec == Exec::Parallel) {
@@ -67,23 +84,77 @@ real parallel_sum(Exec exec, Index n, F&& f) {
   return s;
 }
 
-/// Maximum of f(i) over i in [0, n), or `init` when n == 0.
 template <class F>
-real parallel_max(Exec exec, Index n, real init, F&& f) {
+real parallel_sum(Exec exec, Index n, F&& f) {
+  return parallel_sum(exec, IndexRange{0, n}, std::forward<F>(f));
+}
+
+/// Maximum of f(i) over i in r, or `init` when r is empty.
+template <class F>
+real parallel_max(Exec exec, IndexRange r, real init, F&& f) {
+  const Index begin = r.begin, end = std::max(r.begin, r.end);
   real m = init;
   if (exec == Exec::Parallel) {
 #pragma omp parallel for schedule(dynamic, kBlock) reduction(max : m)
-    for (Index i = 0; i < n; ++i) {
+    for (Index i = begin; i < end; ++i) {
       const real v = f(i);
       if (v > m) m = v;
     }
   } else {
-    for (Index i = 0; i < n; ++i) {
+    for (Index i = begin; i < end; ++i) {
       const real v = f(i);
       if (v > m) m = v;
     }
   }
   return m;
+}
+
+template <class F>
+real parallel_max(Exec exec, Index n, real init, F&& f) {
+  return parallel_max(exec, IndexRange{0, n}, init, std::forward<F>(f));
+}
+
+/// The two largest values of f(i) over i in r (a value counted once for each
+/// i it is taken at, so they are equal when the maximum is taken twice), each
+/// `init` where r is too small. Partial results over fixed blocks of kBlock
+/// indices, merged in block order: the same with any number of threads.
+template <class F>
+std::pair<real, real> parallel_top2(Exec exec, IndexRange r, real init, F&& f) {
+  const Index n = r.size();
+  const Index nblocks = (n + kBlock - 1) / kBlock;
+  std::vector<std::pair<real, real>> partial(static_cast<std::size_t>(nblocks), {init, init});
+  auto push = [](std::pair<real, real>& t, real v) {
+    if (v > t.first) {
+      t.second = t.first;
+      t.first = v;
+    } else if (v > t.second) {
+      t.second = v;
+    }
+  };
+  auto block = [&](Index b) {
+    const Index begin = r.begin + b * kBlock;
+    const Index end = r.begin + std::min<Index>(n, (b + 1) * kBlock);
+    std::pair<real, real> t{init, init};
+    for (Index i = begin; i < end; ++i) push(t, f(i));
+    partial[b] = t;
+  };
+  if (exec == Exec::Parallel) {
+#pragma omp parallel for schedule(dynamic)
+    for (Index b = 0; b < nblocks; ++b) block(b);
+  } else {
+    for (Index b = 0; b < nblocks; ++b) block(b);
+  }
+  std::pair<real, real> top{init, init};
+  for (const auto& t : partial) {
+    push(top, t.first);
+    push(top, t.second);
+  }
+  return top;
+}
+
+template <class F>
+std::pair<real, real> parallel_top2(Exec exec, Index n, real init, F&& f) {
+  return parallel_top2(exec, IndexRange{0, n}, init, std::forward<F>(f));
 }
 
 }  // namespace glacier

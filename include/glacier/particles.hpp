@@ -5,8 +5,10 @@
 
 #include <cassert>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
+#include "glacier/parallel.hpp"
 #include "glacier/types.hpp"
 
 namespace glacier {
@@ -76,6 +78,22 @@ struct Particles {
       v_prev.clear();
       v_prev.shrink_to_fit();
     }
+  }
+
+  /// The smallest index range that holds every particle of kind k (empty
+  /// where there is none). Where the particles are sorted by kind (the grid's
+  /// binning for half lists; NeighborGrid::build), it holds that kind alone,
+  /// so a loop over one kind's particles skips the rest; elsewhere it may hold
+  /// the other kind too, and such a loop still tests each particle's kind.
+  IndexRange span(Kind k) const {
+    const std::size_t n = kind.size();
+    static_assert(sizeof(Kind) == 1, "span() finds a kind with memchr");
+    const void* first = n > 0 ? std::memchr(kind.data(), static_cast<int>(k), n) : nullptr;
+    if (first == nullptr) return {};
+    const std::size_t lo = static_cast<std::size_t>(static_cast<const Kind*>(first) - kind.data());
+    std::size_t hi = n;
+    while (kind[hi - 1] != k) --hi;
+    return {static_cast<Index>(lo), static_cast<Index>(hi)};
   }
 
   Index count(Kind k) const {

@@ -211,7 +211,7 @@ class Solver {
       corrector_.swap_sums_buffer(visc_sums_);
     } else {
       const Vec3 dv = dt * prm_.gravity;
-      parallel_for(prm_.exec, n, [&](Index i) {
+      parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
         if (p.kind[i] == Kind::Fluid) p.v[i] += dv;
       });
     }
@@ -227,7 +227,7 @@ class Solver {
     // forces). The correction then sees the cluster where it would go; after
     // it, form_clusters moves cluster particles rigidly again.
     if (prm_.clusters) rigid_cluster_velocities(p);
-    parallel_for(prm_.exec, n, [&](Index i) {
+    parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
     });
     check_state(p, Stage::Viscosity);
@@ -254,7 +254,7 @@ class Solver {
     // equal, but at a dt so small that dt v* is below the rounding of x the
     // first loses v* entirely; the second keeps it exactly when nothing moved.
     const real inv_dt = 1 / dt;
-    parallel_for(prm_.exec, n, [&](Index i) {
+    parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid)
         p.v[i] += (p.x[i] - provisional(x_old_[i], p.v[i], dt)) * inv_dt;
     });
@@ -267,10 +267,10 @@ class Solver {
     }
     st.times.clusters = clock.lap();
 
-    st.kinetic_energy = parallel_sum(prm_.exec, n, [&](Index i) {
+    st.kinetic_energy = parallel_sum(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       return p.kind[i] == Kind::Fluid ? real(0.5) * p.mass[i] * p.v[i].squaredNorm() : real(0);
     });
-    st.max_speed = parallel_max(prm_.exec, n, 0, [&](Index i) {
+    st.max_speed = parallel_max(prm_.exec, p.span(Kind::Fluid), 0, [&](Index i) {
       return p.kind[i] == Kind::Fluid ? p.v[i].norm() : real(0);
     });
     if (p.kept_v_prev) p.v_prev = p.v;
@@ -377,18 +377,20 @@ class Solver {
   }
 
   // Verlet-list reuse: the list holds every pair within support + skin when
-  // built, so it still holds every pair within the support while no particle
-  // has moved more than half the skin since.
+  // built. A pair's distance has shrunk since by at most the sum of its two
+  // particles' moves, which is at most the sum of the two largest moves of any
+  // particles, so the list still holds every pair within the support while
+  // that sum is at most the skin. (Twice the largest move, the usual test,
+  // also bounds it, but a few fast particles then rebuild the list for all.)
   // Distances are minimum-image, so a wrap across a periodic seam is no move.
   void refresh_list(Particles& p) {
-    const real half_skin = 0.5 * (grid_.radius() - kernel_.support());
-    const real limit2 = half_skin * half_skin;
+    const real skin = grid_.radius() - kernel_.support();
     // Boundary particles never move: only fluid is measured.
-    const real moved2 = parallel_max(prm_.exec, p.size(), 0, [&](Index i) {
+    const auto [first2, second2] = parallel_top2(prm_.exec, p.span(Kind::Fluid), 0, [&](Index i) {
       return p.kind[i] == Kind::Fluid ? grid_.displacement(p.x[i], x_list_[i]).squaredNorm()
                                       : real(0);
     });
-    if (moved2 <= limit2) return;
+    if (std::sqrt(first2) + std::sqrt(second2) <= skin) return;
     bin(p.x, p);
     build_list(p);
   }
@@ -500,9 +502,12 @@ class Solver {
       if (!p.x[i].allFinite() || !p.v[i].allFinite()) return true;
       return vmax > 0 && p.kind[i] == Kind::Fluid && p.v[i].squaredNorm() > vmax * vmax;
     };
-    // The lowest bad index i scores n - i; none scores 0.
+    // The lowest bad index i scores n - i; none scores 0. Only fluid moves
+    // within a step: the boundary particles are checked once a step, with
+    // the first stage.
+    const IndexRange range = stage == Stage::Viscosity ? IndexRange{0, n} : p.span(Kind::Fluid);
     const real score = parallel_max(
-        prm_.exec, n, 0, [&](Index i) { return bad(i) ? static_cast<real>(n - i) : real(0); });
+        prm_.exec, range, 0, [&](Index i) { return bad(i) ? static_cast<real>(n - i) : real(0); });
     if (score == 0) return;
     const Index i = n - static_cast<Index>(score);
     const bool finite = p.x[i].allFinite() && p.v[i].allFinite();

@@ -88,7 +88,7 @@ inline void add_viscous_acceleration(const Particles& p, const std::vector<Vec3>
                                      const NeighborList& nl, const NeighborGrid& grid,
                                      const CubicSpline& kernel, real nu, std::vector<Vec3>& acc,
                                      Exec exec) {
-  parallel_for(exec, p.size(), [&](Index i) {
+  parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] == Kind::Fluid) acc[i] += nu * laplacian_morris(p, u, nl, grid, kernel, i);
   });
 }
@@ -106,7 +106,7 @@ inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const N
                                const NeighborGrid& grid, const CubicSpline& kernel, real nu,
                                const Vec3& g, real dt, std::vector<Vec3>& sums, Exec exec) {
   if (!nl.split.on) {
-    parallel_for(exec, p.size(), [&](Index i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
       const Vec3 acc = g + nu * laplacian_morris(p, u, nl, grid, kernel, i);
       p.v[i] += dt * acc;
@@ -115,7 +115,7 @@ inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const N
   }
   const real eta2 = real(0.01) * kernel.h * kernel.h;
   sums.resize(static_cast<std::size_t>(p.size()));
-  parallel_for(exec, p.size(), [&](Index i) {
+  parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] == Kind::Fluid) sums[i] = Vec3::Zero();
   });
   const ListSplit& sp = nl.split;
@@ -161,7 +161,7 @@ inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const N
         });
     sums[i] += Vec3(lx, ly, lz);
   });
-  parallel_for(exec, p.size(), [&](Index i) {
+  parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] != Kind::Fluid) return;
     const Vec3 acc = g + nu * sums[i];
     p.v[i] += dt * acc;
