@@ -47,6 +47,7 @@ void check_against_brute_force(const std::vector<Vec3>& x, const GridSpec& spec)
     NeighborList nl;
     g.build_list(x, nl, exec);
     CHECK(from_list(nl) == expect);
+    CHECK_FALSE(nl.has_wet);  // no kinds: no wet boundary to name
   }
 }
 
@@ -277,6 +278,12 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
       }
       CHECK(empty_boundary > 100);  // the boundary above z = 2.6 sees no fluid
       CHECK(listed_boundary > 50);  // lists long enough to show their order
+      // The wet boundary particles: those with a fluid neighbour, ascending.
+      REQUIRE(nl.has_wet);
+      std::vector<Index> wet;
+      for (Index i = 0; i < nl.size(); ++i)
+        if (kind[i] == Kind::Boundary && nl.count(i) > 0) wet.push_back(i);
+      CHECK(nl.wet == wet);
       if (exec == Exec::Serial) {
         serial = nl;
       } else {

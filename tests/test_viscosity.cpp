@@ -118,6 +118,20 @@ TEST_CASE("mirrored wall velocity vanishes on the interface", "[viscosity]") {
   // Shepard average of the fluid it sees: layers at s/2 and 3s/2 weighted by W.
   CHECK(u[b].x() < 0);
   CHECK(u[b].x() == Approx(-0.5 * s).epsilon(0.25));
+  // A list built with kinds names the boundary particles with fluid
+  // neighbours, and only those are averaged; the field is the same (to the
+  // rounding of the sums' order: such a boundary list ascends), and the
+  // lowest layer, 3 spacings from the fluid, keeps its own velocity.
+  NeighborList with_kinds;
+  grid.build_list(p.x, with_kinds, Exec::Serial, &p.kind);
+  REQUIRE(with_kinds.has_wet);
+  REQUIRE(with_kinds.wet.size() < static_cast<std::size_t>(p.count(Kind::Boundary)));
+  std::vector<Vec3> u_wet(p.v.size(), Vec3::Constant(7));
+  wall_velocity_field(p, with_kinds, grid, k, WallVelocity::Mirrored, u_wet, Exec::Parallel);
+  for (Index i = 0; i < p.size(); ++i) {
+    INFO("particle " << i);
+    CHECK((u_wet[i] - u[i]).norm() <= 1e-14);
+  }
   wall_velocity_field(p, nl, grid, k, WallVelocity::Own, u, Exec::Serial);
   CHECK(u[b].norm() == 0);
 }

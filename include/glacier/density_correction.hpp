@@ -324,7 +324,14 @@ class DensityCorrector {
   // terms, which carry lambda_i + lambda_j, outweigh the wall.
   void extrapolate_boundary_lambda(const Particles& p, const NeighborList& nl,
                                    const NeighborGrid& grid, const CubicSpline& kernel, Exec exec) {
-    parallel_for(exec, p.span(Kind::Boundary), [&](Index i) {
+    // Over the boundary particles with a fluid neighbour where the list
+    // names them: the others are in no fluid particle's list, so their
+    // lambda is never read.
+    const bool wet = nl.has_wet;
+    const IndexRange all = p.span(Kind::Boundary);
+    const Index count = wet ? static_cast<Index>(nl.wet.size()) : all.size();
+    parallel_for(exec, count, [&](Index t) {
+      const Index i = wet ? nl.wet[t] : all.begin + t;
       if (p.kind[i] != Kind::Boundary) return;
       real sum = 0, wsum = 0;
       for_each_kernel_pair<KernelTerms::W>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {

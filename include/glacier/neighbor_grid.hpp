@@ -80,6 +80,12 @@ struct NeighborList {
   std::vector<Index> counts;  ///< number of i's neighbours
   real radius = 0;
   ListSplit split;  ///< in use where split.on (build_list with `split`)
+  /// Where the list was built with particle kinds (boundary lists of fluid
+  /// neighbours only): the boundary particles with a fluid neighbour, in
+  /// ascending order. A pass over the boundary's fluid neighbours visits
+  /// these; every other boundary particle is in no fluid particle's list.
+  std::vector<Index> wet;
+  bool has_wet = false;  ///< whether `wet` is set (built with kinds)
 
   Index size() const { return static_cast<Index>(counts.size()); }
   Index count(Index i) const { return counts[i]; }
@@ -91,7 +97,8 @@ struct NeighborList {
     return n;
   }
   std::size_t bytes() const {
-    std::size_t b = (first.capacity() + counts.capacity()) * sizeof(Index) + split.bytes();
+    std::size_t b =
+        (first.capacity() + counts.capacity() + wet.capacity()) * sizeof(Index) + split.bytes();
     for (const auto& blk : blocks) b += blk.capacity() * sizeof(Index);
     return b;
   }
@@ -307,7 +314,12 @@ class NeighborGrid {
     } else {
       for (Index b = 0; b < nblocks; ++b) search(b);
     }
-    if (kind) transpose_boundary_lists(out, *kind, exec);
+    out.wet.clear();
+    out.has_wet = kind != nullptr;
+    if (!kind) return;
+    transpose_boundary_lists(out, *kind, exec);
+    for (Index i = 0; i < n; ++i)
+      if ((*kind)[i] != Kind::Fluid && out.counts[i] > 0) out.wet.push_back(i);
   }
 
  private:

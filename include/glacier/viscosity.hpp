@@ -56,16 +56,13 @@ enum class WallVelocity {
 };
 
 /// Velocity field seen by the viscous term: fluid particles their own velocity,
-/// boundary particles per `mode`.
+/// boundary particles per `mode`. A boundary particle with no fluid neighbour
+/// takes its own velocity in either mode.
 inline void wall_velocity_field(const Particles& p, const NeighborList& nl,
                                 const NeighborGrid& grid, const CubicSpline& kernel,
                                 WallVelocity mode, std::vector<Vec3>& u, Exec exec) {
   u.resize(p.v.size());
-  parallel_for(exec, p.size(), [&](Index i) {
-    if (p.kind[i] == Kind::Fluid || mode == WallVelocity::Own) {
-      u[i] = p.v[i];
-      return;
-    }
+  auto mirrored = [&](Index i) {
     real sx = 0, sy = 0, sz = 0, wsum = 0;
     for_each_kernel_pair<KernelTerms::W>(nl, grid, kernel, p.x, i, [&](const KernelBatch& b) {
       real ax = sx, ay = sy, az = sz, ws = wsum;  // copied in and back (pair_loop.hpp)
@@ -80,6 +77,20 @@ inline void wall_velocity_field(const Particles& p, const NeighborList& nl,
       sx = ax, sy = ay, sz = az, wsum = ws;
     });
     u[i] = wsum > 0 ? Vec3(2 * p.v[i] - Vec3(sx, sy, sz) / wsum) : p.v[i];
+  };
+  if (mode == WallVelocity::Mirrored && nl.has_wet) {
+    // Every particle its own velocity, then the boundary particles with a
+    // fluid neighbour (NeighborList::wet) the mirrored one: the rest have no
+    // fluid to average.
+    parallel_for(exec, p.size(), [&](Index i) { u[i] = p.v[i]; });
+    parallel_for(exec, static_cast<Index>(nl.wet.size()), [&](Index t) { mirrored(nl.wet[t]); });
+    return;
+  }
+  parallel_for(exec, p.size(), [&](Index i) {
+    if (p.kind[i] == Kind::Fluid || mode == WallVelocity::Own)
+      u[i] = p.v[i];
+    else
+      mirrored(i);
   });
 }
 
