@@ -73,12 +73,7 @@ real parallel_sum(Exec exec, IndexRange r, F&& f) {
     for (Index i = begin; i < end; ++i) s += f(i);
     partial[b] = s;
   };
-  if (exec == Exec::Parallel) {
-#pragma omp parallel for schedule(dynamic)
-    for (Index b = 0; b < nblocks; ++b) block(b);
-  } else {
-    for (Index b = 0; b < nblocks; ++b) block(b);
-  }
+  parallel_tasks(exec, nblocks, block);
   real s = 0;
   for (real q : partial) s += q;
   return s;
@@ -138,12 +133,7 @@ std::pair<real, real> parallel_top2(Exec exec, IndexRange r, real init, F&& f) {
     for (Index i = begin; i < end; ++i) push(t, f(i));
     partial[b] = t;
   };
-  if (exec == Exec::Parallel) {
-#pragma omp parallel for schedule(dynamic)
-    for (Index b = 0; b < nblocks; ++b) block(b);
-  } else {
-    for (Index b = 0; b < nblocks; ++b) block(b);
-  }
+  parallel_tasks(exec, nblocks, block);
   std::pair<real, real> top{init, init};
   for (const auto& t : partial) {
     push(top, t.first);
