@@ -101,8 +101,9 @@ def sweeps():
     runs.append(("dam_break", "method", "gradient_shift",
                  {**dam, "correction.method": "gradient_shift", "correction.chebyshev": 0}))
     runs.append(("dam_break", "method", "pbf, plain Jacobi", {**dam, "correction.chebyshev": 0}))
-    runs.append(("dam_break", "method", "pbf, denominator kept",
-                 {**dam, "correction.denominator": "first"}))
+    # The dam-break configs keep the denominator; this row sums it each time.
+    runs.append(("dam_break", "method", "pbf, denominator summed each time",
+                 {**dam, "correction.denominator": "each"}))
     for cfl in [0.1, 0.2, 0.3, 0.4, 0.5]:
         runs.append(("dam_break", "cfl", str(cfl), {**dam, "time.cfl": cfl}))
     for s in [0.1, 0.07, 0.05]:
