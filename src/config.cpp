@@ -351,6 +351,19 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "pbf: the denominator sum |grad C|^2 + eps_r of lambda, summed at each "
                    "iteration, or kept from the step's first (later iterations sum only the "
                    "density: about 10 % faster each, a few more of them)"),
+      bool_param("correction.linearize", "false",
+                 "pbf: fix the kernel gradients for a round and iterate on the density predicted "
+                 "to first order from the displacement (an update is two passes over stored "
+                 "gradients); rounds repeat until the density measured at the moved positions "
+                 "meets the tolerance (docs/performance.md). The denominator is each round's"),
+      real_param("correction.linear_target", "0.7", "", 0, 1,
+                 "linearize: a round stops when the predicted error is below this fraction of "
+                 "the tolerance (the measured density lies above the first-order prediction)",
+                 true),
+      real_param("correction.linear_forcing", "0.2", "", 0, 1,
+                 "linearize: ... or below this fraction of the error the round started from, "
+                 "whichever is larger (where the first-order model is poor, as from a "
+                 "disordered start, its rounds stop early)"),
       real_param("correction.shift_step", "1.0", "", 0, 10,
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},

@@ -315,6 +315,9 @@ Scene make_scene(const Config& cfg) {
   cp.chebyshev_rho = cfg.real_value("correction.chebyshev");
   cp.denominator =
       cfg.string_value("correction.denominator") == "each" ? Denominator::Each : Denominator::First;
+  cp.linearize = cfg.bool_value("correction.linearize");
+  cp.linear_target = cfg.real_value("correction.linear_target");
+  cp.linear_forcing = cfg.real_value("correction.linear_forcing");
   cp.shift_weight = cfg.string_value("correction.shift_weight") == "kernel" ? ShiftWeight::Kernel
                                                                             : ShiftWeight::Paper;
   sp.clusters = cfg.bool_value("clusters.enabled");

@@ -210,9 +210,10 @@ void reference_constraint(const Particles& p, const CubicSpline& k, real rho0,
 
 // Checks that `moved` is `start` after one update with lambda_i = -omega C_i /
 // denom_i, pair by pair; returns the largest displacement.
+// `rel` is the rounding allowed per unit of the terms' summed magnitude.
 real check_reference_update(const Particles& start, const Particles& moved, const CubicSpline& k,
                             real rho0, const CorrectionParams& prm, const std::vector<real>& c,
-                            const std::vector<real>& denom) {
+                            const std::vector<real>& denom, real rel = 1e-13) {
   const Particles& p = start;
   const Index n = p.size();
   const real support = k.support();
@@ -256,7 +257,7 @@ real check_reference_update(const Particles& start, const Particles& moved, cons
     // The same terms summed in another order, in double: a rounding of a few
     // ulps of the terms' magnitude, and one of x (about 5) when it is added.
     const real err = (moved.x[i] - (p.x[i] + d)).norm();
-    CHECK(err <= 1e-13 * magnitude + 4e-15);
+    CHECK(err <= rel * magnitude + 4e-15);
     worst = std::max(worst, d.norm());
   }
   return worst;
@@ -325,4 +326,150 @@ TEST_CASE("a kept denominator is the first evaluation's, pair by pair", "[correc
     if (start.kind[i] == Kind::Fluid)
       changed = std::max(changed, std::abs(denom1[i] / denom0[i] - 1));
   CHECK(changed > 1e-2);
+}
+
+namespace {
+// The box's lattice on a split list (half or not), as the solver builds it for
+// the position-based method.
+void split_list(BoxFixture& f, bool half) {
+  if (half) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
+  f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, true, half);
+}
+
+real max_distance(const Particles& a, const Particles& b) {
+  real d = 0;
+  for (Index i = 0; i < a.size(); ++i) d = std::max(d, (a.x[i] - b.x[i]).norm());
+  return d;
+}
+}  // namespace
+
+// The linearized correction's first update is the nonlinear one: the same
+// lambda, the displacement summed over the gradients it stored in float. Each
+// stored component is rounded by at most 2^-24 of itself, so a particle's
+// displacement differs by at most 2^-24 sqrt(3) (1.0e-7) of the terms' summed
+// magnitude.
+TEST_CASE("the linearized correction's first update matches the pair-by-pair sums",
+          "[correction]") {
+  const bool half = GENERATE(false, true);
+  INFO("half list " << half);
+  BoxFixture f(0.15, 5, 3);
+  split_list(f, half);
+  const Particles start = f.p;
+  CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
+  prm.tolerance = 0;
+  prm.max_iterations = 1;
+  prm.linearize = true;
+  DensityCorrector dc;
+  const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, 1, prm, Exec::Parallel);
+  REQUIRE(st.iterations == 1);
+  CHECK(st.rounds == 2);  // the update's round, and the measurement at the moved positions
+  std::vector<real> c, denom;
+  reference_constraint(start, f.kernel, 1, prm, c, denom);
+  CHECK(check_reference_update(start, f.p, f.kernel, 1, prm, c, denom, 1.1e-7) > 1e-3);
+}
+
+// The later updates of a round take lambda from the density predicted to first
+// order in the displacement, and the gradients at the round's start: the
+// nonlinear iteration evaluates both at the moved positions. So two updates of
+// each differ at second order in the disorder: halving it quarters the
+// difference. A prediction wrong at first order (a sign, a missing neighbour's
+// term) would only halve it.
+TEST_CASE("linearized and nonlinear updates differ at second order in the disorder",
+          "[correction]") {
+  const bool half = GENERATE(false, true);
+  INFO("half list " << half);
+  std::vector<real> diff, moved;
+  for (const real disorder : {0.04, 0.02, 0.01}) {
+    BoxFixture lin(disorder, 6, 3), full(disorder, 6, 3);
+    split_list(lin, half);
+    split_list(full, half);
+    const Particles start = lin.p;
+    CorrectionParams prm;
+    prm.clamp = false;  // smooth in the positions: the clamp's kink is no expansion
+    prm.tolerance = 0;
+    prm.max_iterations = 2;
+    DensityCorrector dc;
+    REQUIRE(dc.apply(full.p, full.nl, full.grid, full.kernel, 1, prm, Exec::Serial).iterations ==
+            2);
+    prm.linearize = true;
+    prm.linear_target = 1;
+    REQUIRE(dc.apply(lin.p, lin.nl, lin.grid, lin.kernel, 1, prm, Exec::Serial).iterations == 2);
+    diff.push_back(max_distance(lin.p, full.p));
+    moved.push_back(max_distance(full.p, start));
+  }
+  INFO("moved " << moved[0] << " " << moved[1] << " " << moved[2] << ", difference " << diff[0]
+                << " " << diff[1] << " " << diff[2]);
+  for (int k = 0; k < 2; ++k) {
+    CHECK(moved[k] / moved[k + 1] > 1.8);  // the move itself is first order
+    CHECK(diff[k] / diff[k + 1] > 3.5);
+    CHECK(diff[k] / diff[k + 1] < 4.5);
+    CHECK(diff[k] < 0.1 * moved[k]);
+  }
+}
+
+TEST_CASE("the linearized correction meets the tolerance in the density it reaches",
+          "[correction]") {
+  CorrectionParams prm;
+  prm.clamp = false;
+  prm.tolerance = 1e-3;
+  prm.max_iterations = 1000;
+  prm.linearize = true;
+  for (const real rho : {0.0, 0.95}) {
+    prm.chebyshev_rho = rho;
+    BoxFixture f(0.1);
+    split_list(f, true);
+    DensityCorrector dc;
+    const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, 1, prm, Exec::Parallel);
+    INFO("chebyshev " << rho << ": iterations " << st.iterations << ", rounds " << st.rounds
+                      << ", max " << st.max_error);
+    CHECK(st.converged);
+    CHECK(st.rounds >= 2);
+    // The density summed afresh, pair by pair, at the final positions.
+    real worst = 0;
+    for (Index i = 0; i < f.p.size(); ++i) {
+      if (f.p.kind[i] != Kind::Fluid) continue;
+      real d = 0;
+      for (Index j = 0; j < f.p.size(); ++j)
+        d += f.p.mass[j] * f.kernel.W((f.p.x[i] - f.p.x[j]).norm());
+      worst = std::max(worst, std::abs(d - 1));
+    }
+    CHECK(worst < 1e-3);
+    CHECK(worst == Approx(st.max_error).epsilon(1e-9));
+    // Measured: 209 and 76 updates in 5 rounds. From this strongly disordered
+    // start (an error of 12 %) the first-order model is poor, and the
+    // nonlinear iteration needs fewer updates (161 plain).
+    const int expected = rho == 0 ? 209 : 76;
+    CHECK(st.iterations >= expected * 9 / 10);
+    CHECK(st.iterations <= expected * 11 / 10);
+  }
+}
+
+TEST_CASE("the linearized correction gives the same bits on any number of threads",
+          "[correction][threads]") {
+  CorrectionParams prm;
+  prm.tolerance = 1e-4;
+  prm.max_iterations = 40;
+  prm.chebyshev_rho = 0.9;
+  prm.linearize = true;
+  BoxFixture serial(0.1, 10), parallel(0.1, 10);
+  split_list(serial, true);
+  split_list(parallel, true);
+  DensityCorrector a, b;
+  const CorrectionStats sa =
+      a.apply(serial.p, serial.nl, serial.grid, serial.kernel, 1, prm, Exec::Serial);
+  const CorrectionStats sb =
+      b.apply(parallel.p, parallel.nl, parallel.grid, parallel.kernel, 1, prm, Exec::Parallel);
+  CHECK(sa.iterations == sb.iterations);
+  CHECK(sa.rounds == sb.rounds);
+  CHECK(serial.p.x == parallel.p.x);
+  CHECK(serial.p.rho == parallel.p.rho);
+}
+
+TEST_CASE("the linearized correction needs a split list", "[correction]") {
+  BoxFixture f(0.1, 4);
+  CorrectionParams prm;
+  prm.linearize = true;
+  DensityCorrector dc;
+  CHECK_THROWS_AS(dc.apply(f.p, f.nl, f.grid, f.kernel, 1, prm, Exec::Serial),
+                  std::invalid_argument);
 }

@@ -29,6 +29,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <stdexcept>
 #include <vector>
 
 #include "glacier/density.hpp"
@@ -72,10 +73,25 @@ struct CorrectionParams {
   real chebyshev_rho = 0;
   int chebyshev_delay = 2;                      ///< plain iterations before the acceleration starts
   Denominator denominator = Denominator::Each;  ///< position-based method only
+  /// Position-based method over a split list only: each round fixes the
+  /// kernel gradients at its start and iterates on the density predicted to
+  /// first order from the displacement (DensityCorrector::apply_linearized);
+  /// the rounds repeat until the density measured at the moved positions
+  /// meets the tolerance. The denominator is each round's, whatever
+  /// `denominator` says.
+  bool linearize = false;
+  /// Linearized: a round's iteration stops when the predicted error is below
+  /// this fraction of the tolerance (the true density, measured next round,
+  /// lies above the first-order prediction).
+  real linear_target = 0.7;
+  /// Linearized: ... and below this fraction of the error the round starts
+  /// from, whichever is larger.
+  real linear_forcing = 0.2;
 };
 
 struct CorrectionStats {
-  int iterations = 0;   ///< position updates made
+  int iterations = 0;   ///< position updates made (linearized: updates of the displacement)
+  int rounds = 0;       ///< linearized: rounds begun (kernel gradients fixed anew), else 0
   real max_error = 0;   ///< max over fluid of |rho/rho0 - 1| (compression only when clamped)
   real mean_error = 0;  ///< mean of the same
   bool converged = false;
@@ -94,6 +110,15 @@ struct CorrectionScratch {
   /// The position-based denominators kept from the step's first evaluation
   /// (Denominator::First only).
   std::vector<real> denom;
+  /// Linearized rounds: each fluid particle's kernel gradients grad_i W_ij
+  /// (x_i - x_j times (dW/dr)/r, zero beyond the support), one per entry of
+  /// its forward and wall groups, at grad[3 (goff[i - f] + k) ..]; the density
+  /// at the round's start; and the displacement one update back (Chebyshev).
+  /// These and `denom` are indexed from the fluid span's start f.
+  std::vector<float> grad;
+  std::vector<Index> goff;
+  std::vector<real> rho_start;
+  std::vector<Vec3> back;
 };
 
 class DensityCorrector {
@@ -108,6 +133,11 @@ class DensityCorrector {
     const Index n = p.size();
     scratch_.lambda.assign(static_cast<std::size_t>(n), 0);
     const Index nfluid = p.count(Kind::Fluid);
+    if (prm.linearize && prm.method == CorrectionMethod::PositionBased) {
+      if (!nl.split.on)
+        throw std::invalid_argument("linearized correction: the neighbour list is not split");
+      return apply_linearized(p, nl, grid, kernel, rho0, prm, nfluid, exec, refresh);
+    }
     CorrectionStats st;
     const bool paper_shift =
         prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
@@ -171,14 +201,276 @@ class DensityCorrector {
   void swap_sums_buffer(std::vector<Vec3>& buffer) { scratch_.acc.swap(buffer); }
 
   std::size_t bytes() const {
-    return (scratch_.lambda.capacity() + scratch_.denom.capacity()) * sizeof(real) +
-           (scratch_.next.capacity() + scratch_.acc.capacity()) * sizeof(Vec3);
+    return (scratch_.lambda.capacity() + scratch_.denom.capacity() +
+            scratch_.rho_start.capacity()) *
+               sizeof(real) +
+           (scratch_.next.capacity() + scratch_.acc.capacity() + scratch_.back.capacity()) *
+               sizeof(Vec3) +
+           scratch_.grad.capacity() * sizeof(float) + scratch_.goff.capacity() * sizeof(Index);
   }
 
  private:
   static real constraint(real rho, real rho0, bool clamp) {
     const real c = rho / rho0 - 1;
     return clamp ? std::max(c, real(0)) : c;
+  }
+
+  // The linearized position-based correction (CorrectionParams::linearize).
+  // A round holds the particles at the positions x0 it starts from and takes,
+  // at them, in one kernel pass: the density (which is also the test of
+  // convergence), the denominators, and every pair's kernel gradient
+  // g_ij = grad_i W_ij. It then iterates a displacement D of the fluid: lambda
+  // from the density predicted to first order in D,
+  //   rho_i(D) = rho_i(x0) + sum_j m_j (D_i - D_j) . g_ij   (D_j = 0 on walls),
+  // and D += (1/rho0) sum_j m_j (lambda_i + lambda_j) g_ij, the nonlinear
+  // iteration's Jacobi update over fixed gradients. An update is then two
+  // passes of multiply-adds over stored gradients, with no kernel and no list
+  // refresh. The round ends when the predicted error is below
+  // max(linear_target tolerance, linear_forcing e0), e0 the error measured at
+  // the round's start (or at the cap); the particles move by D, and the next
+  // round measures the density they reached. The stats report that measured density, so the
+  // tolerance holds for the true density, not for the prediction.
+  CorrectionStats apply_linearized(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                                   const CubicSpline& kernel, real rho0,
+                                   const CorrectionParams& prm, Index nfluid, Exec exec,
+                                   const std::function<void()>& refresh) {
+    const std::size_t n = static_cast<std::size_t>(p.size());
+    // The arrays of fluid particles alone are indexed from the fluid span's
+    // start (a third of the particles in the dam break).
+    const IndexRange fluid = p.span(Kind::Fluid);
+    const std::size_t nf = static_cast<std::size_t>(fluid.size());
+    const Index f0 = fluid.begin;
+    std::vector<Vec3>& D = scratch_.next;
+    std::vector<Vec3>& back = scratch_.back;
+    D.resize(n);
+    scratch_.acc.resize(n);
+    scratch_.denom.resize(nf);
+    scratch_.rho_start.resize(nf);
+    const bool cheb = prm.chebyshev_rho > 0;
+    if (cheb) back.resize(nf);
+    auto norm = [&](const CorrectionStats& s) {
+      return prm.norm == ErrorNorm::Max ? s.max_error : s.mean_error;
+    };
+    CorrectionStats st;
+    int it = 0;
+    for (;;) {
+      if (refresh) refresh();
+      ++st.rounds;
+      linear_start(p, nl, grid, kernel, rho0, prm, exec);
+      measure(p, rho0, prm, nfluid, exec, st);
+      st.converged = norm(st) < prm.tolerance;
+      if ((st.converged && it >= prm.min_iterations) || it >= prm.max_iterations) break;
+      parallel_for(exec, fluid, [&](Index i) {
+        if (p.kind[i] != Kind::Fluid) return;
+        scratch_.rho_start[i - f0] = p.rho[i];
+        D[i] = Vec3::Zero();
+        if (cheb) back[i - f0] = Vec3::Zero();
+      });
+      // The round's goal for the predicted error: a fraction of the tolerance,
+      // but no less than a fraction of the error the round starts from (an
+      // inexact Newton step: where the first-order model is poor, converging
+      // it far is wasted).
+      const real stop = std::max(prm.linear_target * prm.tolerance, prm.linear_forcing * norm(st));
+      real w = 1;
+      for (int k = 0;; ++k) {
+        if (cheb && k >= prm.chebyshev_delay) {
+          const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
+          w = k == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
+        }
+        extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
+        linear_displacement(p, nl, exec);
+        const real inv_rho0 = 1 / rho0;
+        parallel_for(exec, fluid, [&](Index i) {
+          if (p.kind[i] != Kind::Fluid) return;
+          const Vec3 jacobi = D[i] + scratch_.acc[i] * inv_rho0;
+          if (!cheb) {
+            D[i] = jacobi;
+            return;
+          }
+          Vec3& b = back[i - f0];
+          const Vec3 next = w * (jacobi - b) + b;
+          b = D[i];
+          D[i] = next;
+        });
+        st.iterations = ++it;
+        linear_density(p, nl, exec);
+        parallel_for(exec, fluid, [&](Index i) {
+          if (p.kind[i] != Kind::Fluid) return;
+          scratch_.lambda[i] =
+              -prm.omega * constraint(p.rho[i], rho0, prm.clamp) / scratch_.denom[i - f0];
+        });
+        CorrectionStats predicted;
+        measure(p, rho0, prm, nfluid, exec, predicted);
+        if (norm(predicted) < stop || it >= prm.max_iterations) break;
+      }
+      parallel_for(exec, fluid, [&](Index i) {
+        if (p.kind[i] == Kind::Fluid) p.x[i] += D[i];
+      });
+    }
+    return st;
+  }
+
+  // A linearized round's kernel pass at the current positions: the density,
+  // the denominator and lambda as evaluate_lambda_split gives them (the same
+  // sums in the same order, but over every entry of the forward and wall
+  // groups, those beyond the support adding zero), and each entry's gradient
+  // grad_i W_ij, stored in float (the prediction it serves is first order;
+  // the density the tolerance tests is summed anew each round).
+  void linear_start(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                    const CubicSpline& kernel, real rho0, const CorrectionParams& prm, Exec exec) {
+    const ListSplit& sp = nl.split;
+    const IndexRange fluid = p.span(Kind::Fluid);
+    const Index f0 = fluid.begin;
+    std::vector<Index>& goff = scratch_.goff;
+    goff.resize(static_cast<std::size_t>(fluid.size()));
+    Index total = 0;
+    for (Index i = fluid.begin; i < fluid.end; ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      goff[i - f0] = total;
+      total += sp.forward[i] + sp.walls[i];
+    }
+    scratch_.grad.resize(3 * static_cast<std::size_t>(total));
+    const real eps_r = prm.relaxation / (kernel.h * kernel.h);
+    const real inv_rho0 = 1 / rho0;
+    const real w0 = kernel.W(0);
+    std::vector<real>& lambda = scratch_.lambda;
+    std::vector<Vec3>& acc = scratch_.acc;
+    parallel_for(exec, fluid, [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      p.rho[i] = p.mass[i] * w0;
+      acc[i] = Vec3::Zero();
+      lambda[i] = 0;
+    });
+    const bool periodic = grid.any_periodic();
+    for_each_split_particle(nl, exec, [&](Index i) {
+      const Vec3 xi = p.x[i];
+      const real mi = p.mass[i];
+      const Index* js = nl.neighbors(i);
+      float* g = scratch_.grad.data() + 3 * static_cast<std::size_t>(goff[i - f0]);
+      const Index nf = sp.forward[i], count = nf + sp.walls[i];
+      real rho = 0, gx = 0, gy = 0, gz = 0, sum_grad2 = 0;
+      constexpr int kMax = PairBatch::kMax;
+      real dx[kMax], dy[kMax], dz[kMax], r2[kMax], w[kMax], f[kMax];
+      for (Index k0 = 0; k0 < count; k0 += kMax) {
+        const int m = static_cast<int>(std::min<Index>(kMax, count - k0));
+        for (int k = 0; k < m; ++k) {
+          const Vec3 xj = p.x[js[k0 + k]];
+          const Vec3 d = periodic ? grid.displacement(xi, xj) : Vec3(xi - xj);
+          dx[k] = d.x(), dy[k] = d.y(), dz[k] = d.z();
+          r2[k] = d.squaredNorm();
+        }
+        kernel.W_dWdr_over_r_batch(r2, w, f, m);
+        real r = rho, sx = gx, sy = gy, sz = gz, s2 = sum_grad2;
+        for (int k = 0; k < m; ++k) {
+          const Index e = k0 + k;
+          const Index j = js[e];
+          const real mj = p.mass[j];
+          r += mj * w[k];
+          const real s = mj * f[k];
+          sx += s * dx[k];
+          sy += s * dy[k];
+          sz += s * dz[k];
+          g[3 * e] = static_cast<float>(f[k] * dx[k]);
+          g[3 * e + 1] = static_cast<float>(f[k] * dy[k]);
+          g[3 * e + 2] = static_cast<float>(f[k] * dz[k]);
+          if (e >= nf) continue;  // a wall: i's sums alone
+          s2 += s * s * r2[k];
+          const real t = mi * f[k];
+          p.rho[j] += mi * w[k];
+          Vec3& aj = acc[j];
+          aj.x() -= t * dx[k];
+          aj.y() -= t * dy[k];
+          aj.z() -= t * dz[k];
+          lambda[j] += t * t * r2[k];
+        }
+        rho = r, gx = sx, gy = sy, gz = sz, sum_grad2 = s2;
+      }
+      p.rho[i] += rho;
+      acc[i] += Vec3(gx, gy, gz);
+      lambda[i] += sum_grad2;
+    });
+    parallel_for(exec, fluid, [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return;
+      const real denom = (lambda[i] + acc[i].squaredNorm()) * inv_rho0 * inv_rho0 + eps_r;
+      scratch_.denom[i - f0] = denom;
+      lambda[i] = -prm.omega * constraint(p.rho[i], rho0, prm.clamp) / denom;
+    });
+  }
+
+  // sum_j m_j (lambda_i + lambda_j) g_ij into acc over the stored gradients,
+  // as displace_lambda_split sums it (no wall term where lambda_i = 0).
+  void linear_displacement(const Particles& p, const NeighborList& nl, Exec exec) {
+    const ListSplit& sp = nl.split;
+    const Index f0 = p.span(Kind::Fluid).begin;
+    const std::vector<real>& lambda = scratch_.lambda;
+    std::vector<Vec3>& acc = scratch_.acc;
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
+      if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
+    });
+    for_each_split_particle(nl, exec, [&](Index i) {
+      const real li = lambda[i], mi = p.mass[i];
+      const Index* js = nl.neighbors(i);
+      const float* g = scratch_.grad.data() + 3 * static_cast<std::size_t>(scratch_.goff[i - f0]);
+      const Index nf = sp.forward[i];
+      real dx = 0, dy = 0, dz = 0;
+      for (Index k = 0; k < nf; ++k) {
+        const Index j = js[k];
+        const real t = li + lambda[j];
+        const real s = p.mass[j] * t, u = mi * t;
+        const real gx = g[3 * k], gy = g[3 * k + 1], gz = g[3 * k + 2];
+        dx += s * gx;
+        dy += s * gy;
+        dz += s * gz;
+        Vec3& aj = acc[j];
+        aj.x() -= u * gx;
+        aj.y() -= u * gy;
+        aj.z() -= u * gz;
+      }
+      if (li != 0) {
+        const Index count = nf + sp.walls[i];
+        for (Index k = nf; k < count; ++k) {
+          const Index j = js[k];
+          const real s = p.mass[j] * (li + lambda[j]);
+          dx += s * g[3 * k];
+          dy += s * g[3 * k + 1];
+          dz += s * g[3 * k + 2];
+        }
+      }
+      acc[i] += Vec3(dx, dy, dz);
+    });
+  }
+
+  // The density predicted from the displacement D (scratch_.next) to first
+  // order, into p.rho: rho_i(x0) + sum_j m_j (D_i - D_j) . g_ij, a wall's D
+  // being zero.
+  void linear_density(Particles& p, const NeighborList& nl, Exec exec) {
+    const ListSplit& sp = nl.split;
+    const Index f0 = p.span(Kind::Fluid).begin;
+    const std::vector<Vec3>& D = scratch_.next;
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
+      if (p.kind[i] == Kind::Fluid) p.rho[i] = scratch_.rho_start[i - f0];
+    });
+    for_each_split_particle(nl, exec, [&](Index i) {
+      const real mi = p.mass[i];
+      const Vec3 di = D[i];
+      const Index* js = nl.neighbors(i);
+      const float* g = scratch_.grad.data() + 3 * static_cast<std::size_t>(scratch_.goff[i - f0]);
+      const Index nf = sp.forward[i], count = nf + sp.walls[i];
+      real rho = 0;
+      for (Index k = 0; k < nf; ++k) {
+        const Index j = js[k];
+        const Vec3& dj = D[j];
+        const real t = (di.x() - dj.x()) * g[3 * k] + (di.y() - dj.y()) * g[3 * k + 1] +
+                       (di.z() - dj.z()) * g[3 * k + 2];
+        rho += p.mass[j] * t;
+        p.rho[j] += mi * t;
+      }
+      for (Index k = nf; k < count; ++k) {
+        const real t = di.x() * g[3 * k] + di.y() * g[3 * k + 1] + di.z() * g[3 * k + 2];
+        rho += p.mass[js[k]] * t;
+      }
+      p.rho[i] += rho;
+    });
   }
 
   // Fused pass of the position-based method: density, constraint and lambda of

@@ -67,6 +67,7 @@ struct StageTimes {
 struct StepStats {
   real dt = 0;                   ///< the step's dt
   int iterations = 0;            ///< density-correction iterations
+  int correction_rounds = 0;     ///< linearized correction: rounds (kernel passes), else 0
   int viscosity_iterations = 0;  ///< implicit viscosity: conjugate-gradient iterations
   real viscosity_residual = 0;   ///< implicit viscosity: final relative residual
   bool viscosity_converged = true;
@@ -246,6 +247,7 @@ class Solver {
       st.max_density_error = cs.max_error;
       st.mean_density_error = cs.mean_error;
       st.converged = cs.converged;
+      st.correction_rounds = cs.rounds;
     }
     st.times.correction = clock.lap();
 
@@ -363,9 +365,7 @@ class Solver {
   }
 
   // The provisional position, computed the same way wherever it is needed.
-  static Vec3 provisional(const Vec3& x_old, const Vec3& v, real dt) {
-    return x_old + dt * v;
-  }
+  static Vec3 provisional(const Vec3& x_old, const Vec3& v, real dt) { return x_old + dt * v; }
 
   static GridSpec grid_spec(const SolverParams& prm) {
     GridSpec g;
@@ -408,9 +408,7 @@ class Solver {
   // the pairs a fluid particle is not forward of and does not search for
   // them, unless a stage reads whole fluid lists: the clusters and the
   // implicit viscosity do.
-  bool split_list() const {
-    return prm_.correction && !boundary_pairs();
-  }
+  bool split_list() const { return prm_.correction && !boundary_pairs(); }
   bool half_list() const {
     return split_list() && !prm_.clusters && prm_.viscosity != ViscosityMethod::Implicit;
   }
