@@ -13,7 +13,8 @@ problem (error against wall time) and a CSV of every run:
               the finest run, and the mean density error
 
 Sweeps: density tolerance, iteration cap, correction method, Chebyshev
-acceleration and the kept denominator (correction.denominator), time step
+acceleration, the kept denominator (correction.denominator) and the
+linearized rounds (correction.linearize), time step
 (CFL number; for the film, the fraction of the explicit viscous limit),
 explicit against implicit viscosity (the film, at up to 16x the explicit
 limit), resolution, and the accuracy presets.
@@ -64,6 +65,9 @@ def sweeps():
     runs.append(("film", "method", "pbf, denominator kept", {"correction.denominator": "first"}))
     runs.append(("film", "method", "pbf + chebyshev 0.9, denominator kept",
                  {"correction.chebyshev": 0.9, "correction.denominator": "first"}))
+    runs.append(("film", "method", "pbf, linearized", {"correction.linearize": "true"}))
+    runs.append(("film", "method", "pbf + chebyshev 0.9, linearized",
+                 {"correction.chebyshev": 0.9, "correction.linearize": "true"}))
     for frac in [0.25, 0.5, 0.9]:
         runs.append(("film", "dt / viscous limit", str(frac), {"time.dt": frac * FILM_LIMIT}))
     # Implicit viscosity has no viscous limit: dt up to 16x it (0.02, just
@@ -86,6 +90,9 @@ def sweeps():
     runs.append(("column", "method", "pbf, denominator kept", {"correction.denominator": "first"}))
     runs.append(("column", "method", "pbf + chebyshev 0.9, denominator kept",
                  {"correction.chebyshev": 0.9, "correction.denominator": "first"}))
+    runs.append(("column", "method", "pbf, linearized", {"correction.linearize": "true"}))
+    runs.append(("column", "method", "pbf + chebyshev 0.9, linearized",
+                 {"correction.chebyshev": 0.9, "correction.linearize": "true"}))
     for cfl in [0.1, 0.25, 0.5]:
         runs.append(("column", "cfl (adaptive)", str(cfl),
                      {"time.dt_policy": "adaptive", "time.cfl": cfl, "time.dt": 0.2}))
@@ -104,6 +111,7 @@ def sweeps():
     # The dam-break configs keep the denominator; this row sums it each time.
     runs.append(("dam_break", "method", "pbf, denominator summed each time",
                  {**dam, "correction.denominator": "each"}))
+    runs.append(("dam_break", "method", "pbf, linearized", {**dam, "correction.linearize": "true"}))
     for cfl in [0.1, 0.2, 0.3, 0.4, 0.5]:
         runs.append(("dam_break", "cfl", str(cfl), {**dam, "time.cfl": cfl}))
     for s in [0.1, 0.07, 0.05]:
