@@ -364,6 +364,10 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "linearize: ... or below this fraction of the error the round started from, "
                  "whichever is larger (where the first-order model is poor, as from a "
                  "disordered start, its rounds stop early)"),
+      int_param("correction.linear_rounds", "1", 1, 1000,
+                "linearize: rounds of updates made at least, once one is needed (a second "
+                "re-linearizes where the first-order model was poorest: the worst particle's "
+                "error, which the mean does not see)"),
       real_param("correction.shift_step", "1.0", "", 0, 10,
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},

@@ -473,3 +473,44 @@ TEST_CASE("the linearized correction needs a split list", "[correction]") {
   CHECK_THROWS_AS(dc.apply(f.p, f.nl, f.grid, f.kernel, 1, prm, Exec::Serial),
                   std::invalid_argument);
 }
+
+// The mean error can end a correction whose worst particle the first-order
+// model left far off; linear_rounds = 2 makes a second round of updates, at
+// gradients taken where the first one moved the particles. At rest nothing is
+// needed, and no round is forced.
+TEST_CASE("a second linearized round lowers the worst particle's error", "[correction]") {
+  CorrectionParams prm;
+  prm.clamp = false;
+  prm.norm = ErrorNorm::Mean;
+  prm.tolerance = 2e-3;
+  prm.max_iterations = 1000;
+  prm.linearize = true;
+  BoxFixture one(0.02), two(0.02);
+  split_list(one, true);
+  split_list(two, true);
+  DensityCorrector dc;
+  const CorrectionStats s1 = dc.apply(one.p, one.nl, one.grid, one.kernel, 1, prm, Exec::Serial);
+  prm.linear_rounds = 2;
+  const CorrectionStats s2 = dc.apply(two.p, two.nl, two.grid, two.kernel, 1, prm, Exec::Serial);
+  INFO("one round: " << s1.iterations << " updates, " << s1.rounds << " passes, max "
+                     << s1.max_error << ", mean " << s1.mean_error << "; two: " << s2.iterations
+                     << ", " << s2.rounds << ", " << s2.max_error << ", " << s2.mean_error);
+  CHECK(s1.converged);
+  CHECK(s1.rounds == 2);
+  CHECK(s2.rounds == 3);
+  // Measured: max 0.55 % -> 0.41 %, mean 0.117 % -> 0.093 %, one update more.
+  CHECK(s2.iterations > s1.iterations);
+  CHECK(s2.max_error < 0.85 * s1.max_error);
+  CHECK(s2.mean_error < s1.mean_error);
+
+  BoxFixture rest(0.0);
+  split_list(rest, true);
+  const auto x0 = rest.p.x;
+  prm.linear_rounds = 3;
+  prm.tolerance = 1e-3;
+  const CorrectionStats s0 =
+      dc.apply(rest.p, rest.nl, rest.grid, rest.kernel, 1, prm, Exec::Serial);
+  CHECK(s0.iterations == 0);
+  CHECK(s0.rounds == 1);
+  CHECK(rest.p.x == x0);
+}

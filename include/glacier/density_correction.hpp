@@ -87,6 +87,10 @@ struct CorrectionParams {
   /// Linearized: ... and below this fraction of the error the round starts
   /// from, whichever is larger.
   real linear_forcing = 0.2;
+  /// Linearized: rounds of updates made at least once the first is needed. A
+  /// second one re-linearizes where the first-order model was poorest (the
+  /// particles that moved most), which the mean error alone does not ask for.
+  int linear_rounds = 1;
 };
 
 struct CorrectionStats {
@@ -228,8 +232,11 @@ class DensityCorrector {
   // refresh. The round ends when the predicted error is below
   // max(linear_target tolerance, linear_forcing e0), e0 the error measured at
   // the round's start (or at the cap); the particles move by D, and the next
-  // round measures the density they reached. The stats report that measured density, so the
-  // tolerance holds for the true density, not for the prediction.
+  // round measures the density they reached. Rounds repeat until that
+  // density meets the tolerance and, once any update was needed, at least
+  // linear_rounds rounds of updates were made. The stats report the measured
+  // density, so the tolerance holds for the true density, not for the
+  // prediction.
   CorrectionStats apply_linearized(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                                    const CubicSpline& kernel, real rho0,
                                    const CorrectionParams& prm, Index nfluid, Exec exec,
@@ -259,7 +266,11 @@ class DensityCorrector {
       linear_start(p, nl, grid, kernel, rho0, prm, exec);
       measure(p, rho0, prm, nfluid, exec, st);
       st.converged = norm(st) < prm.tolerance;
-      if ((st.converged && it >= prm.min_iterations) || it >= prm.max_iterations) break;
+      // Rounds of updates made so far: st.rounds - 1. Once one was needed,
+      // at least linear_rounds are made.
+      const bool enough_rounds = st.rounds == 1 || st.rounds > prm.linear_rounds;
+      if ((st.converged && it >= prm.min_iterations && enough_rounds) || it >= prm.max_iterations)
+        break;
       parallel_for(exec, fluid, [&](Index i) {
         if (p.kind[i] != Kind::Fluid) return;
         scratch_.rho_start[i - f0] = p.rho[i];
