@@ -123,6 +123,10 @@ TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]
   SECTION("the coarse dam break: adaptive steps, lists reused across steps") {
     check_restart("dam_break_coarse.ini", {}, 17);
   }
+  SECTION("the coarse dam break with the linearized correction, two rounds") {
+    check_restart("dam_break_coarse.ini",
+                  {"correction.linearize=true", "correction.linear_rounds=2"}, 17);
+  }
   SECTION("the seed scene: inflow, outflow, clusters and fluidization") {
     check_restart("obstacle_slope.ini", {}, 150);
   }
