@@ -344,10 +344,11 @@ real max_distance(const Particles& a, const Particles& b) {
 }  // namespace
 
 // The linearized correction's first update is the nonlinear one: the same
-// lambda, the displacement summed over the gradients it stored in float. Each
-// stored component is rounded by at most 2^-24 of itself, so a particle's
-// displacement differs by at most 2^-24 sqrt(3) (1.0e-7) of the terms' summed
-// magnitude.
+// lambda, the displacement summed over gradients rebuilt from the stored
+// (dW/dr)/r, in float, times x_i - x_j. Each term is the exact one scaled by
+// the float's rounding, at most 2^-24 (6.0e-8) of itself, so a particle's
+// displacement differs by at most that fraction of the terms' summed
+// magnitude (and the double sums' few ulps).
 TEST_CASE("the linearized correction's first update matches the pair-by-pair sums",
           "[correction]") {
   const bool half = GENERATE(false, true);
@@ -365,7 +366,7 @@ TEST_CASE("the linearized correction's first update matches the pair-by-pair sum
   CHECK(st.rounds == 2);  // the update's round, and the measurement at the moved positions
   std::vector<real> c, denom;
   reference_constraint(start, f.kernel, 1, prm, c, denom);
-  CHECK(check_reference_update(start, f.p, f.kernel, 1, prm, c, denom, 1.1e-7) > 1e-3);
+  CHECK(check_reference_update(start, f.p, f.kernel, 1, prm, c, denom, 6.0e-8) > 1e-3);
 }
 
 // The later updates of a round take lambda from the density predicted to first
@@ -463,6 +464,61 @@ TEST_CASE("the linearized correction gives the same bits on any number of thread
   CHECK(sa.rounds == sb.rounds);
   CHECK(serial.p.x == parallel.p.x);
   CHECK(serial.p.rho == parallel.p.rho);
+}
+
+// Across a periodic seam x_i - x_j is the minimum image: the linearized
+// updates take that difference again for every pair, and must take the image
+// the kernel pass took. One update of each method from the same disordered,
+// fully periodic fluid: the same move to the float rounding of the stored
+// factor (a pair across the seam taken at the wrong image would be off by
+// the whole term).
+TEST_CASE("the linearized correction's first update takes the minimum image across a seam",
+          "[correction]") {
+  const int n = 8;  // 8 cells of 2.2 a period: the half list's own search
+  GridSpec spec;
+  spec.radius = 2.2;
+  spec.periodic = {true, true, true};
+  spec.lo = Vec3::Zero();
+  spec.hi = Vec3::Constant(n);
+  Particles start;
+  std::uint64_t id = 0;
+  add_lattice(start, Kind::Fluid, Vec3(0.5, 0.5, 0.5), n, n, n, 1, 1, id);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<real> U(-0.15, 0.15);
+  for (Index i = 0; i < start.size(); ++i) {
+    const real dz = U(rng), dy = U(rng), dx = U(rng);
+    NeighborGrid wrap(spec);
+    start.x[i] = wrap.wrap(start.x[i] + Vec3(dx, dy, dz));
+  }
+  CubicSpline kernel{1.0};
+  CorrectionParams prm;
+  prm.tolerance = 0;
+  prm.max_iterations = 1;
+  Particles moved[2] = {start, start};
+  std::size_t seam_pairs = 0;
+  for (int lin = 0; lin < 2; ++lin) {
+    NeighborGrid grid(spec);
+    NeighborList nl;
+    grid.build(start.x, Exec::Serial, &start.kind);
+    grid.build_list(start.x, nl, Exec::Serial, &start.kind, true, true);
+    REQUIRE(nl.split.half);
+    if (lin == 0)
+      for (Index i = 0; i < start.size(); ++i)
+        for (Index k = 0; k < nl.count(i); ++k) {
+          const Vec3 d = start.x[i] - start.x[nl.neighbors(i)[k]];
+          seam_pairs += d.cwiseAbs().maxCoeff() > n / 2;
+        }
+    prm.linearize = lin == 1;
+    DensityCorrector dc;
+    REQUIRE(dc.apply(moved[lin], nl, grid, kernel, 1, prm, Exec::Serial).iterations == 1);
+  }
+  REQUIRE(seam_pairs > 1000);
+  const real step = max_distance(moved[0], start);
+  const real diff = max_distance(moved[1], moved[0]);
+  INFO("largest move " << step << ", largest difference " << diff << ", " << seam_pairs
+                       << " listed pairs across a seam");
+  CHECK(step > 1e-3);
+  CHECK(diff < 1e-6 * step);
 }
 
 TEST_CASE("the linearized correction needs a split list", "[correction]") {

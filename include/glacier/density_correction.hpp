@@ -30,6 +30,7 @@
 #include <cmath>
 #include <functional>
 #include <stdexcept>
+#include <type_traits>
 #include <vector>
 
 #include "glacier/density.hpp"
@@ -114,10 +115,13 @@ struct CorrectionScratch {
   /// The position-based denominators kept from the step's first evaluation
   /// (Denominator::First only).
   std::vector<real> denom;
-  /// Linearized rounds: each fluid particle's kernel gradients grad_i W_ij
-  /// (x_i - x_j times (dW/dr)/r, zero beyond the support), one per entry of
-  /// its forward and wall groups, at grad[3 (goff[i - f] + k) ..]; the density
-  /// at the round's start; and the displacement one update back (Chebyshev).
+  /// Linearized rounds: each fluid particle's kernel gradients grad_i W_ij,
+  /// held as the factor (dW/dr)/r of x_i - x_j (zero beyond the support; the
+  /// positions stay put during a round's updates, so the difference is
+  /// taken again where a pass needs it: 4 bytes an entry, not 12), one per
+  /// entry of its forward and wall groups, at grad[goff[i - f] + k]; the
+  /// density at the round's start; and the displacement one update back
+  /// (Chebyshev).
   /// These and `denom` are indexed from the fluid span's start f.
   std::vector<float> grad;
   std::vector<Index> goff;
@@ -289,7 +293,7 @@ class DensityCorrector {
           w = k == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
         }
         extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
-        linear_displacement(p, nl, exec);
+        linear_displacement(p, nl, grid, exec);
         const real inv_rho0 = 1 / rho0;
         parallel_for(exec, fluid, [&](Index i) {
           if (p.kind[i] != Kind::Fluid) return;
@@ -304,7 +308,7 @@ class DensityCorrector {
           D[i] = next;
         });
         st.iterations = ++it;
-        linear_density(p, nl, exec);
+        linear_density(p, nl, grid, exec);
         parallel_for(exec, fluid, [&](Index i) {
           if (p.kind[i] != Kind::Fluid) return;
           scratch_.lambda[i] =
@@ -325,8 +329,8 @@ class DensityCorrector {
   // the denominator and lambda as evaluate_lambda_split gives them (the same
   // sums in the same order, but over every entry of the forward and wall
   // groups, those beyond the support adding zero), and each entry's gradient
-  // grad_i W_ij, stored in float (the prediction it serves is first order;
-  // the density the tolerance tests is summed anew each round).
+  // factor (dW/dr)/r, stored in float (the prediction it serves is first
+  // order; the density the tolerance tests is summed anew each round).
   void linear_start(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                     const CubicSpline& kernel, real rho0, const CorrectionParams& prm, Exec exec) {
     const ListSplit& sp = nl.split;
@@ -340,7 +344,7 @@ class DensityCorrector {
       goff[i - f0] = total;
       total += sp.forward[i] + sp.walls[i];
     }
-    scratch_.grad.resize(3 * static_cast<std::size_t>(total));
+    scratch_.grad.resize(static_cast<std::size_t>(total));
     const real eps_r = prm.relaxation / (kernel.h * kernel.h);
     const real inv_rho0 = 1 / rho0;
     const real w0 = kernel.W(0);
@@ -357,7 +361,7 @@ class DensityCorrector {
       const Vec3 xi = p.x[i];
       const real mi = p.mass[i];
       const Index* js = nl.neighbors(i);
-      float* g = scratch_.grad.data() + 3 * static_cast<std::size_t>(goff[i - f0]);
+      float* g = scratch_.grad.data() + static_cast<std::size_t>(goff[i - f0]);
       const Index nf = sp.forward[i], count = nf + sp.walls[i];
       real rho = 0, gx = 0, gy = 0, gz = 0, sum_grad2 = 0;
       constexpr int kMax = PairBatch::kMax;
@@ -381,9 +385,7 @@ class DensityCorrector {
           sx += s * dx[k];
           sy += s * dy[k];
           sz += s * dz[k];
-          g[3 * e] = static_cast<float>(f[k] * dx[k]);
-          g[3 * e + 1] = static_cast<float>(f[k] * dy[k]);
-          g[3 * e + 2] = static_cast<float>(f[k] * dz[k]);
+          g[e] = static_cast<float>(f[k]);
           if (e >= nf) continue;  // a wall: i's sums alone
           s2 += s * s * r2[k];
           const real t = mi * f[k];
@@ -408,9 +410,21 @@ class DensityCorrector {
     });
   }
 
-  // sum_j m_j (lambda_i + lambda_j) g_ij into acc over the stored gradients,
-  // as displace_lambda_split sums it (no wall term where lambda_i = 0).
-  void linear_displacement(const Particles& p, const NeighborList& nl, Exec exec) {
+  // Calls f with std::true_type where positions wrap, std::false_type where
+  // they do not: the pair loops then take x_i - x_j without a test per pair.
+  template <class F>
+  static void with_periodic(bool periodic, F&& f) {
+    if (periodic)
+      f(std::true_type{});
+    else
+      f(std::false_type{});
+  }
+
+  // sum_j m_j (lambda_i + lambda_j) g_ij into acc over the stored gradients
+  // (g_ij the stored factor times x_i - x_j), as displace_lambda_split sums
+  // it (no wall term where lambda_i = 0).
+  void linear_displacement(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                           Exec exec) {
     const ListSplit& sp = nl.split;
     const Index f0 = p.span(Kind::Fluid).begin;
     const std::vector<real>& lambda = scratch_.lambda;
@@ -418,69 +432,82 @@ class DensityCorrector {
     parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
     });
-    for_each_split_particle(nl, exec, [&](Index i) {
-      const real li = lambda[i], mi = p.mass[i];
-      const Index* js = nl.neighbors(i);
-      const float* g = scratch_.grad.data() + 3 * static_cast<std::size_t>(scratch_.goff[i - f0]);
-      const Index nf = sp.forward[i];
-      real dx = 0, dy = 0, dz = 0;
-      for (Index k = 0; k < nf; ++k) {
-        const Index j = js[k];
-        const real t = li + lambda[j];
-        const real s = p.mass[j] * t, u = mi * t;
-        const real gx = g[3 * k], gy = g[3 * k + 1], gz = g[3 * k + 2];
-        dx += s * gx;
-        dy += s * gy;
-        dz += s * gz;
-        Vec3& aj = acc[j];
-        aj.x() -= u * gx;
-        aj.y() -= u * gy;
-        aj.z() -= u * gz;
-      }
-      if (li != 0) {
-        const Index count = nf + sp.walls[i];
-        for (Index k = nf; k < count; ++k) {
+    with_periodic(grid.any_periodic(), [&](auto wraps) {
+      for_each_split_particle(nl, exec, [&](Index i) {
+        constexpr bool periodic = decltype(wraps)::value;
+        const real li = lambda[i], mi = p.mass[i];
+        const Vec3 xi = p.x[i];
+        const Index* js = nl.neighbors(i);
+        const float* g = scratch_.grad.data() + static_cast<std::size_t>(scratch_.goff[i - f0]);
+        const Index nf = sp.forward[i];
+        real dx = 0, dy = 0, dz = 0;
+        for (Index k = 0; k < nf; ++k) {
           const Index j = js[k];
-          const real s = p.mass[j] * (li + lambda[j]);
-          dx += s * g[3 * k];
-          dy += s * g[3 * k + 1];
-          dz += s * g[3 * k + 2];
+          const real t = li + lambda[j];
+          const real s = p.mass[j] * t, u = mi * t;
+          const Vec3 d = periodic ? grid.displacement(xi, p.x[j]) : Vec3(xi - p.x[j]);
+          const real fk = g[k];
+          const real gx = fk * d.x(), gy = fk * d.y(), gz = fk * d.z();
+          dx += s * gx;
+          dy += s * gy;
+          dz += s * gz;
+          Vec3& aj = acc[j];
+          aj.x() -= u * gx;
+          aj.y() -= u * gy;
+          aj.z() -= u * gz;
         }
-      }
-      acc[i] += Vec3(dx, dy, dz);
+        if (li != 0) {
+          const Index count = nf + sp.walls[i];
+          for (Index k = nf; k < count; ++k) {
+            const Index j = js[k];
+            const Vec3 d = periodic ? grid.displacement(xi, p.x[j]) : Vec3(xi - p.x[j]);
+            const real s = p.mass[j] * (li + lambda[j]) * g[k];
+            dx += s * d.x();
+            dy += s * d.y();
+            dz += s * d.z();
+          }
+        }
+        acc[i] += Vec3(dx, dy, dz);
+      });
     });
   }
 
   // The density predicted from the displacement D (scratch_.next) to first
   // order, into p.rho: rho_i(x0) + sum_j m_j (D_i - D_j) . g_ij, a wall's D
   // being zero.
-  void linear_density(Particles& p, const NeighborList& nl, Exec exec) {
+  void linear_density(Particles& p, const NeighborList& nl, const NeighborGrid& grid, Exec exec) {
     const ListSplit& sp = nl.split;
     const Index f0 = p.span(Kind::Fluid).begin;
     const std::vector<Vec3>& D = scratch_.next;
     parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.rho[i] = scratch_.rho_start[i - f0];
     });
-    for_each_split_particle(nl, exec, [&](Index i) {
-      const real mi = p.mass[i];
-      const Vec3 di = D[i];
-      const Index* js = nl.neighbors(i);
-      const float* g = scratch_.grad.data() + 3 * static_cast<std::size_t>(scratch_.goff[i - f0]);
-      const Index nf = sp.forward[i], count = nf + sp.walls[i];
-      real rho = 0;
-      for (Index k = 0; k < nf; ++k) {
-        const Index j = js[k];
-        const Vec3& dj = D[j];
-        const real t = (di.x() - dj.x()) * g[3 * k] + (di.y() - dj.y()) * g[3 * k + 1] +
-                       (di.z() - dj.z()) * g[3 * k + 2];
-        rho += p.mass[j] * t;
-        p.rho[j] += mi * t;
-      }
-      for (Index k = nf; k < count; ++k) {
-        const real t = di.x() * g[3 * k] + di.y() * g[3 * k + 1] + di.z() * g[3 * k + 2];
-        rho += p.mass[js[k]] * t;
-      }
-      p.rho[i] += rho;
+    with_periodic(grid.any_periodic(), [&](auto wraps) {
+      for_each_split_particle(nl, exec, [&](Index i) {
+        constexpr bool periodic = decltype(wraps)::value;
+        const real mi = p.mass[i];
+        const Vec3 di = D[i];
+        const Vec3 xi = p.x[i];
+        const Index* js = nl.neighbors(i);
+        const float* g = scratch_.grad.data() + static_cast<std::size_t>(scratch_.goff[i - f0]);
+        const Index nf = sp.forward[i], count = nf + sp.walls[i];
+        real rho = 0;
+        for (Index k = 0; k < nf; ++k) {
+          const Index j = js[k];
+          const Vec3& dj = D[j];
+          const Vec3 d = periodic ? grid.displacement(xi, p.x[j]) : Vec3(xi - p.x[j]);
+          const real t = g[k] * ((di.x() - dj.x()) * d.x() + (di.y() - dj.y()) * d.y() +
+                                 (di.z() - dj.z()) * d.z());
+          rho += p.mass[j] * t;
+          p.rho[j] += mi * t;
+        }
+        for (Index k = nf; k < count; ++k) {
+          const Vec3 d = periodic ? grid.displacement(xi, p.x[js[k]]) : Vec3(xi - p.x[js[k]]);
+          const real t = g[k] * (di.x() * d.x() + di.y() * d.y() + di.z() * d.z());
+          rho += p.mass[js[k]] * t;
+        }
+        p.rho[i] += rho;
+      });
     });
   }
 
