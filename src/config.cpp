@@ -336,6 +336,10 @@ const std::vector<ParamSpec>& parameter_specs() {
       real_param("correction.tolerance", "1e-3", "", 0, 1,
                  "stop when the density error norm is below this"),
       choice_param("correction.norm", {"max", "mean"}, "density error the tolerance applies to"),
+      real_param("correction.max_tolerance", "0", "", 0, 1,
+                 "where positive, the max density error must also be below this (with "
+                 "norm = mean: a bound on the worst particle, which the mean does not see; "
+                 "0: no such test)"),
       int_param("correction.min_iterations", "0", 0, 1e6, "iterations made at least"),
       int_param("correction.max_iterations", "100", 0, 1e6, "iteration cap"),
       bool_param("correction.clamp", "true",

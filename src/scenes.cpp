@@ -306,6 +306,7 @@ Scene make_scene(const Config& cfg) {
                                                              : CorrectionMethod::GradientShift;
   cp.tolerance = cfg.real_value("correction.tolerance");
   cp.norm = cfg.string_value("correction.norm") == "max" ? ErrorNorm::Max : ErrorNorm::Mean;
+  cp.max_tolerance = cfg.real_value("correction.max_tolerance");
   cp.min_iterations = static_cast<int>(cfg.int_value("correction.min_iterations"));
   cp.max_iterations = static_cast<int>(cfg.int_value("correction.max_iterations"));
   cp.clamp = cfg.bool_value("correction.clamp");

@@ -570,3 +570,46 @@ TEST_CASE("a second linearized round lowers the worst particle's error", "[corre
   CHECK(s0.rounds == 1);
   CHECK(rest.p.x == x0);
 }
+
+// correction.max_tolerance: with the mean norm, the worst particle's error is
+// bounded too. From the same box, each method stops on the mean with a worst
+// particle above the bound; with the bound it goes on until both hold. The
+// linearized rounds take the bound into their stopping test as well (a
+// round's prediction must meet a fraction of it), so they end below it too.
+TEST_CASE("a max tolerance bounds the worst particle under the mean norm", "[correction]") {
+  const bool linearize = GENERATE(false, true);
+  INFO("linearized " << linearize);
+  CorrectionParams prm;
+  prm.clamp = false;
+  prm.norm = ErrorNorm::Mean;
+  prm.tolerance = 2e-3;
+  prm.max_iterations = 1000;
+  prm.linearize = linearize;
+  BoxFixture mean_only(0.02), bounded(0.02);
+  split_list(mean_only, true);
+  split_list(bounded, true);
+  DensityCorrector dc;
+  const CorrectionStats s1 =
+      dc.apply(mean_only.p, mean_only.nl, mean_only.grid, mean_only.kernel, 1, prm, Exec::Serial);
+  const real bound = 3e-3;
+  prm.max_tolerance = bound;
+  const CorrectionStats s2 =
+      dc.apply(bounded.p, bounded.nl, bounded.grid, bounded.kernel, 1, prm, Exec::Serial);
+  INFO("mean only: " << s1.iterations << " updates, max " << s1.max_error << ", mean "
+                     << s1.mean_error << "; bounded: " << s2.iterations << ", " << s2.max_error
+                     << ", " << s2.mean_error);
+  REQUIRE(s1.converged);
+  REQUIRE(s1.max_error > bound);  // else the bound would have nothing to do
+  CHECK(s2.converged);
+  CHECK(s2.max_error < bound);
+  CHECK(s2.mean_error < prm.tolerance);
+  CHECK(s2.iterations > s1.iterations);
+  // A bound that always holds changes nothing: the same updates, to the bit.
+  BoxFixture loose(0.02);
+  split_list(loose, true);
+  prm.max_tolerance = 0.5;
+  const CorrectionStats s3 =
+      dc.apply(loose.p, loose.nl, loose.grid, loose.kernel, 1, prm, Exec::Serial);
+  CHECK(s3.iterations == s1.iterations);
+  CHECK(loose.p.x == mean_only.p.x);
+}

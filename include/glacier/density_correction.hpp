@@ -59,6 +59,9 @@ struct CorrectionParams {
   CorrectionMethod method = CorrectionMethod::PositionBased;
   real tolerance = 1e-3;            ///< stop when the error norm is below this
   ErrorNorm norm = ErrorNorm::Max;  ///< which error the tolerance applies to
+  /// ... and, where positive, the max error below this too: with the mean
+  /// norm, a bound on the worst particle that the mean does not see.
+  real max_tolerance = 0;
   int min_iterations = 0;
   int max_iterations = 100;
   bool clamp = true;       ///< correct compression only
@@ -180,8 +183,7 @@ class DensityCorrector {
       else
         evaluate_lambda(p, nl, grid, kernel, rho0, prm, keep_denom, exec);
       measure(p, rho0, prm, nfluid, exec, st);
-      const real err = (prm.norm == ErrorNorm::Max) ? st.max_error : st.mean_error;
-      st.converged = err < prm.tolerance;
+      st.converged = meets(st, prm, prm.tolerance, prm.max_tolerance);
       if ((st.converged && it >= prm.min_iterations) || it >= prm.max_iterations) break;
       if (cheb && it >= prm.chebyshev_delay) {
         const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
@@ -218,6 +220,16 @@ class DensityCorrector {
   }
 
  private:
+  // The error the tolerance applies to.
+  static real norm(const CorrectionStats& s, const CorrectionParams& prm) {
+    return prm.norm == ErrorNorm::Max ? s.max_error : s.mean_error;
+  }
+  // Whether errors s are below `tol` in the norm and, where max_tol > 0,
+  // below max_tol in the max error.
+  static bool meets(const CorrectionStats& s, const CorrectionParams& prm, real tol, real max_tol) {
+    return norm(s, prm) < tol && (max_tol <= 0 || s.max_error < max_tol);
+  }
+
   static real constraint(real rho, real rho0, bool clamp) {
     const real c = rho / rho0 - 1;
     return clamp ? std::max(c, real(0)) : c;
@@ -235,7 +247,9 @@ class DensityCorrector {
   // passes of multiply-adds over stored gradients, with no kernel and no list
   // refresh. The round ends when the predicted error is below
   // max(linear_target tolerance, linear_forcing e0), e0 the error measured at
-  // the round's start (or at the cap); the particles move by D, and the next
+  // the round's start (and, with a max_tolerance, the predicted max error
+  // below the same with max_tolerance and the start's max error), or at the
+  // cap; the particles move by D, and the next
   // round measures the density they reached. Rounds repeat until that
   // density meets the tolerance and, once any update was needed, at least
   // linear_rounds rounds of updates were made. The stats report the measured
@@ -259,9 +273,6 @@ class DensityCorrector {
     scratch_.rho_start.resize(nf);
     const bool cheb = prm.chebyshev_rho > 0;
     if (cheb) back.resize(nf);
-    auto norm = [&](const CorrectionStats& s) {
-      return prm.norm == ErrorNorm::Max ? s.max_error : s.mean_error;
-    };
     CorrectionStats st;
     int it = 0;
     for (;;) {
@@ -269,7 +280,7 @@ class DensityCorrector {
       ++st.rounds;
       linear_start(p, nl, grid, kernel, rho0, prm, exec);
       measure(p, rho0, prm, nfluid, exec, st);
-      st.converged = norm(st) < prm.tolerance;
+      st.converged = meets(st, prm, prm.tolerance, prm.max_tolerance);
       // Rounds of updates made so far: st.rounds - 1. Once one was needed,
       // at least linear_rounds are made.
       const bool enough_rounds = st.rounds == 1 || st.rounds > prm.linear_rounds;
@@ -285,7 +296,11 @@ class DensityCorrector {
       // but no less than a fraction of the error the round starts from (an
       // inexact Newton step: where the first-order model is poor, converging
       // it far is wasted).
-      const real stop = std::max(prm.linear_target * prm.tolerance, prm.linear_forcing * norm(st));
+      const real stop =
+          std::max(prm.linear_target * prm.tolerance, prm.linear_forcing * norm(st, prm));
+      const real stop_max = prm.max_tolerance > 0 ? std::max(prm.linear_target * prm.max_tolerance,
+                                                             prm.linear_forcing * st.max_error)
+                                                  : 0;
       real w = 1;
       for (int k = 0;; ++k) {
         if (cheb && k >= prm.chebyshev_delay) {
@@ -316,7 +331,7 @@ class DensityCorrector {
         });
         CorrectionStats predicted;
         measure(p, rho0, prm, nfluid, exec, predicted);
-        if (norm(predicted) < stop || it >= prm.max_iterations) break;
+        if (meets(predicted, prm, stop, stop_max) || it >= prm.max_iterations) break;
       }
       parallel_for(exec, fluid, [&](Index i) {
         if (p.kind[i] == Kind::Fluid) p.x[i] += D[i];
