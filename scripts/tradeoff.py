@@ -108,10 +108,18 @@ def sweeps():
     runs.append(("dam_break", "method", "gradient_shift",
                  {**dam, "correction.method": "gradient_shift", "correction.chebyshev": 0}))
     runs.append(("dam_break", "method", "pbf, plain Jacobi", {**dam, "correction.chebyshev": 0}))
-    # The dam-break configs keep the denominator; this row sums it each time.
-    runs.append(("dam_break", "method", "pbf, denominator summed each time",
-                 {**dam, "correction.denominator": "each"}))
-    runs.append(("dam_break", "method", "pbf, linearized", {**dam, "correction.linearize": "true"}))
+    # The dam-break configs linearize with a 1 % bound on the max error (and
+    # keep the denominator where the correction is nonlinear).
+    runs.append(("dam_break", "method", "pbf, linearized, no max bound",
+                 {**dam, "correction.max_tolerance": 0}))
+    runs.append(("dam_break", "method", "pbf, linearized, 2 rounds, no max bound",
+                 {**dam, "correction.max_tolerance": 0, "correction.linear_rounds": 2}))
+    runs.append(("dam_break", "method", "pbf, nonlinear, denominator kept",
+                 {**dam, "correction.linearize": "false"}))
+    runs.append(("dam_break", "method", "pbf, nonlinear, denominator kept, no max bound",
+                 {**dam, "correction.linearize": "false", "correction.max_tolerance": 0}))
+    runs.append(("dam_break", "method", "pbf, nonlinear, denominator summed each time",
+                 {**dam, "correction.linearize": "false", "correction.denominator": "each"}))
     for cfl in [0.1, 0.2, 0.3, 0.4, 0.5]:
         runs.append(("dam_break", "cfl", str(cfl), {**dam, "time.cfl": cfl}))
     for s in [0.1, 0.07, 0.05]:
@@ -124,7 +132,8 @@ def sweeps():
 # The reference of the dam break: finer, tighter and with smaller steps than
 # any point of the sweep.
 DAM_REFERENCE = {"time.end": 0.4, "scene.spacing": 0.035, "correction.tolerance": "1e-4",
-                 "time.cfl": 0.1, "correction.max_iterations": 1000}
+                 "time.cfl": 0.1, "correction.max_iterations": 1000,
+                 "correction.linearize": "false", "correction.max_tolerance": 0}
 
 CONFIGS = {"film": "configs/film.ini", "column": "configs/column.ini",
            "dam_break": "configs/dam_break_coarse.ini"}

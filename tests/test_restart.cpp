@@ -120,12 +120,15 @@ TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]
   SECTION("the film: periodic, implicit viscosity with its warm start") {
     check_restart("film.ini", {"viscosity.method=implicit", "time.dt=0.005"}, 23);
   }
-  SECTION("the coarse dam break: adaptive steps, lists reused across steps") {
+  SECTION("the coarse dam break: adaptive steps, lists reused, linearized, a max tolerance") {
     check_restart("dam_break_coarse.ini", {}, 17);
+  }
+  SECTION("the coarse dam break, nonlinear with the denominator kept") {
+    check_restart("dam_break_coarse.ini", {"correction.linearize=false"}, 17);
   }
   SECTION("the coarse dam break with the linearized correction, two rounds") {
     check_restart("dam_break_coarse.ini",
-                  {"correction.linearize=true", "correction.linear_rounds=2"}, 17);
+                  {"correction.max_tolerance=0", "correction.linear_rounds=2"}, 17);
   }
   SECTION("the seed scene: inflow, outflow, clusters and fluidization") {
     check_restart("obstacle_slope.ini", {}, 150);
@@ -134,9 +137,13 @@ TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]
 
 TEST_CASE("1 and 2 threads, and two runs, give the same result to the bit", "[restart][threads]") {
   // Sums add fixed blocks in order; every other stage writes per particle.
-  auto run_with = [](int threads) {
+  // The config's linearized correction, and the nonlinear one.
+  const bool linearized = GENERATE(true, false);
+  INFO("linearized " << linearized);
+  auto run_with = [&](int threads) {
     omp_set_num_threads(threads);
-    Scene sc = scene("dam_break_coarse.ini", {});
+    Scene sc = scene("dam_break_coarse.ini",
+                     {linearized ? "correction.linearize=true" : "correction.linearize=false"});
     run_scene(sc, nullptr, 0, {}, 15);
     return sc.particles;
   };
