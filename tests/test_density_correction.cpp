@@ -530,17 +530,26 @@ TEST_CASE("the linearized correction needs a split list", "[correction]") {
                   std::invalid_argument);
 }
 
-// The mean error can end a correction whose worst particle the first-order
-// model left far off; linear_rounds = 2 makes a second round of updates, at
-// gradients taken where the first one moved the particles. At rest nothing is
-// needed, and no round is forced.
-TEST_CASE("a second linearized round lowers the worst particle's error", "[correction]") {
+namespace {
+// The settings of the worst-particle tests: the mean norm, unclamped, loose
+// enough that a disordered box stops with its worst particle well off.
+CorrectionParams mean_norm_params(bool linearize) {
   CorrectionParams prm;
   prm.clamp = false;
   prm.norm = ErrorNorm::Mean;
   prm.tolerance = 2e-3;
   prm.max_iterations = 1000;
-  prm.linearize = true;
+  prm.linearize = linearize;
+  return prm;
+}
+}  // namespace
+
+// The mean error can end a correction whose worst particle the first-order
+// model left far off; linear_rounds = 2 makes a second round of updates, at
+// gradients taken where the first one moved the particles. At rest nothing is
+// needed, and no round is forced.
+TEST_CASE("a second linearized round lowers the worst particle's error", "[correction]") {
+  CorrectionParams prm = mean_norm_params(true);
   BoxFixture one(0.02), two(0.02);
   split_list(one, true);
   split_list(two, true);
@@ -579,12 +588,7 @@ TEST_CASE("a second linearized round lowers the worst particle's error", "[corre
 TEST_CASE("a max tolerance bounds the worst particle under the mean norm", "[correction]") {
   const bool linearize = GENERATE(false, true);
   INFO("linearized " << linearize);
-  CorrectionParams prm;
-  prm.clamp = false;
-  prm.norm = ErrorNorm::Mean;
-  prm.tolerance = 2e-3;
-  prm.max_iterations = 1000;
-  prm.linearize = linearize;
+  CorrectionParams prm = mean_norm_params(linearize);
   BoxFixture mean_only(0.02), bounded(0.02);
   split_list(mean_only, true);
   split_list(bounded, true);
