@@ -1,4 +1,5 @@
 // Cell-list neighbour grid against an O(N^2) brute-force search.
+#include <omp.h>
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <random>
@@ -207,6 +208,49 @@ TEST_CASE("cell order is a stable permutation, the same serial and parallel", "[
   fresh.build(y, Exec::Serial);
   fresh.build_list(y, b, Exec::Serial);
   CHECK(from_list(a) == from_list(b));
+}
+
+TEST_CASE("the parallel sort lays out every run as the serial one, any thread count", "[grid]") {
+  // A dense box (fewer runs than particles) and a sparse one (a small cloud
+  // in a large box, as the dam break's fluid in its tank: more runs than
+  // particles); with kinds, every fluid particle's run comes after every
+  // boundary one. Three threads split the runs and particles unevenly.
+  GridSpec spec;
+  spec.radius = 0.5;
+  auto dense = random_points(20000, Vec3(0, 0, 0), Vec3(6, 5, 4), 11);
+  auto sparse = random_points(12000, Vec3(1, 1, 1), Vec3(3, 3, 2), 12);
+  for (Vec3 corner : {Vec3(-20, -15, -8), Vec3(20, 15, 8)}) sparse.push_back(corner);
+  const int threads_before = omp_get_max_threads();
+  for (const auto* x : {&dense, &sparse}) {
+    std::vector<Kind> kind(x->size(), Kind::Fluid);
+    for (std::size_t i = 0; i < kind.size(); i += 3) kind[i] = Kind::Boundary;
+    const std::vector<Kind>* none = nullptr;
+    const std::vector<Kind>* by_kind = &kind;
+    for (const std::vector<Kind>* k : {none, by_kind}) {
+      NeighborGrid gs(spec);
+      gs.build(*x, Exec::Serial, k);
+      const std::size_t runs = gs.cell_start().size() - 1;
+      CHECK(runs == static_cast<std::size_t>(gs.cell_count()) * (k ? 2 : 1));
+      if (x == &sparse) CHECK(runs > x->size());
+      for (int threads : {2, 3}) {
+        omp_set_num_threads(threads);
+        NeighborGrid gp(spec);
+        gp.build(*x, Exec::Parallel, k);
+        CHECK(gp.cell_order() == gs.cell_order());
+        CHECK(gp.cell_start() == gs.cell_start());
+        CHECK(gp.cell_counts() == gs.cell_counts());
+      }
+      omp_set_num_threads(threads_before);
+      // The serial layout itself: starts are the prefix sums of the counts.
+      Index total = 0;
+      for (std::size_t c = 0; c < runs; ++c) {
+        REQUIRE(gs.cell_start()[c] == total);
+        total += gs.cell_counts()[c];
+      }
+      CHECK(gs.cell_start()[runs] == total);
+      CHECK(total == static_cast<Index>(x->size()));
+    }
+  }
 }
 
 TEST_CASE("a non-finite position is an error naming the particle", "[grid]") {

@@ -143,11 +143,11 @@ class NeighborGrid {
   /// Particle i's place in the sorted order (cell_order()[slot(i)] == i).
   Index slot(Index i) const { return slot_of_[i]; }
   std::size_t bytes() const {
-    std::size_t b =
-        (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
-         cell_of_.capacity() + hist_.capacity() + slab_of_.capacity() + slot_of_.capacity()) *
-            sizeof(Index) +
-        (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
+    std::size_t b = (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
+                     cell_of_.capacity() + hist_.capacity() + share_.capacity() +
+                     slab_of_.capacity() + slot_of_.capacity()) *
+                        sizeof(Index) +
+                    (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
     return b;
   }
 
@@ -799,41 +799,63 @@ class NeighborGrid {
     auto run_of = [&](Index i) {
       return kind && (*kind)[i] == Kind::Fluid ? ncell_ + cell_of_[i] : cell_of_[i];
     };
-    cell_count_.assign(nrun, 0);
-    cell_start_.assign(nrun + 1, 0);
     sorted_.resize(static_cast<std::size_t>(n));
     const int nt = (exec == Exec::Parallel) ? std::max(1, omp_get_max_threads()) : 1;
     if (nt == 1 || n < 4096) {
+      cell_count_.assign(nrun, 0);
+      cell_start_.assign(nrun + 1, 0);
       for (Index i = 0; i < n; ++i) ++cell_count_[run_of(i)];
       for (std::size_t c = 0; c < nrun; ++c) cell_start_[c + 1] = cell_start_[c] + cell_count_[c];
       std::vector<Index> fill(cell_start_.begin(), cell_start_.end() - 1);
       for (Index i = 0; i < n; ++i) sorted_[fill[run_of(i)]++] = i;
       return;
     }
-    hist_.assign(static_cast<std::size_t>(nt) * nrun, 0);
-    auto chunk = [&](int t) { return static_cast<Index>((static_cast<long long>(n) * t) / nt); };
+    // Each thread counts its own chunk of particles into its own histogram,
+    // then lays out its own share of the runs (their totals over the threads
+    // first, so that each share knows where it starts), then scatters its
+    // chunk. Every pass is divided among the threads: the runs outnumber the
+    // particles where the fluid fills a small part of the box (the dam
+    // break's tank: 288 000 runs, 168 000 particles), so a serial pass over
+    // them would cost as much as the sort.
+    cell_count_.resize(nrun);
+    cell_start_.resize(nrun + 1);
+    hist_.resize(static_cast<std::size_t>(nt) * nrun);
+    share_.assign(static_cast<std::size_t>(nt) + 1, 0);
 #pragma omp parallel num_threads(nt)
     {
-      const int t = omp_get_thread_num();
+      const int t = omp_get_thread_num(), T = omp_get_num_threads();
+      auto part = [&](long long total, int k) { return static_cast<std::size_t>(total * k / T); };
       Index* h = hist_.data() + static_cast<std::size_t>(t) * nrun;
-      for (Index i = chunk(t); i < chunk(t + 1); ++i) ++h[run_of(i)];
-    }
-    for (std::size_t c = 0; c < nrun; ++c) {
-      Index run = cell_start_[c];
-      for (int t = 0; t < nt; ++t) {
-        Index& h = hist_[static_cast<std::size_t>(t) * nrun + c];
-        const Index cnt = h;
-        h = run;  // becomes this thread's write offset in run c
-        run += cnt;
+      std::fill(h, h + nrun, 0);
+      for (std::size_t i = part(n, t); i < part(n, t + 1); ++i) ++h[run_of(static_cast<Index>(i))];
+#pragma omp barrier
+      const std::size_t c0 = part(static_cast<long long>(nrun), t);
+      const std::size_t c1 = part(static_cast<long long>(nrun), t + 1);
+      Index sum = 0;
+      for (int u = 0; u < T; ++u) {
+        const Index* hu = hist_.data() + static_cast<std::size_t>(u) * nrun;
+        for (std::size_t c = c0; c < c1; ++c) sum += hu[c];
       }
-      cell_count_[c] = run - cell_start_[c];
-      cell_start_[c + 1] = run;
-    }
-#pragma omp parallel num_threads(nt)
-    {
-      const int t = omp_get_thread_num();
-      Index* h = hist_.data() + static_cast<std::size_t>(t) * nrun;
-      for (Index i = chunk(t); i < chunk(t + 1); ++i) sorted_[h[run_of(i)]++] = i;
+      share_[static_cast<std::size_t>(t) + 1] = sum;
+#pragma omp barrier
+      Index run = 0;
+      for (int u = 0; u < t; ++u) run += share_[static_cast<std::size_t>(u) + 1];
+      for (std::size_t c = c0; c < c1; ++c) {
+        cell_start_[c] = run;
+        for (int u = 0; u < T; ++u) {
+          Index& hu = hist_[static_cast<std::size_t>(u) * nrun + c];
+          const Index cnt = hu;
+          hu = run;  // becomes thread u's write offset in run c
+          run += cnt;
+        }
+        cell_count_[c] = run - cell_start_[c];
+      }
+      if (t == T - 1) cell_start_[nrun] = run;
+#pragma omp barrier
+      for (std::size_t i = part(n, t); i < part(n, t + 1); ++i) {
+        const Index j = static_cast<Index>(i);
+        sorted_[h[run_of(j)]++] = j;
+      }
     }
   }
 
@@ -859,6 +881,7 @@ class NeighborGrid {
   std::vector<Index> slot_of_;  ///< each particle's place in sorted_
   std::vector<Index> cell_of_;
   std::vector<Index> hist_;
+  std::vector<Index> share_;        // counting_sort: each thread's share of the runs, counted
   std::vector<real> px_, py_, pz_;  ///< wrapped positions in sorted order
   std::vector<Index> slab_of_;      ///< each particle's slab (build_list with split)
   Index slabs_ = 1;                 ///< the split's number of slabs
