@@ -300,7 +300,12 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
       spec.hi = Vec3(4, 3, 0);
     }
     NeighborList serial;
-    for (Exec exec : {Exec::Serial, Exec::Parallel}) {
+    const int threads_before = omp_get_max_threads();
+    // Serial, then two and three threads (each thread counts and fills the
+    // transposed entries of its own share of the fluid particles).
+    for (int threads : {1, 2, 3}) {
+      const Exec exec = threads == 1 ? Exec::Serial : Exec::Parallel;
+      omp_set_num_threads(threads);
       NeighborGrid g(spec);
       g.build(x, exec);
       PairSet expect;
@@ -336,6 +341,7 @@ TEST_CASE("with kinds, boundary particles list only their fluid neighbours", "[g
                            serial.neighbors(i) + serial.count(i)));
       }
     }
+    omp_set_num_threads(threads_before);
   }
 }
 

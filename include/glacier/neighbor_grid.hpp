@@ -337,13 +337,15 @@ class NeighborGrid {
   // the set a search from the boundary particle finds (up to the rounding of
   // the distance at the radius itself, which the list's skin makes
   // immaterial), and no search is run from the boundary, most of whose
-  // particles see no fluid at all. Each thread owns a contiguous range of
-  // blocks and walks every fluid list's boundary entries (with a split list,
-  // one run per fluid particle) in ascending order, counting, then filling,
-  // those that fall in its range: no atomics, and each list ascends whatever
-  // the number of threads. Every thread reads all the boundary entries; the
-  // writes are divided.
-  void transpose_boundary_lists(NeighborList& out, const std::vector<Kind>& kind, Exec exec) const {
+  // particles see no fluid at all. A counting sort of the fluid lists'
+  // boundary entries (with a split list, one run per fluid particle): each
+  // thread walks its own contiguous share of the fluid particles and counts
+  // the entries per boundary particle in its own histogram (hist_, free
+  // once the particles are binned); the layout turns the counts into each
+  // thread's write offsets, thread after thread, so every list ascends and
+  // is the same whatever the number of threads; each thread then fills its
+  // share's entries. No atomics, and each entry is read by one thread.
+  void transpose_boundary_lists(NeighborList& out, const std::vector<Kind>& kind, Exec exec) {
     const Index n = out.size();
     const ListSplit& sp = out.split;
     const Index nblocks = static_cast<Index>(out.blocks.size());
@@ -357,57 +359,92 @@ class NeighborGrid {
           if (kind[e[k]] != Kind::Fluid) f(e[k]);
       }
     };
-    // Calls f(j) for every boundary entry j in [lo, hi), fluid lists in order.
-    auto walk = [&](Index lo, Index hi, auto&& f) {
-      for (Index i = 0; i < n; ++i)
-        if (kind[i] == Kind::Fluid)
-          for_each_wall(i, [&](Index j) {
-            if (j >= lo && j < hi) f(j, i);
-          });
-    };
-    // Four phases over the boundary lists of blocks [b0, b1): count; lay out
-    // each block (its boundary lists after its fluid lists; `first` is the
-    // fill's cursor until the fill is done); fill; set `first` back and trim.
-    // With threads, a barrier separates the phases: a layout may move a
-    // block's buffer, and so its fluid lists, which every thread's walk reads.
-    auto phase = [&](int k, Index b0, Index b1) {
-      const Index lo = b0 * kBlock, hi = std::min<Index>(n, b1 * kBlock);
+    // The index ranges the fluid and the boundary particles span (binned by
+    // kind, two runs; where the kinds interleave, the shares are unequal).
+    Index f_lo = n, f_hi = -1, b_lo = n, b_hi = -1;
+    for (Index i = 0; i < n; ++i) {
+      if (kind[i] != Kind::Fluid) continue;
+      f_lo = i;
+      break;
+    }
+    for (Index i = n - 1; i >= f_lo; --i) {
+      if (kind[i] != Kind::Fluid) continue;
+      f_hi = i;
+      break;
+    }
+    for (Index i = 0; i < n; ++i) {
+      if (kind[i] == Kind::Fluid) continue;
+      b_lo = i;
+      break;
+    }
+    for (Index i = n - 1; i >= b_lo; --i) {
+      if (kind[i] == Kind::Fluid) continue;
+      b_hi = i;
+      break;
+    }
+    const std::size_t nb = b_hi >= b_lo ? static_cast<std::size_t>(b_hi - b_lo + 1) : 0;
+    // Four phases for thread t of T: count its share's entries; lay out its
+    // share of the blocks (each boundary list after its block's fluid lists);
+    // fill its share's entries; trim its share of the blocks. A barrier separates them:
+    // the layout may move a block's buffer, and so its fluid lists, which
+    // every thread's fill reads.
+    auto phase = [&](int k, int t, int T) {
+      Index* count = hist_.data() + static_cast<std::size_t>(t) * nb;
+      const Index i0 = f_lo + static_cast<Index>(static_cast<long long>(f_hi + 1 - f_lo) * t / T);
+      const Index i1 =
+          f_lo + static_cast<Index>(static_cast<long long>(f_hi + 1 - f_lo) * (t + 1) / T);
+      // The layout's blocks: those that hold boundary particles, shared out
+      // evenly (binned by kind, the fluid's blocks hold none); the trim's:
+      // every block.
+      const Index lay0 = nb > 0 ? b_lo / kBlock : 0, lay_n = nb > 0 ? b_hi / kBlock + 1 - lay0 : 0;
+      const Index blocks_k = k == 1 ? lay_n : nblocks, first_k = k == 1 ? lay0 : 0;
+      const Index b0 = first_k + static_cast<Index>(static_cast<long long>(blocks_k) * t / T);
+      const Index b1 = first_k + static_cast<Index>(static_cast<long long>(blocks_k) * (t + 1) / T);
       if (k == 0) {
-        for (Index i = lo; i < hi; ++i)
-          if (kind[i] != Kind::Fluid) out.counts[i] = 0;
-        walk(lo, hi, [&](Index j, Index) { ++out.counts[j]; });
+        std::fill(count, count + nb, 0);
+        for (Index i = i0; i < i1; ++i)
+          if (kind[i] == Kind::Fluid) for_each_wall(i, [&](Index j) { ++count[j - b_lo]; });
       } else if (k == 1) {
         for (Index b = b0; b < b1; ++b) {
           std::vector<Index>& buf = out.blocks[b];
           std::size_t size = buf.size();
-          for (Index i = b * kBlock, end = std::min<Index>(n, (b + 1) * kBlock); i < end; ++i) {
-            if (kind[i] == Kind::Fluid) continue;
-            out.first[i] = static_cast<Index>(size);
-            size += static_cast<std::size_t>(out.counts[i]);
+          for (Index j = b * kBlock, end = std::min<Index>(n, (b + 1) * kBlock); j < end; ++j) {
+            if (kind[j] == Kind::Fluid) continue;
+            out.first[j] = static_cast<Index>(size);
+            Index offset = static_cast<Index>(size);
+            for (int u = 0; u < T; ++u) {
+              Index& c =
+                  hist_[static_cast<std::size_t>(u) * nb + static_cast<std::size_t>(j - b_lo)];
+              const Index cnt = c;
+              c = offset;  // becomes thread u's write offset in j's list
+              offset += cnt;
+            }
+            out.counts[j] = offset - out.first[j];
+            size = static_cast<std::size_t>(offset);
           }
           if (size > buf.capacity()) buf.reserve(size + size / 8 + 64);
           buf.resize(size);
         }
       } else if (k == 2) {
-        walk(lo, hi, [&](Index j, Index i) { out.blocks[j / kBlock][out.first[j]++] = i; });
+        for (Index i = i0; i < i1; ++i)
+          if (kind[i] == Kind::Fluid)
+            for_each_wall(i, [&](Index j) { out.blocks[j / kBlock][count[j - b_lo]++] = i; });
       } else {
-        for (Index i = lo; i < hi; ++i)
-          if (kind[i] != Kind::Fluid) out.first[i] -= out.counts[i];
         for (Index b = b0; b < b1; ++b) trim(out.blocks[b]);
       }
     };
     const int nt = exec == Exec::Parallel ? std::max(1, omp_get_max_threads()) : 1;
+    if (hist_.size() < static_cast<std::size_t>(nt) * nb)
+      hist_.resize(static_cast<std::size_t>(nt) * nb);
     if (nt == 1 || nblocks < 2) {
-      for (int k = 0; k < 4; ++k) phase(k, 0, nblocks);
+      for (int k = 0; k < 4; ++k) phase(k, 0, 1);
       return;
     }
 #pragma omp parallel num_threads(nt)
     {
-      const long long t = omp_get_thread_num(), T = omp_get_num_threads();
-      const Index b0 = static_cast<Index>(nblocks * t / T);
-      const Index b1 = static_cast<Index>(nblocks * (t + 1) / T);
+      const int t = omp_get_thread_num(), T = omp_get_num_threads();
       for (int k = 0; k < 4; ++k) {
-        phase(k, b0, b1);
+        phase(k, t, T);
 #pragma omp barrier
       }
     }
