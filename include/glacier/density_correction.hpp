@@ -286,10 +286,13 @@ class DensityCorrector {
       const bool enough_rounds = st.rounds == 1 || st.rounds > prm.linear_rounds;
       if ((st.converged && it >= prm.min_iterations && enough_rounds) || it >= prm.max_iterations)
         break;
+      // The round's start; the sums linear_displacement adds to start at zero,
+      // and the density linear_density adds to starts at the measured one.
       parallel_for(exec, fluid, [&](Index i) {
         if (p.kind[i] != Kind::Fluid) return;
         scratch_.rho_start[i - f0] = p.rho[i];
         D[i] = Vec3::Zero();
+        scratch_.acc[i] = Vec3::Zero();
         if (cheb) back[i - f0] = Vec3::Zero();
       });
       // The round's goal for the predicted error: a fraction of the tolerance,
@@ -310,9 +313,13 @@ class DensityCorrector {
         extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
         linear_displacement(p, nl, grid, exec);
         const real inv_rho0 = 1 / rho0;
+        // The update of D, in the same pass as the zeroing of the sums and the
+        // reset of the density that the next two passes add to.
         parallel_for(exec, fluid, [&](Index i) {
           if (p.kind[i] != Kind::Fluid) return;
           const Vec3 jacobi = D[i] + scratch_.acc[i] * inv_rho0;
+          scratch_.acc[i] = Vec3::Zero();
+          p.rho[i] = scratch_.rho_start[i - f0];
           if (!cheb) {
             D[i] = jacobi;
             return;
@@ -324,13 +331,11 @@ class DensityCorrector {
         });
         st.iterations = ++it;
         linear_density(p, nl, grid, exec);
-        parallel_for(exec, fluid, [&](Index i) {
-          if (p.kind[i] != Kind::Fluid) return;
-          scratch_.lambda[i] =
-              -prm.omega * constraint(p.rho[i], rho0, prm.clamp) / scratch_.denom[i - f0];
-        });
+        // Lambda from the predicted density, in the pass that measures it.
         CorrectionStats predicted;
-        measure(p, rho0, prm, nfluid, exec, predicted);
+        measure(p, rho0, prm, nfluid, exec, predicted, [&](Index i, real c) {
+          scratch_.lambda[i] = -prm.omega * c / scratch_.denom[i - f0];
+        });
         if (meets(predicted, prm, stop, stop_max) || it >= prm.max_iterations) break;
       }
       parallel_for(exec, fluid, [&](Index i) {
@@ -435,18 +440,16 @@ class DensityCorrector {
       f(std::false_type{});
   }
 
-  // sum_j m_j (lambda_i + lambda_j) g_ij into acc over the stored gradients
-  // (g_ij the stored factor times x_i - x_j), as displace_lambda_split sums
-  // it (no wall term where lambda_i = 0).
+  // Adds sum_j m_j (lambda_i + lambda_j) g_ij to acc (zero on entry: the
+  // caller zeroes it in a pass of its own) over the stored gradients (g_ij
+  // the stored factor times x_i - x_j), as displace_lambda_split sums it (no
+  // wall term where lambda_i = 0).
   void linear_displacement(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                            Exec exec) {
     const ListSplit& sp = nl.split;
     const Index f0 = p.span(Kind::Fluid).begin;
     const std::vector<real>& lambda = scratch_.lambda;
     std::vector<Vec3>& acc = scratch_.acc;
-    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
-      if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
-    });
     with_periodic(grid.any_periodic(), [&](auto wraps) {
       for_each_split_particle(nl, exec, [&](Index i) {
         constexpr bool periodic = decltype(wraps)::value;
@@ -489,14 +492,12 @@ class DensityCorrector {
 
   // The density predicted from the displacement D (scratch_.next) to first
   // order, into p.rho: rho_i(x0) + sum_j m_j (D_i - D_j) . g_ij, a wall's D
-  // being zero.
+  // being zero. The sum is added to p.rho, which holds rho_i(x0) on entry
+  // (the caller resets it in a pass of its own).
   void linear_density(Particles& p, const NeighborList& nl, const NeighborGrid& grid, Exec exec) {
     const ListSplit& sp = nl.split;
     const Index f0 = p.span(Kind::Fluid).begin;
     const std::vector<Vec3>& D = scratch_.next;
-    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
-      if (p.kind[i] == Kind::Fluid) p.rho[i] = scratch_.rho_start[i - f0];
-    });
     with_periodic(grid.any_periodic(), [&](auto wraps) {
       for_each_split_particle(nl, exec, [&](Index i) {
         constexpr bool periodic = decltype(wraps)::value;
@@ -822,15 +823,24 @@ class DensityCorrector {
     });
   }
 
+  // The max and mean density error of the fluid, in one pass. `each` is
+  // called with every fluid particle and its constraint value on the way
+  // (the linearized correction sets lambda from it).
+  template <class Each>
   static void measure(const Particles& p, real rho0, const CorrectionParams& prm, Index nfluid,
-                      Exec exec, CorrectionStats& st) {
-    auto err = [&](Index i) {
+                      Exec exec, CorrectionStats& st, Each&& each) {
+    const auto [sum, worst] = parallel_sum_max(exec, p.span(Kind::Fluid), 0, [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return real(0);
       const real c = constraint(p.rho[i], rho0, prm.clamp);
+      each(i, c);
       return std::abs(c);
-    };
-    st.max_error = parallel_max(exec, p.span(Kind::Fluid), 0, err);
-    st.mean_error = nfluid > 0 ? parallel_sum(exec, p.span(Kind::Fluid), err) / nfluid : 0;
+    });
+    st.max_error = worst;
+    st.mean_error = nfluid > 0 ? sum / nfluid : 0;
+  }
+  static void measure(const Particles& p, real rho0, const CorrectionParams& prm, Index nfluid,
+                      Exec exec, CorrectionStats& st) {
+    measure(p, rho0, prm, nfluid, exec, st, [](Index, real) {});
   }
 
   CorrectionScratch scratch_;

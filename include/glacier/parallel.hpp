@@ -109,6 +109,35 @@ real parallel_max(Exec exec, Index n, real init, F&& f) {
   return parallel_max(exec, IndexRange{0, n}, init, std::forward<F>(f));
 }
 
+/// The sum and the maximum of f(i) over i in r in one pass (f called once
+/// for each i), the maximum `init` where r is empty. The sum is made as
+/// parallel_sum makes it, over the same blocks in the same order, so it has
+/// the same bits.
+template <class F>
+std::pair<real, real> parallel_sum_max(Exec exec, IndexRange r, real init, F&& f) {
+  const Index n = r.size();
+  const Index nblocks = (n + kBlock - 1) / kBlock;
+  std::vector<std::pair<real, real>> partial(static_cast<std::size_t>(nblocks), {0, init});
+  auto block = [&](Index b) {
+    const Index begin = r.begin + b * kBlock;
+    const Index end = r.begin + std::min<Index>(n, (b + 1) * kBlock);
+    real s = 0, m = init;
+    for (Index i = begin; i < end; ++i) {
+      const real v = f(i);
+      s += v;
+      if (v > m) m = v;
+    }
+    partial[b] = {s, m};
+  };
+  parallel_tasks(exec, nblocks, block);
+  real s = 0, m = init;
+  for (const auto& [ps, pm] : partial) {
+    s += ps;
+    if (pm > m) m = pm;
+  }
+  return {s, m};
+}
+
 /// The two largest values of f(i) over i in r (a value counted once for each
 /// i it is taken at, so they are equal when the maximum is taken twice), each
 /// `init` where r is too small. Partial results over fixed blocks of kBlock
