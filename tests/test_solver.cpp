@@ -296,6 +296,32 @@ TEST_CASE("parallel_top2 gives the two largest values, a repeated maximum twice"
   }
 }
 
+TEST_CASE("parallel_sum_max: the sum of parallel_sum to the bit, the maximum, f once each",
+          "[solver]") {
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<real> u(-1, 1);
+  for (const Index n : {0, 1, 255, 256, 257, 5000}) {
+    INFO("n = " << n);
+    // Values of mixed sign and scale: a sum taken in another order would
+    // round differently.
+    std::vector<real> v(static_cast<std::size_t>(n));
+    for (real& x : v) x = u(rng) * std::pow(10.0, 8 * u(rng));
+    const IndexRange r{3, 3 + n};
+    auto f = [&](Index i) { return v[static_cast<std::size_t>(i - 3)]; };
+    const real max = n > 0 ? std::max(-7.0, *std::max_element(v.begin(), v.end())) : -7;
+    for (const Exec e : {Exec::Serial, Exec::Parallel}) {
+      std::vector<int> calls(static_cast<std::size_t>(n), 0);
+      const auto [sum, m] = parallel_sum_max(e, r, -7, [&](Index i) {
+        ++calls[static_cast<std::size_t>(i - 3)];
+        return f(i);
+      });
+      CHECK(sum == parallel_sum(Exec::Serial, r, f));
+      CHECK(m == max);
+      CHECK(std::all_of(calls.begin(), calls.end(), [](int c) { return c == 1; }));
+    }
+  }
+}
+
 TEST_CASE("a list is reused while the two largest moves since it was built fit in the skin",
           "[solver]") {
   // h = 1: support 2, skin 0.2, so the list holds the pairs within 2.2 where

@@ -109,8 +109,8 @@ real parallel_max(Exec exec, Index n, real init, F&& f) {
   return parallel_max(exec, IndexRange{0, n}, init, std::forward<F>(f));
 }
 
-/// The sum and the maximum of f(i) over i in r in one pass (f called once
-/// for each i), the maximum `init` where r is empty. The sum is made as
+/// The sum of f(i) over i in r and the maximum of `init` and every f(i), in
+/// one pass (f called once for each i). The sum is made as
 /// parallel_sum makes it, over the same blocks in the same order, so it has
 /// the same bits.
 template <class F>
