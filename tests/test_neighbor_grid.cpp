@@ -517,6 +517,50 @@ TEST_CASE("a split list holds each fluid pair forward once, in phases that never
   }
 }
 
+TEST_CASE("a large split list is the same serial and on 2 or 3 threads", "[grid]") {
+  // Enough fluid (over 4096) that the slab sort and the transpose run
+  // threaded; the boundary first and interleaved with the fluid, in an open
+  // box and one periodic across the slabs.
+  const auto x = random_points(24000, Vec3(0, 0, 0), Vec3(9, 4, 3), 21);
+  std::vector<Kind> kind(x.size(), Kind::Fluid);
+  for (std::size_t i = 0; i < kind.size(); ++i)
+    if (i < 6000 || i % 5 == 0) kind[i] = Kind::Boundary;
+  const int threads_before = omp_get_max_threads();
+  for (const bool periodic : {false, true}) {
+    GridSpec spec;
+    spec.radius = 0.3;
+    if (periodic) {
+      spec.periodic = {true, false, false};
+      spec.hi = Vec3(9, 0, 0);
+    }
+    INFO((periodic ? "periodic" : "open"));
+    NeighborGrid gs(spec);
+    gs.build(x, Exec::Serial, &kind);
+    NeighborList a;
+    gs.build_list(x, a, Exec::Serial, &kind, true, true);
+    REQUIRE(a.split.phases[0].size() > 1);
+    for (int threads : {2, 3}) {
+      omp_set_num_threads(threads);
+      NeighborGrid gp(spec);
+      gp.build(x, Exec::Parallel, &kind);
+      NeighborList b;
+      gp.build_list(x, b, Exec::Parallel, &kind, true, true);
+      CHECK(b.split.order == a.split.order);
+      CHECK(b.split.slab_start == a.split.slab_start);
+      CHECK(b.split.phases == a.split.phases);
+      CHECK(b.split.forward == a.split.forward);
+      CHECK(b.split.walls == a.split.walls);
+      CHECK(b.wet == a.wet);
+      bool same = b.size() == a.size();
+      for (Index i = 0; same && i < a.size(); ++i)
+        same = std::equal(a.neighbors(i), a.neighbors(i) + a.count(i), b.neighbors(i),
+                          b.neighbors(i) + b.count(i));
+      CHECK(same);
+    }
+    omp_set_num_threads(threads_before);
+  }
+}
+
 TEST_CASE("listed batches keep exactly the pairs inside r2max, in list order", "[grid]") {
   // Lists longer than one batch (about 110 neighbours at this density), so
   // both the cut inside a batch and the carry-over between batches are seen;

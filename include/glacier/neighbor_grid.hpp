@@ -145,7 +145,7 @@ class NeighborGrid {
   std::size_t bytes() const {
     std::size_t b = (cell_start_.capacity() + cell_count_.capacity() + sorted_.capacity() +
                      cell_of_.capacity() + hist_.capacity() + share_.capacity() +
-                     slab_of_.capacity() + slot_of_.capacity()) *
+                     slab_count_.capacity() + slab_of_.capacity() + slot_of_.capacity()) *
                         sizeof(Index) +
                     (px_.capacity() + py_.capacity() + pz_.capacity()) * sizeof(real);
     return b;
@@ -361,27 +361,9 @@ class NeighborGrid {
     };
     // The index ranges the fluid and the boundary particles span (binned by
     // kind, two runs; where the kinds interleave, the shares are unequal).
-    Index f_lo = n, f_hi = -1, b_lo = n, b_hi = -1;
-    for (Index i = 0; i < n; ++i) {
-      if (kind[i] != Kind::Fluid) continue;
-      f_lo = i;
-      break;
-    }
-    for (Index i = n - 1; i >= f_lo; --i) {
-      if (kind[i] != Kind::Fluid) continue;
-      f_hi = i;
-      break;
-    }
-    for (Index i = 0; i < n; ++i) {
-      if (kind[i] == Kind::Fluid) continue;
-      b_lo = i;
-      break;
-    }
-    for (Index i = n - 1; i >= b_lo; --i) {
-      if (kind[i] == Kind::Fluid) continue;
-      b_hi = i;
-      break;
-    }
+    const auto [f_lo, f_end] = kind_span(kind, true);
+    const auto [b_lo, b_end] = kind_span(kind, false);
+    const Index f_hi = f_end - 1, b_hi = b_end - 1;
     const std::size_t nb = b_hi >= b_lo ? static_cast<std::size_t>(b_hi - b_lo + 1) : 0;
     // Four phases for thread t of T: count its share's entries; lay out its
     // share of the blocks (each boundary list after its block's fluid lists);
@@ -448,6 +430,19 @@ class NeighborGrid {
 #pragma omp barrier
       }
     }
+  }
+
+  // [first, last + 1) of the particles that are fluid (or not), from the
+  // first and the last of them; {n, n} where there is none.
+  static std::pair<Index, Index> kind_span(const std::vector<Kind>& kind, bool fluid) {
+    const Index n = static_cast<Index>(kind.size());
+    auto is = [&](Index i) { return (kind[i] == Kind::Fluid) == fluid; };
+    Index lo = 0;
+    while (lo < n && !is(lo)) ++lo;
+    if (lo == n) return {n, n};
+    Index hi = n - 1;
+    while (!is(hi)) --hi;
+    return {lo, hi + 1};
   }
 
   void check_finite(const std::vector<Vec3>& x, Exec exec) const {
@@ -565,16 +560,58 @@ class NeighborGrid {
     const Index per_slab = static_cast<Index>(dims_[ax_[0]]) * dims_[ax_[1]];
     const bool one = sp.axis < 0;
     parallel_for(exec, n, [&](Index i) { slab_of_[i] = one ? 0 : cell_of_[i] / per_slab; });
-    // The fluid particles by slab: a stable counting sort (serial, so the
-    // order is the list's alone).
+    // The fluid particles by slab: a stable counting sort. Each thread counts,
+    // then fills, its own contiguous share of the fluid's index range, after
+    // the shares before it, so the order is the serial one whatever the
+    // number of threads.
+    const auto [f_lo, f_end] = kind_span(kind, true);
+    const int nt = exec == Exec::Parallel && f_end - f_lo >= 4096 ? omp_get_max_threads() : 1;
+    std::vector<Index>& count = slab_count_;
+    count.assign(static_cast<std::size_t>(std::max(nt, 1)) * static_cast<std::size_t>(d), 0);
     sp.slab_start.assign(static_cast<std::size_t>(d) + 1, 0);
-    for (Index i = 0; i < n; ++i)
-      if (kind[i] == Kind::Fluid) ++sp.slab_start[slab_of_[i] + 1];
-    for (int s = 0; s < d; ++s) sp.slab_start[s + 1] += sp.slab_start[s];
-    sp.order.resize(static_cast<std::size_t>(sp.slab_start[d]));
-    std::vector<Index> fill(sp.slab_start.begin(), sp.slab_start.end() - 1);
-    for (Index i = 0; i < n; ++i)
-      if (kind[i] == Kind::Fluid) sp.order[fill[slab_of_[i]]++] = i;
+    auto part = [&](int t, int T, bool fill) {
+      Index* c = count.data() + static_cast<std::size_t>(t) * static_cast<std::size_t>(d);
+      const long long len = f_end - f_lo;
+      const Index i0 = f_lo + static_cast<Index>(len * t / T);
+      const Index i1 = f_lo + static_cast<Index>(len * (t + 1) / T);
+      for (Index i = i0; i < i1; ++i) {
+        if (kind[i] != Kind::Fluid) continue;
+        if (fill)
+          sp.order[c[slab_of_[i]]++] = i;
+        else
+          ++c[slab_of_[i]];
+      }
+    };
+    // The counts become each share's write offsets, share after share.
+    auto layout = [&](int T) {
+      Index offset = 0;
+      for (int s = 0; s < d; ++s) {
+        sp.slab_start[s] = offset;
+        for (int t = 0; t < T; ++t) {
+          Index& c = count[static_cast<std::size_t>(t) * static_cast<std::size_t>(d) + s];
+          const Index cnt = c;
+          c = offset;
+          offset += cnt;
+        }
+      }
+      sp.slab_start[d] = offset;
+      sp.order.resize(static_cast<std::size_t>(offset));
+    };
+    if (nt <= 1) {
+      part(0, 1, false);
+      layout(1);
+      part(0, 1, true);
+    } else {
+#pragma omp parallel num_threads(nt)
+      {
+        const int t = omp_get_thread_num(), T = omp_get_num_threads();
+        part(t, T, false);
+#pragma omp barrier
+#pragma omp single
+        layout(T);
+        part(t, T, true);
+      }
+    }
     for (auto& ph : sp.phases) ph.clear();
     for (int s = 0; s < d; ++s) {
       if (sp.slab_start[s + 1] == sp.slab_start[s]) continue;
@@ -921,6 +958,7 @@ class NeighborGrid {
   std::vector<Index> share_;        // counting_sort: each thread's share of the runs, counted
   std::vector<real> px_, py_, pz_;  ///< wrapped positions in sorted order
   std::vector<Index> slab_of_;      ///< each particle's slab (build_list with split)
+  std::vector<Index> slab_count_;   // choose_slabs: each thread's count, then offset, per slab
   Index slabs_ = 1;                 ///< the split's number of slabs
   bool slab_wraps_ = false;         ///< whether the split's axis is periodic
 };

@@ -426,7 +426,8 @@ class Solver {
 
   void build_list(Particles& p) {
     list_from_grid(p.x, p);
-    x_list_ = p.x;
+    x_list_.resize(p.x.size());
+    parallel_for(prm_.exec, p.size(), [&](Index i) { x_list_[i] = p.x[i]; });
     ++builds_;
   }
 
