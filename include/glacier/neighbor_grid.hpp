@@ -361,9 +361,11 @@ class NeighborGrid {
     };
     // The index ranges the fluid and the boundary particles span (binned by
     // kind, two runs; where the kinds interleave, the shares are unequal).
-    const auto [f_lo, f_end] = kind_span(kind, true);
-    const auto [b_lo, b_end] = kind_span(kind, false);
-    const Index f_hi = f_end - 1, b_hi = b_end - 1;
+    // (Plain names, not structured bindings: the lambdas below capture them.)
+    const std::pair<Index, Index> fluid_span = kind_span(kind, true);
+    const std::pair<Index, Index> wall_span = kind_span(kind, false);
+    const Index f_lo = fluid_span.first, f_hi = fluid_span.second - 1;
+    const Index b_lo = wall_span.first, b_hi = wall_span.second - 1;
     const std::size_t nb = b_hi >= b_lo ? static_cast<std::size_t>(b_hi - b_lo + 1) : 0;
     // Four phases for thread t of T: count its share's entries; lay out its
     // share of the blocks (each boundary list after its block's fluid lists);
@@ -564,7 +566,8 @@ class NeighborGrid {
     // then fills, its own contiguous share of the fluid's index range, after
     // the shares before it, so the order is the serial one whatever the
     // number of threads.
-    const auto [f_lo, f_end] = kind_span(kind, true);
+    const std::pair<Index, Index> fluid_span = kind_span(kind, true);
+    const Index f_lo = fluid_span.first, f_end = fluid_span.second;
     const int nt = exec == Exec::Parallel && f_end - f_lo >= 4096 ? omp_get_max_threads() : 1;
     std::vector<Index>& count = slab_count_;
     count.assign(static_cast<std::size_t>(std::max(nt, 1)) * static_cast<std::size_t>(d), 0);
