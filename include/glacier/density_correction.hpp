@@ -441,9 +441,9 @@ class DensityCorrector {
   }
 
   // Adds sum_j m_j (lambda_i + lambda_j) g_ij to acc (zero on entry: the
-  // caller zeroes it in a pass of its own) over the stored gradients (g_ij
-  // the stored factor times x_i - x_j), as displace_lambda_split sums it (no
-  // wall term where lambda_i = 0).
+  // caller zeroes it at the round's start and in each update of D) over the
+  // stored gradients (g_ij the stored factor times x_i - x_j), as
+  // displace_lambda_split sums it (no wall term where lambda_i = 0).
   void linear_displacement(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                            Exec exec) {
     const ListSplit& sp = nl.split;
@@ -493,7 +493,7 @@ class DensityCorrector {
   // The density predicted from the displacement D (scratch_.next) to first
   // order, into p.rho: rho_i(x0) + sum_j m_j (D_i - D_j) . g_ij, a wall's D
   // being zero. The sum is added to p.rho, which holds rho_i(x0) on entry
-  // (the caller resets it in a pass of its own).
+  // (the caller resets it in each update of D).
   void linear_density(Particles& p, const NeighborList& nl, const NeighborGrid& grid, Exec exec) {
     const ListSplit& sp = nl.split;
     const Index f0 = p.span(Kind::Fluid).begin;
