@@ -9,19 +9,23 @@
 using namespace glacier;
 
 namespace {
-// An n^3 fluid lattice filling a closed box of boundary particles, walls three
-// layers thick (the support is two spacings), spacing 1, h = 1.
+// An n^3 fluid lattice filling a closed box of boundary particles, walls w
+// layers thick (three: the support is two spacings), spacing 1, h = 1 unless
+// given (the list's radius is 2.2 h).
+GridSpec box_grid(real h) {
+  GridSpec g;
+  g.radius = 2.2 * h;
+  return g;
+}
+
 struct BoxFixture {
   Particles p;
-  NeighborGrid grid{[] {
-    GridSpec g;
-    g.radius = 2.2;
-    return g;
-  }()};
+  NeighborGrid grid;
   NeighborList nl;
-  CubicSpline kernel{1.0};
+  CubicSpline kernel;
 
-  explicit BoxFixture(real perturbation, int n = 8, int w = 3) {
+  explicit BoxFixture(real perturbation, int n = 8, int w = 3, real h = 1)
+      : grid(box_grid(h)), kernel(h) {
     std::uint64_t id = 0;
     add_lattice(p, Kind::Fluid, Vec3(0.5, 0.5, 0.5), n, n, n, 1, 1, id);
     for (int iz = -w; iz < n + w; ++iz)
@@ -204,7 +208,7 @@ void reference_constraint(const Particles& p, const CubicSpline& k, real rho0,
       if (p.kind[j] == Kind::Fluid) grad2 += gw.squaredNorm();
     }
     c[i] = std::max(rho / rho0 - 1, real(0));
-    denom[i] = (grad2 + g.squaredNorm()) / (rho0 * rho0) + prm.relaxation;
+    denom[i] = (grad2 + g.squaredNorm()) / (rho0 * rho0) + prm.relaxation / (k.h * k.h);
   }
 }
 
@@ -341,7 +345,47 @@ real max_distance(const Particles& a, const Particles& b) {
   for (Index i = 0; i < a.size(); ++i) d = std::max(d, (a.x[i] - b.x[i]).norm());
   return d;
 }
+
+// The density of the unit lattice (mass 1) under the kernel: a box's rest
+// state, the walls continuing the lattice.
+real lattice_density(const CubicSpline& k) {
+  const int reach = static_cast<int>(std::ceil(k.support()));
+  real rho = 0;
+  for (int a = -reach; a <= reach; ++a)
+    for (int b = -reach; b <= reach; ++b)
+      for (int c = -reach; c <= reach; ++c) rho += k.W(Vec3(a, b, c).norm());
+  return rho;
+}
+
+// The largest count of entries in a fluid particle's forward and wall groups.
+Index most_entries(const BoxFixture& f) {
+  Index most = 0;
+  for (Index i = 0; i < f.p.size(); ++i)
+    if (f.p.kind[i] == Kind::Fluid)
+      most = std::max(most, f.nl.split.forward[i] + f.nl.split.walls[i]);
+  return most;
+}
 }  // namespace
+
+// The update passes visit the entries a round's kernel pass found within the
+// support, as bits of a 64-bit mask, and every entry from the 65th on.
+TEST_CASE("a masked entry loop visits the set bits below 64 and every entry above",
+          "[correction]") {
+  std::mt19937_64 rng(7);
+  for (int trial = 0; trial < 200; ++trial) {
+    const std::uint64_t mask = trial == 0 ? ~std::uint64_t{0} : trial == 1 ? 0 : rng();
+    for (const Index lo : {0, 1, 31, 62, 63, 64, 65}) {
+      for (const Index hi : {0, 1, 32, 63, 64, 65, 100}) {
+        std::vector<Index> want, got;
+        for (Index k = lo; k < hi; ++k)
+          if (k >= 64 || ((mask >> k) & 1) != 0) want.push_back(k);
+        for_each_masked_entry(mask, lo, hi, [&](Index k) { got.push_back(k); });
+        INFO("mask " << mask << ", [" << lo << ", " << hi << ")");
+        REQUIRE(got == want);
+      }
+    }
+  }
+}
 
 // The linearized correction's first update is the nonlinear one: the same
 // lambda, the displacement summed over gradients rebuilt from the stored
@@ -352,9 +396,13 @@ real max_distance(const Particles& a, const Particles& b) {
 TEST_CASE("the linearized correction's first update matches the pair-by-pair sums",
           "[correction]") {
   const bool half = GENERATE(false, true);
-  INFO("half list " << half);
-  BoxFixture f(0.15, 5, 3);
+  // h = 1.6 spacings: over 64 entries in a particle's groups, past the
+  // mask's bits (the update passes' other loop).
+  const real h = GENERATE(1.0, 1.6);
+  INFO("half list " << half << ", h " << h);
+  BoxFixture f(0.15, 5, h > 1 ? 4 : 3, h);
   split_list(f, half);
+  if (h > 1) REQUIRE(most_entries(f) > 64);
   const Particles start = f.p;
   CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
   prm.tolerance = 0;
@@ -378,33 +426,43 @@ TEST_CASE("the linearized correction's first update matches the pair-by-pair sum
 TEST_CASE("linearized and nonlinear updates differ at second order in the disorder",
           "[correction]") {
   const bool half = GENERATE(false, true);
-  INFO("half list " << half);
+  // h = 1.6 spacings: over 64 entries in a particle's groups (as above).
+  const real h = GENERATE(1.0, 1.6);
+  INFO("half list " << half << ", h " << h);
+  const int w = h > 1 ? 4 : 3;
   std::vector<real> diff, moved;
   for (const real disorder : {0.04, 0.02, 0.01}) {
-    BoxFixture lin(disorder, 6, 3), full(disorder, 6, 3);
+    BoxFixture lin(disorder, 6, w, h), full(disorder, 6, w, h);
     split_list(lin, half);
     split_list(full, half);
+    if (h > 1) REQUIRE(most_entries(lin) > 64);
     const Particles start = lin.p;
+    // The lattice's own density, so that the error is the disorder's alone
+    // (at h = 1 it is 0.3 % below 1, at 1.6 above).
+    const real rho0 = h > 1 ? lattice_density(lin.kernel) : 1;
     CorrectionParams prm;
     prm.clamp = false;  // smooth in the positions: the clamp's kink is no expansion
     prm.tolerance = 0;
     prm.max_iterations = 2;
     DensityCorrector dc;
-    REQUIRE(dc.apply(full.p, full.nl, full.grid, full.kernel, 1, prm, Exec::Serial).iterations ==
+    REQUIRE(dc.apply(full.p, full.nl, full.grid, full.kernel, rho0, prm, Exec::Serial).iterations ==
             2);
     prm.linearize = true;
     prm.linear_target = 1;
-    REQUIRE(dc.apply(lin.p, lin.nl, lin.grid, lin.kernel, 1, prm, Exec::Serial).iterations == 2);
+    REQUIRE(dc.apply(lin.p, lin.nl, lin.grid, lin.kernel, rho0, prm, Exec::Serial).iterations == 2);
     diff.push_back(max_distance(lin.p, full.p));
     moved.push_back(max_distance(full.p, start));
   }
   INFO("moved " << moved[0] << " " << moved[1] << " " << moved[2] << ", difference " << diff[0]
                 << " " << diff[1] << " " << diff[2]);
+  // At h = 1.6 the moves are larger (the flatter kernel's denominator is
+  // smaller) and the difference at 4 % disorder is 11 % of the move.
+  const real most = h > 1 ? 0.15 : 0.1;
   for (int k = 0; k < 2; ++k) {
     CHECK(moved[k] / moved[k + 1] > 1.8);  // the move itself is first order
     CHECK(diff[k] / diff[k + 1] > 3.5);
     CHECK(diff[k] / diff[k + 1] < 4.5);
-    CHECK(diff[k] < 0.1 * moved[k]);
+    CHECK(diff[k] < most * moved[k]);
   }
 }
 

@@ -28,6 +28,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <functional>
 #include <stdexcept>
 #include <type_traits>
@@ -130,7 +131,30 @@ struct CorrectionScratch {
   std::vector<Index> goff;
   std::vector<real> rho_start;
   std::vector<Vec3> back;
+  /// Linearized rounds, indexed from f too: bit k of a fluid particle's word
+  /// is set where entry k (k < 64) of its forward and wall groups has a
+  /// nonzero stored factor, the pair within the support. The update passes
+  /// visit only those entries (and every entry from the 65th on); a skipped
+  /// term is an exact zero, so the sums are the same to the bit. The list's
+  /// skin makes about a quarter of the entries such zeros.
+  std::vector<std::uint64_t> gmask;
 };
+
+/// Calls f(k), in ascending k, for each k in [lo, hi) that is 64 or more or
+/// whose bit is set in `mask`: the entries of a fluid particle's forward and
+/// wall groups that a linearized round's kernel pass found within the
+/// support (CorrectionScratch::gmask), the mask covering the first 64.
+template <class F>
+void for_each_masked_entry(std::uint64_t mask, Index lo, Index hi, F&& f) {
+  constexpr Index kBits = 64;
+  const Index top = std::min(hi, kBits);
+  if (lo < top) {
+    std::uint64_t m = mask >> lo;
+    if (top - lo < kBits) m &= (std::uint64_t{1} << (top - lo)) - 1;
+    for (; m != 0; m &= m - 1) f(lo + static_cast<Index>(__builtin_ctzll(m)));
+  }
+  for (Index k = std::max(lo, kBits); k < hi; ++k) f(k);
+}
 
 class DensityCorrector {
  public:
@@ -216,7 +240,8 @@ class DensityCorrector {
                sizeof(real) +
            (scratch_.next.capacity() + scratch_.acc.capacity() + scratch_.back.capacity()) *
                sizeof(Vec3) +
-           scratch_.grad.capacity() * sizeof(float) + scratch_.goff.capacity() * sizeof(Index);
+           scratch_.grad.capacity() * sizeof(float) + scratch_.goff.capacity() * sizeof(Index) +
+           scratch_.gmask.capacity() * sizeof(std::uint64_t);
   }
 
  private:
@@ -358,6 +383,7 @@ class DensityCorrector {
     const Index f0 = fluid.begin;
     std::vector<Index>& goff = scratch_.goff;
     goff.resize(static_cast<std::size_t>(fluid.size()));
+    scratch_.gmask.resize(static_cast<std::size_t>(fluid.size()));
     Index total = 0;
     for (Index i = fluid.begin; i < fluid.end; ++i) {
       if (p.kind[i] != Kind::Fluid) continue;
@@ -384,7 +410,9 @@ class DensityCorrector {
       float* g = scratch_.grad.data() + static_cast<std::size_t>(goff[i - f0]);
       const Index nf = sp.forward[i], count = nf + sp.walls[i];
       real rho = 0, gx = 0, gy = 0, gz = 0, sum_grad2 = 0;
+      std::uint64_t mask = 0;
       constexpr int kMax = PairBatch::kMax;
+      static_assert(kMax == 64, "the first batch's entries are the mask's 64 bits");
       real dx[kMax], dy[kMax], dz[kMax], r2[kMax], w[kMax], f[kMax];
       for (Index k0 = 0; k0 < count; k0 += kMax) {
         const int m = static_cast<int>(std::min<Index>(kMax, count - k0));
@@ -395,6 +423,8 @@ class DensityCorrector {
           r2[k] = d.squaredNorm();
         }
         kernel.W_dWdr_over_r_batch(r2, w, f, m);
+        if (k0 == 0)
+          for (int k = 0; k < m; ++k) mask |= static_cast<std::uint64_t>(f[k] != 0) << k;
         real r = rho, sx = gx, sy = gy, sz = gz, s2 = sum_grad2;
         for (int k = 0; k < m; ++k) {
           const Index e = k0 + k;
@@ -421,6 +451,7 @@ class DensityCorrector {
       p.rho[i] += rho;
       acc[i] += Vec3(gx, gy, gz);
       lambda[i] += sum_grad2;
+      scratch_.gmask[i - f0] = mask;
     });
     parallel_for(exec, fluid, [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
@@ -457,9 +488,10 @@ class DensityCorrector {
         const Vec3 xi = p.x[i];
         const Index* js = nl.neighbors(i);
         const float* g = scratch_.grad.data() + static_cast<std::size_t>(scratch_.goff[i - f0]);
+        const std::uint64_t mask = scratch_.gmask[i - f0];
         const Index nf = sp.forward[i];
         real dx = 0, dy = 0, dz = 0;
-        for (Index k = 0; k < nf; ++k) {
+        for_each_masked_entry(mask, 0, nf, [&](Index k) {
           const Index j = js[k];
           const real t = li + lambda[j];
           const real s = p.mass[j] * t, u = mi * t;
@@ -473,17 +505,16 @@ class DensityCorrector {
           aj.x() -= u * gx;
           aj.y() -= u * gy;
           aj.z() -= u * gz;
-        }
+        });
         if (li != 0) {
-          const Index count = nf + sp.walls[i];
-          for (Index k = nf; k < count; ++k) {
+          for_each_masked_entry(mask, nf, nf + sp.walls[i], [&](Index k) {
             const Index j = js[k];
             const Vec3 d = periodic ? grid.displacement(xi, p.x[j]) : Vec3(xi - p.x[j]);
             const real s = p.mass[j] * (li + lambda[j]) * g[k];
             dx += s * d.x();
             dy += s * d.y();
             dz += s * d.z();
-          }
+          });
         }
         acc[i] += Vec3(dx, dy, dz);
       });
@@ -506,9 +537,10 @@ class DensityCorrector {
         const Vec3 xi = p.x[i];
         const Index* js = nl.neighbors(i);
         const float* g = scratch_.grad.data() + static_cast<std::size_t>(scratch_.goff[i - f0]);
-        const Index nf = sp.forward[i], count = nf + sp.walls[i];
+        const std::uint64_t mask = scratch_.gmask[i - f0];
+        const Index nf = sp.forward[i];
         real rho = 0;
-        for (Index k = 0; k < nf; ++k) {
+        for_each_masked_entry(mask, 0, nf, [&](Index k) {
           const Index j = js[k];
           const Vec3& dj = D[j];
           const Vec3 d = periodic ? grid.displacement(xi, p.x[j]) : Vec3(xi - p.x[j]);
@@ -516,12 +548,12 @@ class DensityCorrector {
                                  (di.z() - dj.z()) * d.z());
           rho += p.mass[j] * t;
           p.rho[j] += mi * t;
-        }
-        for (Index k = nf; k < count; ++k) {
+        });
+        for_each_masked_entry(mask, nf, nf + sp.walls[i], [&](Index k) {
           const Vec3 d = periodic ? grid.displacement(xi, p.x[js[k]]) : Vec3(xi - p.x[js[k]]);
           const real t = g[k] * (di.x() * d.x() + di.y() * d.y() + di.z() * d.z());
           rho += p.mass[js[k]] * t;
-        }
+        });
         p.rho[i] += rho;
       });
     });
