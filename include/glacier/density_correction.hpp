@@ -303,14 +303,25 @@ class DensityCorrector {
     for (;;) {
       if (refresh) refresh();
       ++st.rounds;
-      linear_start(p, nl, grid, kernel, rho0, prm, exec);
-      measure(p, rho0, prm, nfluid, exec, st);
-      st.converged = meets(st, prm, prm.tolerance, prm.max_tolerance);
       // Rounds of updates made so far: st.rounds - 1. Once one was needed,
       // at least linear_rounds are made.
       const bool enough_rounds = st.rounds == 1 || st.rounds > prm.linear_rounds;
-      if ((st.converged && it >= prm.min_iterations && enough_rounds) || it >= prm.max_iterations)
-        break;
+      auto done = [&] {
+        st.converged = meets(st, prm, prm.tolerance, prm.max_tolerance);
+        return (st.converged && it >= prm.min_iterations && enough_rounds) ||
+               it >= prm.max_iterations;
+      };
+      // After a round of updates the density alone is measured first, with
+      // the sums linear_start makes in the same order (the same bits): the
+      // round that meets the tolerance, most steps' last, needs no factors.
+      if (st.rounds > 1 && enough_rounds) {
+        compute_fluid_density(p, nl, grid, kernel, exec);
+        measure(p, rho0, prm, nfluid, exec, st);
+        if (done()) break;
+      }
+      linear_start(p, nl, grid, kernel, rho0, prm, exec);
+      measure(p, rho0, prm, nfluid, exec, st);
+      if (done()) break;
       // The round's start; the sums linear_displacement adds to start at zero,
       // and the density linear_density adds to starts at the measured one.
       parallel_for(exec, fluid, [&](Index i) {
