@@ -33,6 +33,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -302,6 +303,22 @@ def main():
             print(f"{row['wall_s']:8.2f} s  error {fmt(error_of(problem, row, ref_front))}",
                   flush=True)
 
+    # What made these numbers: the executable's revision (as its --version
+    # prints it), the machine and the day; wall times hold for them alone.
+    version = subprocess.run([args.app, "--version"], capture_output=True, text=True,
+                             check=False).stdout.strip() or "unknown"
+    cpu = "unknown processor"
+    try:
+        with open("/proc/cpuinfo") as info:
+            for line in info:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    made = "Made by %s on %d cores (%s), %s." % (
+        version, os.cpu_count() or 0, cpu, time.strftime("%Y-%m-%d", time.gmtime()))
+
     with open(args.csv, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["problem", "sweep", "setting", "overrides", "wall_s", "steps",
@@ -318,6 +335,8 @@ def main():
             "the **Pareto front** (marked ✔) is one no other point beats in both wall time and "
             "error. The reading of these results, and the presets chosen from them, are in "
             "`docs/performance.md`." % (args.threads, args.repeats, "" if args.repeats == 1 else "s"),
+            "",
+            made,
             "",
         ]
         if ref_front is not None:

@@ -48,6 +48,9 @@ fi
   --markdown "$work/tradeoff.md" --img "$work/img" --csv "$work/tradeoff.csv"
 test -s "$work/img/column.png"
 grep -q "Pareto" "$work/tradeoff.md"
+# The page names the executable's revision and the machine it was made on.
+grep -Eq '^Made by glacier_sph .*\(.+\) on [0-9]+ cores \(.+\), [0-9]{4}-[0-9]{2}-[0-9]{2}\.$' \
+  "$work/tradeoff.md"
 "$py" - "$work/tradeoff.csv" <<'PY'
 import csv, sys
 rows = list(csv.DictReader(open(sys.argv[1])))
