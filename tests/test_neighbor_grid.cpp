@@ -618,3 +618,102 @@ TEST_CASE("listed batches keep exactly the pairs inside r2max, in list order", "
     if (cut > 1) CHECK(visited == listed);
   }
 }
+
+TEST_CASE("after moves, list_holds_pairs says whether every pair within reach is listed",
+          "[grid]") {
+  // A list built at x0 with radius 0.6; then every particle but a few moves
+  // less than (radius - reach) / 2 = 0.05, and those few move up to 0.12 or
+  // 0.4, or far: two of them meet where no other particle is. The answer must be
+  // brute force's: every pair closer than reach at the new positions is
+  // named by one of its two lists (with kinds, pairs with a fluid particle).
+  // Lists without kinds, with kinds, split and half; open and periodic.
+  struct Mode {
+    bool kinds, split, half;
+  };
+  const Mode modes[] = {
+      {false, false, false}, {true, false, false}, {true, true, false}, {true, true, true}};
+  const real radius = 0.6, reach = 0.5, slow = 0.049;
+  const std::vector<Vec3> x0 = random_points(900, Vec3(0, 0, 0), Vec3(4, 3, 2.5), 31);
+  std::vector<Kind> kind(x0.size());
+  for (std::size_t i = 0; i < x0.size(); ++i)
+    kind[i] = (x0[i].z() < 1.8 && i % 4 != 0) ? Kind::Fluid : Kind::Boundary;
+  for (const bool periodic : {false, true}) {
+    GridSpec spec;
+    spec.radius = radius;
+    if (periodic) {
+      spec.periodic = {true, true, false};
+      spec.hi = Vec3(4, 3, 0);
+    }
+    for (const Mode& m : modes) {
+      INFO((periodic ? "periodic" : "open")
+           << ", kinds " << m.kinds << ", split " << m.split << ", half " << m.half);
+      NeighborGrid g(spec);
+      g.build(x0, Exec::Serial, m.kinds ? &kind : nullptr);
+      NeighborList nl;
+      g.build_list(x0, nl, Exec::Serial, m.kinds ? &kind : nullptr, m.split, m.half);
+      const PairSet listed = from_list(nl);
+      std::mt19937 rng(7);
+      std::uniform_real_distribution<real> u(-1, 1);
+      auto in_ball = [&](real r) {
+        Vec3 d;
+        do d = Vec3(u(rng), u(rng), u(rng));
+        while (d.squaredNorm() > 1);
+        return Vec3(r * d);
+      };
+      std::uniform_int_distribution<Index> pick(0, static_cast<Index>(x0.size()) - 1);
+      auto pick_moving = [&] {
+        Index i;
+        do i = pick(rng);
+        while (m.kinds && kind[i] != Kind::Fluid);
+        return i;
+      };
+      int held = 0, missed = 0, met = 0;
+      for (int trial = 0; trial < 60; ++trial) {
+        std::vector<Vec3> x = x0;
+        for (std::size_t i = 0; i < x.size(); ++i)
+          if (!m.kinds || kind[i] == Kind::Fluid) x[i] += in_ball(slow);
+        std::vector<Index> moved;
+        const int few = 1 + trial % 4;
+        for (int k = 0; k < few; ++k) {
+          const Index i = pick_moving();
+          if (std::find(moved.begin(), moved.end(), i) != moved.end()) continue;
+          x[i] = x0[i] + in_ball(trial % 3 == 0 ? 0.4 : 0.12);
+          moved.push_back(i);
+        }
+        if (trial % 5 == 4) {
+          // Two particles far apart at the build meet above the cloud (which
+          // ends at z = 2.5), where nothing else is within reach: only the
+          // moved-against-moved check sees that pair.
+          Index a, b;
+          do {
+            a = pick_moving();
+            b = pick_moving();
+          } while (a == b || g.displacement(x0[a], x0[b]).norm() < 1.3);
+          const Vec3 above(x0[a].x(), x0[a].y(), 3.4);
+          x[a] = above + in_ball(0.1);
+          x[b] = above + in_ball(0.1);
+          for (const Index i : {a, b})
+            if (std::find(moved.begin(), moved.end(), i) == moved.end()) moved.push_back(i);
+          ++met;
+        }
+        bool expect = true;
+        for (Index i = 0; expect && i < static_cast<Index>(x.size()); ++i)
+          for (Index j = i + 1; expect && j < static_cast<Index>(x.size()); ++j) {
+            if (m.kinds && kind[i] != Kind::Fluid && kind[j] != Kind::Fluid) continue;
+            if (g.displacement(x[i], x[j]).squaredNorm() >= reach * reach) continue;
+            expect = listed.count({i, j}) > 0 || listed.count({j, i}) > 0;
+          }
+        INFO("trial " << trial << ", " << moved.size() << " moved");
+        CHECK(list_holds_pairs(g, nl, x, m.kinds ? &kind : nullptr, moved, reach, Exec::Serial) ==
+              expect);
+        CHECK(list_holds_pairs(g, nl, x, m.kinds ? &kind : nullptr, moved, reach, Exec::Parallel) ==
+              expect);
+        (expect ? held : missed) += 1;
+      }
+      // Both answers are seen, so neither is returned blindly.
+      CHECK(held >= 10);
+      CHECK(missed >= 10);
+      CHECK(met == 12);
+    }
+  }
+}

@@ -364,6 +364,35 @@ TEST_CASE("a list is reused while the two largest moves since it was built fit i
   }
 }
 
+TEST_CASE("past the skin a list serves while no particle that moved far has an unlisted neighbour",
+          "[solver]") {
+  // h = 1: support 2, skin 0.2. B starts 2.6 from A, unlisted, and closes in
+  // 0.14 a step. From step 2 its move exceeds the skin, but the list still
+  // holds every pair within the support (none) until step 5, when B is 1.90
+  // from A: only then is the list built again. The top-two test alone would
+  // build it every second step.
+  Particles p;
+  p.add(Kind::Fluid, Vec3(0, 0, 0), 1, 1, 0);
+  p.add(Kind::Fluid, Vec3(2.6, 0, 0), 1, 1, 1);
+  SolverParams sp;
+  sp.dt = 1;
+  sp.gravity = Vec3::Zero();
+  sp.correction = false;
+  sp.sort_interval = 1000;
+  p.v[1] = Vec3(-0.14, 0, 0);
+  Solver s(sp);
+  for (int k = 0; k < 8; ++k) {
+    INFO("step " << k);
+    const real d = (p.x[1] - p.x[0]).norm();
+    const StepStats st = s.step(p);
+    CHECK(st.list_builds == (k == 0 || k == 5 ? 1 : 0));
+    const NeighborList& nl = s.neighbor_list();
+    const bool listed = nl.count(0) == 1 && nl.count(1) == 1;
+    if (d < s.kernel().support()) CHECK(listed);
+    if (k < 5) CHECK_FALSE(listed);
+  }
+}
+
 TEST_CASE("the density a correction leaves serves the next step while it is current", "[solver]") {
   // A 6^3 block settling on a floor three layers thick.
   Particles p = block_on_floor(6);

@@ -249,6 +249,23 @@ class NeighborGrid {
     });
   }
 
+  /// Calls f(j) for every particle binned in the 3 x 3 x 3 cells around the
+  /// cell of position `pos` (wrapped into the box; clamped to the grid on an
+  /// open axis), at the positions of the last build: cells are at least the
+  /// radius wide, so every particle binned within the radius of pos is among
+  /// them, with others beyond it.
+  template <class F>
+  void for_each_binned_near(const Vec3& pos, F&& f) const {
+    if (ncell_ == 0) return;
+    const Index runs = static_cast<Index>(cell_count_.size());
+    for_each_stencil_cell(cell_index(wrap(pos)), [&](Index c) {
+      for (Index run = c; run < runs; run += ncell_) {
+        const Index end = cell_start_[run] + cell_count_[run];
+        for (Index s = cell_start_[run]; s < end; ++s) f(sorted_[s]);
+      }
+    });
+  }
+
   /// Builds the neighbour lists of every particle from the binned state.
   /// Fluid particles list every neighbour (a half list: only their forward
   /// and boundary ones; see below). With `kind`, a boundary
@@ -988,6 +1005,49 @@ inline void for_each_listed_neighbor(const NeighborList& nl, const NeighborGrid&
     const Vec3 d = grid.displacement(xi, x[j]);
     f(j, d, d.squaredNorm());
   }
+}
+
+/// Whether list nl, built by `grid` from earlier positions, still holds
+/// every pair closer than `reach` at positions x, where the particles in
+/// `moved` are the only ones to have moved more than (radius - reach) / 2
+/// since the build. A pair of two others is then closer than the radius
+/// at the build, so listed; this checks the pairs with a moved particle i,
+/// its neighbours j found around x_i among the particles as binned (a j that
+/// did not move lies within reach + (radius - reach) / 2 of x_i there) and
+/// the other moved particles. A pair is held as the list holds its pairs:
+/// both lists name each other, or, for two fluid particles of a half list
+/// (ListSplit::half), one names the other among its forward neighbours.
+/// With `kind` (the list built with kinds), pairs of two boundary particles
+/// are not listed and are not checked. Exact, whatever the thread count.
+inline bool list_holds_pairs(const NeighborGrid& grid, const NeighborList& nl,
+                             const std::vector<Vec3>& x, const std::vector<Kind>* kind,
+                             const std::vector<Index>& moved, real reach, Exec exec) {
+  const real r2max = reach * reach;
+  const ListSplit& sp = nl.split;
+  auto names = [&](Index a, Index b, Index count) {
+    const Index* e = nl.neighbors(a);
+    return std::find(e, e + count, b) != e + count;
+  };
+  auto held = [&](Index i, Index j) {
+    const bool fi = !kind || (*kind)[i] == Kind::Fluid;
+    const bool fj = !kind || (*kind)[j] == Kind::Fluid;
+    if (!fi && !fj) return true;
+    if (sp.half && fi && fj) return names(i, j, sp.forward[i]) || names(j, i, sp.forward[j]);
+    return names(i, j, nl.counts[i]) && names(j, i, nl.counts[j]);
+  };
+  const Index count = static_cast<Index>(moved.size());
+  const real missing = parallel_max(exec, count, 0, [&](Index t) {
+    const Index i = moved[t];
+    const Vec3& xi = x[i];
+    bool ok = true;
+    auto check = [&](Index j) {
+      if (j != i && grid.displacement(xi, x[j]).squaredNorm() < r2max) ok = ok && held(i, j);
+    };
+    grid.for_each_binned_near(xi, check);
+    for (Index u = t + 1; u < count; ++u) check(moved[u]);
+    return ok ? real(0) : real(1);
+  });
+  return missing == 0;
 }
 
 /// A run of listed neighbours of one particle, laid out as plain arrays

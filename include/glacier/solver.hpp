@@ -117,7 +117,8 @@ class Solver {
 
   SolverMemory memory() const {
     SolverMemory m;
-    m.grid = grid_.bytes() + list_.bytes() + x_list_.capacity() * sizeof(Vec3);
+    m.grid = grid_.bytes() + list_.bytes() + x_list_.capacity() * sizeof(Vec3) +
+             moved_.capacity() * sizeof(Index);
     m.step = x_old_.capacity() * sizeof(Vec3);
     // The explicit viscosity's velocity field doubles as the correction's
     // positions array: it is counted once, under viscosity when that is on.
@@ -391,9 +392,34 @@ class Solver {
                                       : real(0);
     });
     if (std::sqrt(first2) + std::sqrt(second2) <= skin) return;
+    if (list_still_holds(p, skin)) return;
     bin(p.x, p);
     build_list(p);
   }
+
+  // Where the moves fail that test, most often a few particles moved far
+  // (the correction's largest moves): when few of them moved more than half
+  // the skin (at most a sixteenth of the fluid, 8 at least and kMaxMoved at
+  // most), the list still serves if it holds every pair within the support
+  // that involves one of them (list_holds_pairs, an exact check), and the
+  // build is saved. The pairs of two others were within support + skin at
+  // the build, so they are listed. The check of moved particles against each
+  // other grows with the square of their number, hence the cap.
+  bool list_still_holds(const Particles& p, real skin) {
+    const IndexRange fluid = p.span(Kind::Fluid);
+    const Index cap = std::min<Index>(kMaxMoved, std::max<Index>(8, fluid.size() / 16));
+    const real half2 = skin * skin / 4;
+    moved_.clear();
+    for (Index i = fluid.begin; i < fluid.end; ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      if (grid_.displacement(p.x[i], x_list_[i]).squaredNorm() <= half2) continue;
+      if (static_cast<Index>(moved_.size()) >= cap) return false;
+      moved_.push_back(i);
+    }
+    return list_holds_pairs(grid_, list_, p.x, boundary_pairs() ? nullptr : &p.kind, moved_,
+                            kernel_.support(), prm_.exec);
+  }
+  static constexpr Index kMaxMoved = 1024;
 
   // Boundary particles list only fluid neighbours, except for the paper's
   // shift, which compares the densities of boundary particles too.
@@ -549,6 +575,7 @@ class Solver {
   std::vector<Vec3> x_old_, x_list_, u_visc_;
   std::vector<Vec3> visc_sums_;  ///< empty but during the viscous step (the corrector's sums)
   std::vector<std::uint8_t> eligible_;
+  std::vector<Index> moved_;  ///< refresh_list: the fluid particles that moved far
   std::vector<Vec3> rigid_momentum_;
   std::vector<real> rigid_mass_;
   real time_ = 0;
