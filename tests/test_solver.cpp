@@ -322,6 +322,28 @@ TEST_CASE("parallel_sum_max: the sum of parallel_sum to the bit, the maximum, f 
   }
 }
 
+namespace {
+// The list-reuse tests' two fluid particles on the x axis, at 0 and at
+// `gap`, with x velocities u0 and u1, and their solver: h = 1 (support 2,
+// skin 0.2), dt = 1, no gravity, no correction, no reordering.
+Particles pair_on_x(real gap, real u0, real u1) {
+  Particles p;
+  p.add(Kind::Fluid, Vec3(0, 0, 0), 1, 1, 0);
+  p.add(Kind::Fluid, Vec3(gap, 0, 0), 1, 1, 1);
+  p.v[0] = Vec3(u0, 0, 0);
+  p.v[1] = Vec3(u1, 0, 0);
+  return p;
+}
+SolverParams drift_params() {
+  SolverParams sp;
+  sp.dt = 1;
+  sp.gravity = Vec3::Zero();
+  sp.correction = false;
+  sp.sort_interval = 1000;
+  return sp;
+}
+}  // namespace
+
 TEST_CASE("a list is reused while the two largest moves since it was built fit in the skin",
           "[solver]") {
   // h = 1: support 2, skin 0.2, so the list holds the pairs within 2.2 where
@@ -340,17 +362,8 @@ TEST_CASE("a list is reused while the two largest moves since it was built fit i
   const Case cases[] = {{"both moving", 0.06, 0.06, 2}, {"one moving", 0.16, 0, 2}};
   for (const Case& c : cases) {
     INFO(c.name);
-    Particles p;
-    p.add(Kind::Fluid, Vec3(0, 0, 0), 1, 1, 0);
-    p.add(Kind::Fluid, Vec3(2.21, 0, 0), 1, 1, 1);
-    SolverParams sp;
-    sp.dt = 1;
-    sp.gravity = Vec3::Zero();
-    sp.correction = false;
-    sp.sort_interval = 1000;
-    p.v[0] = Vec3(c.u_a, 0, 0);
-    p.v[1] = Vec3(-c.u_b, 0, 0);
-    Solver s(sp);
+    Particles p = pair_on_x(2.21, c.u_a, -c.u_b);
+    Solver s(drift_params());
     for (int k = 0; k < 4; ++k) {
       INFO("step " << k);
       const real d = (p.x[1] - p.x[0]).norm();  // where this step's list serves
@@ -371,16 +384,8 @@ TEST_CASE("past the skin a list serves while no particle that moved far has an u
   // holds every pair within the support (none) until step 5, when B is 1.90
   // from A: only then is the list built again. The top-two test alone would
   // build it every second step.
-  Particles p;
-  p.add(Kind::Fluid, Vec3(0, 0, 0), 1, 1, 0);
-  p.add(Kind::Fluid, Vec3(2.6, 0, 0), 1, 1, 1);
-  SolverParams sp;
-  sp.dt = 1;
-  sp.gravity = Vec3::Zero();
-  sp.correction = false;
-  sp.sort_interval = 1000;
-  p.v[1] = Vec3(-0.14, 0, 0);
-  Solver s(sp);
+  Particles p = pair_on_x(2.6, 0, -0.14);
+  Solver s(drift_params());
   for (int k = 0; k < 8; ++k) {
     INFO("step " << k);
     const real d = (p.x[1] - p.x[0]).norm();
