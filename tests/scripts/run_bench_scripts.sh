@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The speed tools run and write what they promise: glacier_bench (scene and
-# neighbors, 1 and 2 threads, CSV rows with every column), and
-# scripts/tradeoff.py on one quick sweep of the column (markdown, CSV, plot).
+# neighbors, 1 and 2 threads, CSV rows with every column), the reference
+# code's scenes from scripts/reference_compare.py, and scripts/tradeoff.py on
+# one quick sweep of the column (markdown, CSV, plot).
 #   run_bench_scripts.sh GLACIER_BENCH GLACIER_SPH SOURCE_DIR
 # The tradeoff part exits 77 (CTest: skipped) when there is no .venv with
 # matplotlib; glacier_bench is checked first either way.
@@ -38,6 +39,31 @@ for r in nb:
     assert abs(2 * float(r["half_entries_per_particle"]) - float(r["mean_neighbours"])) < 1e-6, r
     assert float(r["half_total_us_per_particle"]) > 0
 print("glacier_bench: CSV rows complete")
+PY
+# The reference code's scenes (scripts/reference_compare.py; the reference
+# itself is not installed here): the dam break of configs/dam_break.ini and
+# the search's 64 000-particle lattice.
+python3 "$src/scripts/reference_compare.py" --write-scenes "$work/ref" > /dev/null
+python3 - "$work/ref" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1] + "/dam.json"))
+c = d["Configuration"]
+assert c["particleRadius"] == 0.0125 and c["DFSPH"]["maxError"] == 0.05, c
+assert c["boundaryHandlingMethod"] == 0 and c["simulationMethod"] == 4, c
+assert d["Materials"][0]["Standard viscosity"]["viscosity"] == 0.01
+b = d["FluidBlocks"][0]
+size = [e - s for s, e in zip(b["start"], b["end"])]
+assert all(abs(x - 1) < 1e-12 for x in size), size
+tank = d["RigidBodies"][0]
+lo = [t - s / 2 for t, s in zip(tank["translation"], tank["scale"])]
+hi = [t + s / 2 for t, s in zip(tank["translation"], tank["scale"])]
+assert sorted(tank["scale"]) == [1.5, 3, 4] and lo[1] == 0, tank
+assert all(l < s and e < h for l, s, e, h in zip(lo, b["start"], b["end"], hi)), (lo, hi, b)
+s = json.load(open(sys.argv[1] + "/search.json"))
+b = s["FluidBlocks"][0]
+assert s["Configuration"]["particleRadius"] == 0.0125 and not s.get("RigidBodies")
+assert all(abs((e - st) / 0.025 - 41) < 1e-6 for st, e in zip(b["start"], b["end"])), b
+print("reference_compare.py: scenes as configs/dam_break.ini")
 PY
 py="$src/.venv/bin/python"
 if [ ! -x "$py" ] || ! "$py" -c "import matplotlib" 2>/dev/null; then
