@@ -15,6 +15,9 @@ option(GLACIER_THREAD_SANITIZE "Build with ThreadSanitizer (clang with libomp: s
 option(GLACIER_FUZZ "Build the libFuzzer targets in fuzz/ (clang: scripts/fuzz.sh)" OFF)
 option(GLACIER_BUILD_TESTS "Build the test suite" ${PROJECT_IS_TOP_LEVEL})
 option(GLACIER_BUILD_BENCH "Build the speed benchmark glacier_bench" ON)
+option(GLACIER_NATIVE
+       "Compile for the build machine's instruction set (-march=native); OFF: any x86-64 of its kind"
+       ON)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
@@ -53,7 +56,24 @@ target_compile_features(glacier_core INTERFACE cxx_std_17)
 # No errno from sqrt: nothing reads it, and without this the compiler guards
 # every square root with a branch and cannot vectorize the kernel loops
 # (include/glacier/kernel.hpp). The results are unchanged.
-target_compile_options(glacier_core INTERFACE -fno-math-errno -fno-trapping-math)
+# No multiply and add fused into one rounding: every expression rounds as
+# written, so a build for any instruction set gives the same bits (and the
+# batch forms of the kernel match the scalar ones, which tests check).
+target_compile_options(glacier_core INTERFACE -fno-math-errno -fno-trapping-math -ffp-contract=off)
+# The build machine's own instructions (AVX2 where it has them): the fine dam
+# break takes 0.83 to 0.90 of the time it takes without, with the same results
+# to the bit (docs/performance.md, The build machine's instruction set). Every
+# target compiles the core's headers with the same flag, so Eigen's alignment
+# assumptions agree across the program.
+if(GLACIER_NATIVE)
+  include(CheckCXXCompilerFlag)
+  check_cxx_compiler_flag(-march=native GLACIER_HAS_MARCH_NATIVE)
+  if(GLACIER_HAS_MARCH_NATIVE)
+    target_compile_options(glacier_core INTERFACE -march=native)
+  else()
+    message(STATUS "glacier_sph: the compiler takes no -march=native; building for its default target")
+  endif()
+endif()
 
 # Compiled support: scenes, the run loop, I/O.
 add_library(glacier_app STATIC src/scenes.cpp src/slope.cpp src/run.cpp src/config.cpp src/output.cpp
