@@ -16,7 +16,7 @@ option(GLACIER_FUZZ "Build the libFuzzer targets in fuzz/ (clang: scripts/fuzz.s
 option(GLACIER_BUILD_TESTS "Build the test suite" ${PROJECT_IS_TOP_LEVEL})
 option(GLACIER_BUILD_BENCH "Build the speed benchmark glacier_bench" ON)
 option(GLACIER_NATIVE
-       "Compile for the build machine's instruction set (-march=native); OFF: any x86-64 of its kind"
+       "Compile for the build machine's instruction set (-march=native); OFF: the compiler's default target"
        ON)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -61,8 +61,8 @@ target_compile_features(glacier_core INTERFACE cxx_std_17)
 # batch forms of the kernel match the scalar ones, which tests check).
 target_compile_options(glacier_core INTERFACE -fno-math-errno -fno-trapping-math -ffp-contract=off)
 # The build machine's own instructions (AVX2 where it has them): the fine dam
-# break takes 0.83 to 0.90 of the time it takes without, with the same results
-# to the bit (docs/performance.md, The build machine's instruction set). Every
+# break takes 0.88 of the time it takes without (the median of 6 pairs, 0.80 to
+# 0.96), with the same results to the bit (docs/performance.md, The build machine's instruction set). Every
 # target compiles the core's headers with the same flag, so Eigen's alignment
 # assumptions agree across the program.
 if(GLACIER_NATIVE)
