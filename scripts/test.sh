@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Installs the dependencies, then builds and runs the test suite twice: in
-# Release, and under AddressSanitizer + UndefinedBehaviorSanitizer; then
-# fuzzes the config and snapshot readers (20 000 inputs each; scripts/fuzz.sh
-# alone runs 100 000) and runs the OpenMP tests under ThreadSanitizer.
+# Release, and under AddressSanitizer + UndefinedBehaviorSanitizer; checks
+# that a portable build gives the Release (native) build's results to the bit
+# (scripts/portable_check.sh); then fuzzes the config and snapshot readers
+# (20 000 inputs each; scripts/fuzz.sh alone runs 100 000) and runs the
+# OpenMP tests under ThreadSanitizer.
 # Warnings are errors.
 # `scripts/test.sh --release-only` runs the Release suite alone.
 set -euo pipefail
@@ -24,6 +26,7 @@ run_suite() {
 }
 run_suite release
 if [ "${1:-}" != "--release-only" ]; then
+  scripts/portable_check.sh build/release/glacier_sph
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     run_suite asan
   # The hostile-input and thread checks (docs/reliability.md), with clang 14.
