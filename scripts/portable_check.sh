@@ -42,7 +42,7 @@ for s in "${scenes[@]}"; do
     echo "portable_check.sh: $name: $rows diagnostics rows equal"
   else
     echo "portable_check.sh: $name: the native and portable builds differ:" >&2
-    diff "$work/$name-native.csv" "$work/$name-portable.csv" | head -n 6 >&2
+    diff "$work/$name-native.csv" "$work/$name-portable.csv" | head -n 6 >&2 || true
     status=1
   fi
 done

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Installs the dependencies, then builds and runs the test suite twice: in
-# Release, and under AddressSanitizer + UndefinedBehaviorSanitizer; checks
-# that a portable build gives the Release (native) build's results to the bit
-# (scripts/portable_check.sh); then fuzzes the config and snapshot readers
-# (20 000 inputs each; scripts/fuzz.sh alone runs 100 000) and runs the
-# OpenMP tests under ThreadSanitizer.
+# Installs the dependencies, then builds and runs the test suite in Release;
+# checks that a portable build gives the Release (native) build's results to
+# the bit (scripts/portable_check.sh); runs the suite again under
+# AddressSanitizer + UndefinedBehaviorSanitizer; then fuzzes the config and
+# snapshot readers (20 000 inputs each; scripts/fuzz.sh alone runs 100 000)
+# and runs the OpenMP tests under ThreadSanitizer.
 # Warnings are errors.
 # `scripts/test.sh --release-only` runs the Release suite alone.
 set -euo pipefail
