@@ -372,6 +372,11 @@ const std::vector<ParamSpec>& parameter_specs() {
                 "linearize: rounds of updates made at least, once one is needed (a second "
                 "re-linearizes where the first-order model was poorest: the worst particle's "
                 "error, which the mean does not see)"),
+      choice_param("correction.linear_update", {"jacobi", "orthomin"},
+                   "linearize: each update of a round's displacement is a Jacobi step (omega, "
+                   "with correction.chebyshev's acceleration), or an Orthomin(1) step: the "
+                   "Jacobi direction made conjugate to the last step's and taken to the length "
+                   "that minimises the predicted compression (omega and chebyshev unused)"),
       real_param("correction.shift_step", "1.0", "", 0, 10,
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},

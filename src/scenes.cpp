@@ -320,6 +320,9 @@ Scene make_scene(const Config& cfg) {
   cp.linear_target = cfg.real_value("correction.linear_target");
   cp.linear_forcing = cfg.real_value("correction.linear_forcing");
   cp.linear_rounds = static_cast<int>(cfg.int_value("correction.linear_rounds"));
+  cp.linear_update = cfg.string_value("correction.linear_update") == "orthomin"
+                         ? LinearUpdate::Orthomin
+                         : LinearUpdate::Jacobi;
   cp.shift_weight = cfg.string_value("correction.shift_weight") == "kernel" ? ShiftWeight::Kernel
                                                                             : ShiftWeight::Paper;
   sp.clusters = cfg.bool_value("clusters.enabled");

@@ -473,8 +473,10 @@ TEST_CASE("the linearized correction meets the tolerance in the density it reach
   prm.tolerance = 1e-3;
   prm.max_iterations = 1000;
   prm.linearize = true;
-  for (const real rho : {0.0, 0.95}) {
-    prm.chebyshev_rho = rho;
+  // Jacobi plain and Chebyshev-accelerated, and Orthomin (rho -1).
+  for (const real rho : {0.0, 0.95, -1.0}) {
+    prm.chebyshev_rho = std::max(rho, real(0));
+    prm.linear_update = rho < 0 ? LinearUpdate::Orthomin : LinearUpdate::Jacobi;
     BoxFixture f(0.1);
     split_list(f, true);
     DensityCorrector dc;
@@ -494,10 +496,10 @@ TEST_CASE("the linearized correction meets the tolerance in the density it reach
     }
     CHECK(worst < 1e-3);
     CHECK(worst == Approx(st.max_error).epsilon(1e-9));
-    // Measured: 209 and 76 updates in 5 rounds. From this strongly disordered
-    // start (an error of 12 %) the first-order model is poor, and the
-    // nonlinear iteration needs fewer updates (161 plain).
-    const int expected = rho == 0 ? 209 : 76;
+    // Measured: 209 and 76 updates in 5 rounds, and 52 with Orthomin (in 6 rounds). From
+    // this strongly disordered start (an error of 12 %) the first-order model
+    // is poor, and the nonlinear iteration needs fewer updates (161 plain).
+    const int expected = rho == 0 ? 209 : rho > 0 ? 76 : 52;
     CHECK(st.iterations >= expected * 9 / 10);
     CHECK(st.iterations <= expected * 11 / 10);
   }
@@ -505,11 +507,14 @@ TEST_CASE("the linearized correction meets the tolerance in the density it reach
 
 TEST_CASE("the linearized correction gives the same bits on any number of threads",
           "[correction][threads]") {
+  const bool orthomin = GENERATE(false, true);
+  INFO("orthomin " << orthomin);
   CorrectionParams prm;
   prm.tolerance = 1e-4;
   prm.max_iterations = 40;
   prm.chebyshev_rho = 0.9;
   prm.linearize = true;
+  if (orthomin) prm.linear_update = LinearUpdate::Orthomin;
   BoxFixture serial(0.1, 10), parallel(0.1, 10);
   split_list(serial, true);
   split_list(parallel, true);
@@ -522,6 +527,82 @@ TEST_CASE("the linearized correction gives the same bits on any number of thread
   CHECK(sa.rounds == sb.rounds);
   CHECK(serial.p.x == parallel.p.x);
   CHECK(serial.p.rho == parallel.p.rho);
+}
+
+namespace {
+// Sum over the fluid of (rho_i - rho0)^2, the density summed pair by pair.
+real density_error_squares(const Particles& p, const CubicSpline& k, real rho0) {
+  real e = 0;
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    real d = 0;
+    for (Index j = 0; j < p.size(); ++j) d += p.mass[j] * k.W((p.x[i] - p.x[j]).norm());
+    e += (d - rho0) * (d - rho0);
+  }
+  return e;
+}
+}  // namespace
+
+// An Orthomin update's first step is along the Jacobi direction (the same
+// move up to one factor), to the length that minimises the sum of squared
+// density errors to first order. From a slightly disordered lattice (2 %),
+// where the first-order model's error is second order in the disorder, the
+// measured sum along the step is a parabola with its least value there.
+TEST_CASE("an Orthomin update steps along the Jacobi direction to the least squared error",
+          "[correction]") {
+  const bool half = GENERATE(false, true);
+  INFO("half list " << half);
+  BoxFixture jac(0.02, 6), om(0.02, 6);
+  split_list(jac, half);
+  split_list(om, half);
+  const Particles start = jac.p;
+  const real rho0 = 1;
+  CorrectionParams prm;
+  prm.clamp = false;  // a smooth error: every particle's counts
+  prm.tolerance = 0;
+  prm.max_iterations = 1;
+  prm.linearize = true;
+  DensityCorrector dc;
+  REQUIRE(dc.apply(jac.p, jac.nl, jac.grid, jac.kernel, rho0, prm, Exec::Serial).iterations == 1);
+  prm.linear_update = LinearUpdate::Orthomin;
+  REQUIRE(dc.apply(om.p, om.nl, om.grid, om.kernel, rho0, prm, Exec::Serial).iterations == 1);
+  // The factor between the two moves, fitted, and the largest departure from it.
+  real dot = 0, norm2 = 0, most = 0;
+  for (Index i = 0; i < start.size(); ++i) {
+    const Vec3 dj = jac.p.x[i] - start.x[i], dm = om.p.x[i] - start.x[i];
+    dot += dm.dot(dj);
+    norm2 += dj.squaredNorm();
+    most = std::max(most, dj.norm());
+  }
+  REQUIRE(most > 1e-3);
+  const real factor = dot / norm2;
+  real off = 0;
+  for (Index i = 0; i < start.size(); ++i)
+    off = std::max(off, ((om.p.x[i] - start.x[i]) - factor * (jac.p.x[i] - start.x[i])).norm());
+  INFO("factor " << factor << ", largest Jacobi move " << most << ", off by " << off);
+  CHECK(factor > 0);
+  // The positions' rounding (about 1e-15 of coordinates below 10).
+  CHECK(off < 1e-12);
+  // The measured error along the step.
+  auto error_at = [&](real s) {
+    Particles q = start;
+    for (Index i = 0; i < q.size(); ++i) q.x[i] += s * (om.p.x[i] - start.x[i]);
+    return density_error_squares(q, om.kernel, rho0);
+  };
+  const real e0 = error_at(0), e1 = error_at(1), e_short = error_at(0.7), e_long = error_at(1.3);
+  INFO("squared error: start " << e0 << ", step " << e1 << ", 0.7 step " << e_short << ", 1.3 step "
+                               << e_long);
+  CHECK(e1 < 0.5 * e0);
+  // Were the error the quadratic e1 + (s - 1)^2 (e0 - e1) it is to first
+  // order, the parabola through the three points would have its vertex at 1
+  // and its second difference at 2 * 0.09 (e0 - e1). A step of the wrong
+  // length (0.9 or 1.1 times) moves the vertex by 0.1.
+  const real second = e_short - 2 * e1 + e_long;
+  const real vertex = 1 + 0.3 * (e_short - e_long) / (2 * second);
+  INFO("vertex " << vertex << ", second difference " << second / (0.18 * (e0 - e1))
+                 << " of the quadratic's");
+  CHECK(std::abs(vertex - 1) < 0.02);
+  CHECK(second / (0.18 * (e0 - e1)) == Approx(1).epsilon(0.1));
 }
 
 // Across a periodic seam x_i - x_j is the minimum image: the linearized

@@ -27,6 +27,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <functional>
@@ -55,6 +56,12 @@ enum class ErrorNorm { Max, Mean };
 /// Jacobi step on a diagonal fixed at the provisional positions, as implicit
 /// incompressible SPH fixes its diagonal for a step.
 enum class Denominator { Each, First };
+/// How a linearized round updates its displacement: a Jacobi step (scaled
+/// by omega, optionally Chebyshev-accelerated), or an Orthomin(1) step
+/// (Vinsome 1976): the Jacobi direction made conjugate to the last step's
+/// (in the density change it causes) and taken to the length that minimises
+/// the predicted compression's sum of squares.
+enum class LinearUpdate { Jacobi, Orthomin };
 
 struct CorrectionParams {
   CorrectionMethod method = CorrectionMethod::PositionBased;
@@ -96,6 +103,8 @@ struct CorrectionParams {
   /// second one re-linearizes where the first-order model was poorest (the
   /// particles that moved most), which the mean error alone does not ask for.
   int linear_rounds = 1;
+  /// Linearized: the update of a round's displacement.
+  LinearUpdate linear_update = LinearUpdate::Jacobi;
 };
 
 struct CorrectionStats {
@@ -138,6 +147,11 @@ struct CorrectionScratch {
   /// term is an exact zero, so the sums are the same to the bit. The list's
   /// skin makes about a quarter of the entries such zeros.
   std::vector<std::uint64_t> gmask;
+  /// Orthomin updates, indexed from f: the density change B p of the last
+  /// direction p (p itself is held in `back`), and that of the new Jacobi
+  /// direction.
+  std::vector<real> bdir;
+  std::vector<real> bz;
 };
 
 /// Calls f(k), in ascending k, for each k in [lo, hi) that is 64 or more or
@@ -236,7 +250,7 @@ class DensityCorrector {
 
   std::size_t bytes() const {
     return (scratch_.lambda.capacity() + scratch_.denom.capacity() +
-            scratch_.rho_start.capacity()) *
+            scratch_.rho_start.capacity() + scratch_.bdir.capacity() + scratch_.bz.capacity()) *
                sizeof(real) +
            (scratch_.next.capacity() + scratch_.acc.capacity() + scratch_.back.capacity()) *
                sizeof(Vec3) +
@@ -296,8 +310,13 @@ class DensityCorrector {
     scratch_.acc.resize(n);
     scratch_.denom.resize(nf);
     scratch_.rho_start.resize(nf);
-    const bool cheb = prm.chebyshev_rho > 0;
-    if (cheb) back.resize(nf);
+    const bool omin = prm.linear_update == LinearUpdate::Orthomin;
+    const bool cheb = prm.chebyshev_rho > 0 && !omin;
+    if (cheb || omin) back.resize(nf);
+    if (omin) {
+      scratch_.bdir.resize(nf);
+      scratch_.bz.resize(nf);
+    }
     CorrectionStats st;
     int it = 0;
     for (;;) {
@@ -330,6 +349,7 @@ class DensityCorrector {
         D[i] = Vec3::Zero();
         scratch_.acc[i] = Vec3::Zero();
         if (cheb) back[i - f0] = Vec3::Zero();
+        if (omin) scratch_.bz[i - f0] = 0;
       });
       // The round's goal for the predicted error: a fraction of the tolerance,
       // but no less than a fraction of the error the round starts from (an
@@ -341,7 +361,14 @@ class DensityCorrector {
                                                              prm.linear_forcing * st.max_error)
                                                   : 0;
       real w = 1;
-      for (int k = 0;; ++k) {
+      for (int k = 0; omin; ++k) {
+        extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
+        linear_displacement(p, nl, grid, exec);
+        const CorrectionStats predicted = orthomin_update(p, nl, grid, rho0, prm, nfluid, k, exec);
+        st.iterations = ++it;
+        if (meets(predicted, prm, stop, stop_max) || it >= prm.max_iterations) break;
+      }
+      for (int k = 0; !omin; ++k) {
         if (cheb && k >= prm.chebyshev_delay) {
           const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
           w = k == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
@@ -537,9 +564,15 @@ class DensityCorrector {
   // being zero. The sum is added to p.rho, which holds rho_i(x0) on entry
   // (the caller resets it in each update of D).
   void linear_density(Particles& p, const NeighborList& nl, const NeighborGrid& grid, Exec exec) {
+    linear_density(p, nl, grid, scratch_.next, p.rho.data(), 0, exec);
+  }
+
+  // The density change B v caused, to first order, by the displacement v of
+  // the fluid (v_j = 0 on walls), added to out[i - shift] for each fluid i.
+  void linear_density(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                      const std::vector<Vec3>& D, real* out, Index shift, Exec exec) {
     const ListSplit& sp = nl.split;
     const Index f0 = p.span(Kind::Fluid).begin;
-    const std::vector<Vec3>& D = scratch_.next;
     with_periodic(grid.any_periodic(), [&](auto wraps) {
       for_each_split_particle(nl, exec, [&](Index i) {
         constexpr bool periodic = decltype(wraps)::value;
@@ -558,16 +591,77 @@ class DensityCorrector {
           const real t = g[k] * ((di.x() - dj.x()) * d.x() + (di.y() - dj.y()) * d.y() +
                                  (di.z() - dj.z()) * d.z());
           rho += p.mass[j] * t;
-          p.rho[j] += mi * t;
+          out[j - shift] += mi * t;
         });
         for_each_masked_entry(mask, nf, nf + sp.walls[i], [&](Index k) {
           const Vec3 d = periodic ? grid.displacement(xi, p.x[js[k]]) : Vec3(xi - p.x[js[k]]);
           const real t = g[k] * (di.x() * d.x() + di.y() * d.y() + di.z() * d.z());
           rho += p.mass[js[k]] * t;
         });
-        p.rho[i] += rho;
+        out[i - shift] += rho;
       });
     });
+  }
+
+  // An Orthomin(1) update of a linearized round's displacement D. On entry
+  // acc holds the Jacobi direction z (rho0 times the Jacobi step, from the
+  // lambda of the predicted density in p.rho). q = B z is summed, then
+  //   p = z + beta p_old,  B p = q + beta B p_old,
+  //   beta = -<q, B p_old> / <B p_old, B p_old>   (0 at a round's first update),
+  //   alpha = -<r, B p> / <B p, B p>,  D += alpha p,  rho += alpha B p,
+  // r being the predicted compression rho - rho0: the step along p that
+  // minimises the sum of r^2 to first order, and p conjugate to the last
+  // direction in the density change it causes. With `clamp` the products run
+  // over the compressed particles alone (the others' error is zero). The
+  // pass that moves D also measures the predicted density (returned) and
+  // sets lambda from it, and zeroes acc and q for the next update.
+  CorrectionStats orthomin_update(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                                  real rho0, const CorrectionParams& prm, Index nfluid, int k,
+                                  Exec exec) {
+    const IndexRange fluid = p.span(Kind::Fluid);
+    const Index f0 = fluid.begin;
+    std::vector<real>& q = scratch_.bz;
+    std::vector<real>& bp = scratch_.bdir;
+    std::vector<Vec3>& dir = scratch_.back;
+    std::vector<Vec3>& D = scratch_.next;
+    std::vector<Vec3>& acc = scratch_.acc;
+    linear_density(p, nl, grid, acc, q.data(), f0, exec);
+    const bool first = k == 0;
+    // <q,q>, <q,bp>, <bp,bp>, <r,q>, <r,bp>
+    const std::array<real, 5> s = parallel_sums<5>(exec, fluid, [&](Index i, std::array<real, 5>& a) {
+      if (p.kind[i] != Kind::Fluid) return;
+      const real r = p.rho[i] - rho0;
+      if (prm.clamp && !(r > 0)) return;
+      const real qi = q[i - f0], bi = first ? real(0) : bp[i - f0];
+      a[0] += qi * qi;
+      a[1] += qi * bi;
+      a[2] += bi * bi;
+      a[3] += r * qi;
+      a[4] += r * bi;
+    });
+    const real beta = !first && s[2] > 0 ? -s[1] / s[2] : 0;
+    const real pp = s[0] + 2 * beta * s[1] + beta * beta * s[2];
+    const real alpha = pp > 0 ? -(s[3] + beta * s[4]) / pp : 0;
+    const auto [sum, worst] = parallel_sum_max(exec, fluid, 0, [&](Index i) {
+      if (p.kind[i] != Kind::Fluid) return real(0);
+      const Index l = i - f0;
+      const Vec3 pi = first ? acc[i] : Vec3(acc[i] + beta * dir[l]);
+      const real bpi = first ? q[l] : q[l] + beta * bp[l];
+      dir[l] = pi;
+      bp[l] = bpi;
+      D[i] += alpha * pi;
+      p.rho[i] += alpha * bpi;
+      acc[i] = Vec3::Zero();
+      q[l] = 0;
+      // As measure() takes it.
+      const real c = constraint(p.rho[i], rho0, prm.clamp);
+      scratch_.lambda[i] = -prm.omega * c / scratch_.denom[l];
+      return std::abs(c);
+    });
+    CorrectionStats predicted;
+    predicted.max_error = worst;
+    predicted.mean_error = nfluid > 0 ? sum / nfluid : 0;
+    return predicted;
   }
 
   // Fused pass of the position-based method: density, constraint and lambda of

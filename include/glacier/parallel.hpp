@@ -9,6 +9,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cstddef>
 #include <utility>
 #include <vector>
@@ -107,6 +108,28 @@ real parallel_max(Exec exec, IndexRange r, real init, F&& f) {
 template <class F>
 real parallel_max(Exec exec, Index n, real init, F&& f) {
   return parallel_max(exec, IndexRange{0, n}, init, std::forward<F>(f));
+}
+
+/// N sums at once: f(i, a) adds particle i's terms to a[0..N). Partial sums
+/// over fixed blocks of kBlock indices from r.begin, added in block order, as
+/// parallel_sum makes them: the same bits with any number of threads.
+template <int N, class F>
+std::array<real, N> parallel_sums(Exec exec, IndexRange r, F&& f) {
+  const Index n = r.size();
+  const Index nblocks = (n + kBlock - 1) / kBlock;
+  std::vector<std::array<real, N>> partial(static_cast<std::size_t>(nblocks));
+  auto block = [&](Index b) {
+    const Index begin = r.begin + b * kBlock;
+    const Index end = r.begin + std::min<Index>(n, (b + 1) * kBlock);
+    std::array<real, N> a{};
+    for (Index i = begin; i < end; ++i) f(i, a);
+    partial[b] = a;
+  };
+  parallel_tasks(exec, nblocks, block);
+  std::array<real, N> s{};
+  for (const std::array<real, N>& a : partial)
+    for (int c = 0; c < N; ++c) s[c] += a[c];
+  return s;
 }
 
 /// The sum of f(i) over i in r and the maximum of `init` and every f(i), in
