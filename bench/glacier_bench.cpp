@@ -155,11 +155,13 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   const Index n0 = sc.particles.size();
   long list_builds = 0;  // summed over the steps (the solver counts per step)
   long rounds = 0;       // the linearized correction's rounds, likewise
+  long fallbacks = 0;    // its Orthomin rounds finished with Jacobi updates, likewise
   const RunSummary s = run_scene(
       sc, nullptr, 0,
       [&](const Solver&, const Particles&, const StepStats& st) {
         list_builds += st.list_builds;
         rounds += st.correction_rounds;
+        fallbacks += st.correction_fallbacks;
       },
       max_steps);
   const double steps = std::max<long>(1, s.steps);
@@ -207,6 +209,7 @@ Row run_scene_once(const Config& cfg, int threads, long max_steps) {
   r["iterations_per_step"] = s.total_iterations / steps;
   r["list_builds_per_step"] = static_cast<double>(list_builds) / steps;
   r["correction_rounds_per_step"] = static_cast<double>(rounds) / steps;
+  r["correction_fallbacks_per_step"] = static_cast<double>(fallbacks) / steps;
   r["max_density_error"] = s.worst_density_error;
   r["mean_density_error"] = s.mean_of_mean_density_error;
   r["steps_at_cap"] = s.unconverged_steps;
@@ -261,7 +264,8 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
                    "rss_bytes_per_particle",
                    "rss_with_output_bytes_per_particle",
                    "rss_peak_is_per_run",
-                   "correction_rounds_per_step"};
+                   "correction_rounds_per_step",
+                   "correction_fallbacks_per_step"};
   if (!csv.empty()) table.write_csv(csv, "config");
 
   const Row& any = runs.begin()->second.front();
@@ -274,8 +278,8 @@ int bench_scene(const std::string& path, const std::vector<std::string>& sets,
       {"wall_s", "fluid_particle_steps_per_s", "particle_steps_per_s", "ms_per_step", "grid_ms",
        "viscosity_ms", "correction_ms", "correction_ms_per_iteration", "clusters_ms", "other_ms",
        "output_ms_per_snapshot", "iterations_per_step", "list_builds_per_step",
-       "correction_rounds_per_step", "max_density_error", "mean_density_error",
-       "rss_bytes_per_particle", "rss_with_output_bytes_per_particle"},
+       "correction_rounds_per_step", "correction_fallbacks_per_step", "max_density_error",
+       "mean_density_error", "rss_bytes_per_particle", "rss_with_output_bytes_per_particle"},
       "wall_s");
   return kExitOk;
 }

@@ -376,7 +376,10 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "linearize: each update of a round's displacement is a Jacobi step (omega, "
                    "with correction.chebyshev's acceleration), or an Orthomin(1) step: the "
                    "Jacobi direction made conjugate to the last step's and taken to the length "
-                   "that minimises the predicted compression (omega and chebyshev unused)"),
+                   "that minimises the predicted squared compression (omega and chebyshev "
+                   "unused; a round whose error has not fallen in two such updates finishes "
+                   "with Jacobi ones). Measured faster under norm = mean (the dam break), "
+                   "not under norm = max (docs/performance.md)"),
       real_param("correction.shift_step", "1.0", "", 0, 10,
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},

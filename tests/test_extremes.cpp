@@ -231,6 +231,37 @@ TEST_CASE("density tolerance 0, a huge tolerance, an iteration cap of 1",
   }
 }
 
+TEST_CASE("Orthomin updates under a max norm: a stalled round finishes with Jacobi updates",
+          "[extremes][correction]") {
+  // The column's tolerance is 1e-3 on the max error, with the clamp. Orthomin
+  // minimises the summed squared compression, and there its rounds stall: in
+  // steps 5 to 8 the predicted max error stays near 2e-3 and, without the
+  // fallback, each of them ends at the cap of 100 updates with the measured
+  // max error at 0.23 % to 0.63 %. With it, a round whose shortfall has not
+  // fallen in two updates finishes with Jacobi updates: every step meets the
+  // tolerance (measured: one fallback, at most 14 updates a step, the worst
+  // max error 0.091 %; over the column's 200 steps at most 51 updates).
+  Scene sc = scene("column.ini", {"correction.linearize=true", "correction.linear_update=orthomin",
+                                  "correction.linear_target=1.0", "time.end=0.5"});
+  const real tol = sc.solver.correction_params.tolerance;
+  REQUIRE(sc.solver.correction_params.norm == ErrorNorm::Max);
+  REQUIRE(sc.solver.correction_params.clamp);
+  long fallbacks = 0;
+  int most = 0;
+  real worst = 0;
+  const RunSummary sum =
+      run_scene(sc, nullptr, 0, [&](const Solver&, const Particles&, const StepStats& st) {
+        fallbacks += st.correction_fallbacks;
+        most = std::max(most, st.iterations);
+        worst = std::max(worst, st.max_density_error);
+      });
+  INFO("fallbacks " << fallbacks << ", most updates " << most << ", worst max error " << worst);
+  REQUIRE(sum.steps == 10);
+  CHECK(fallbacks > 0);
+  CHECK(sum.unconverged_steps == 0);
+  CHECK(worst <= tol);
+}
+
 TEST_CASE("dt at 1e-6 of the limit agrees with the normal dt, and above it adaptive shrinks it",
           "[extremes][timestep]") {
   // The film from rest: before the wall's drag reaches into it, every fluid

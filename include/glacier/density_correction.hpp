@@ -31,6 +31,7 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <stdexcept>
 #include <type_traits>
 #include <vector>
@@ -110,6 +111,7 @@ struct CorrectionParams {
 struct CorrectionStats {
   int iterations = 0;   ///< position updates made (linearized: updates of the displacement)
   int rounds = 0;       ///< linearized: rounds begun (kernel gradients fixed anew), else 0
+  int fallbacks = 0;    ///< linearized Orthomin: rounds finished with Jacobi updates
   real max_error = 0;   ///< max over fluid of |rho/rho0 - 1| (compression only when clamped)
   real mean_error = 0;  ///< mean of the same
   bool converged = false;
@@ -249,8 +251,8 @@ class DensityCorrector {
   void swap_sums_buffer(std::vector<Vec3>& buffer) { scratch_.acc.swap(buffer); }
 
   std::size_t bytes() const {
-    return (scratch_.lambda.capacity() + scratch_.denom.capacity() +
-            scratch_.rho_start.capacity() + scratch_.bdir.capacity() + scratch_.bz.capacity()) *
+    return (scratch_.lambda.capacity() + scratch_.denom.capacity() + scratch_.rho_start.capacity() +
+            scratch_.bdir.capacity() + scratch_.bz.capacity()) *
                sizeof(real) +
            (scratch_.next.capacity() + scratch_.acc.capacity() + scratch_.back.capacity()) *
                sizeof(Vec3) +
@@ -267,6 +269,13 @@ class DensityCorrector {
   // below max_tol in the max error.
   static bool meets(const CorrectionStats& s, const CorrectionParams& prm, real tol, real max_tol) {
     return norm(s, prm) < tol && (max_tol <= 0 || s.max_error < max_tol);
+  }
+  // How far errors s are from meeting (tol, max_tol): the larger of the
+  // norm over tol and, where max_tol > 0, the max error over max_tol.
+  static real shortfall(const CorrectionStats& s, const CorrectionParams& prm, real tol,
+                        real max_tol) {
+    const real a = norm(s, prm) / tol;
+    return max_tol > 0 ? std::max(a, s.max_error / max_tol) : a;
   }
 
   static real constraint(real rho, real rho0, bool clamp) {
@@ -361,14 +370,34 @@ class DensityCorrector {
                                                              prm.linear_forcing * st.max_error)
                                                   : 0;
       real w = 1;
-      for (int k = 0; omin; ++k) {
+      // Orthomin's step minimises the predicted sum of squared compressions,
+      // not the norm the round tests. Where an update fails to bring the
+      // round nearer its goal (a max norm set by a few particles, or, with
+      // the clamp, a compressed set that shifts under the step), the rest of
+      // the round makes plain Jacobi updates, which lower each particle's own
+      // error (docs/performance.md, Orthomin updates).
+      bool jacobi = !omin;
+      bool ended = false;
+      real last = std::numeric_limits<real>::infinity();
+      int stalled = 0;
+      for (int k = 0; !jacobi; ++k) {
         extrapolate_boundary_lambda(p, nl, grid, kernel, exec);
         linear_displacement(p, nl, grid, exec);
         const CorrectionStats predicted = orthomin_update(p, nl, grid, rho0, prm, nfluid, k, exec);
         st.iterations = ++it;
-        if (meets(predicted, prm, stop, stop_max) || it >= prm.max_iterations) break;
+        if (meets(predicted, prm, stop, stop_max) || it >= prm.max_iterations) {
+          ended = true;
+          break;
+        }
+        const real gap = shortfall(predicted, prm, stop, stop_max);
+        stalled = gap < last ? 0 : stalled + 1;
+        if (stalled >= 2) {
+          jacobi = true;
+          ++st.fallbacks;
+        }
+        last = gap;
       }
-      for (int k = 0; !omin; ++k) {
+      for (int k = 0; jacobi && !ended; ++k) {
         if (cheb && k >= prm.chebyshev_delay) {
           const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
           w = k == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
@@ -628,17 +657,18 @@ class DensityCorrector {
     linear_density(p, nl, grid, acc, q.data(), f0, exec);
     const bool first = k == 0;
     // <q,q>, <q,bp>, <bp,bp>, <r,q>, <r,bp>
-    const std::array<real, 5> s = parallel_sums<5>(exec, fluid, [&](Index i, std::array<real, 5>& a) {
-      if (p.kind[i] != Kind::Fluid) return;
-      const real r = p.rho[i] - rho0;
-      if (prm.clamp && !(r > 0)) return;
-      const real qi = q[i - f0], bi = first ? real(0) : bp[i - f0];
-      a[0] += qi * qi;
-      a[1] += qi * bi;
-      a[2] += bi * bi;
-      a[3] += r * qi;
-      a[4] += r * bi;
-    });
+    const std::array<real, 5> s =
+        parallel_sums<5>(exec, fluid, [&](Index i, std::array<real, 5>& a) {
+          if (p.kind[i] != Kind::Fluid) return;
+          const real r = p.rho[i] - rho0;
+          if (prm.clamp && !(r > 0)) return;
+          const real qi = q[i - f0], bi = first ? real(0) : bp[i - f0];
+          a[0] += qi * qi;
+          a[1] += qi * bi;
+          a[2] += bi * bi;
+          a[3] += r * qi;
+          a[4] += r * bi;
+        });
     const real beta = !first && s[2] > 0 ? -s[1] / s[2] : 0;
     const real pp = s[0] + 2 * beta * s[1] + beta * beta * s[2];
     const real alpha = pp > 0 ? -(s[3] + beta * s[4]) / pp : 0;

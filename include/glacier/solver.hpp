@@ -68,6 +68,7 @@ struct StepStats {
   real dt = 0;                   ///< the step's dt
   int iterations = 0;            ///< density-correction iterations
   int correction_rounds = 0;     ///< linearized correction: rounds (kernel passes), else 0
+  int correction_fallbacks = 0;  ///< linearized Orthomin: rounds finished with Jacobi updates
   int viscosity_iterations = 0;  ///< implicit viscosity: conjugate-gradient iterations
   real viscosity_residual = 0;   ///< implicit viscosity: final relative residual
   bool viscosity_converged = true;
@@ -249,6 +250,7 @@ class Solver {
       st.mean_density_error = cs.mean_error;
       st.converged = cs.converged;
       st.correction_rounds = cs.rounds;
+      st.correction_fallbacks = cs.fallbacks;
     }
     st.times.correction = clock.lap();
 
