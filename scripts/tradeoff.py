@@ -14,7 +14,8 @@ problem (error against wall time) and a CSV of every run:
 
 Sweeps: density tolerance, iteration cap, correction method, Chebyshev
 acceleration, the kept denominator (correction.denominator) and the
-linearized rounds (correction.linearize), time step
+linearized rounds (correction.linearize) and their updates (Jacobi or
+Orthomin, correction.linear_update), time step
 (CFL number; for the film, the fraction of the explicit viscous limit),
 explicit against implicit viscosity (the film, at up to 16x the explicit
 limit), resolution, and the accuracy presets.
@@ -69,6 +70,9 @@ def sweeps():
     runs.append(("film", "method", "pbf, linearized", {"correction.linearize": "true"}))
     runs.append(("film", "method", "pbf + chebyshev 0.9, linearized",
                  {"correction.chebyshev": 0.9, "correction.linearize": "true"}))
+    runs.append(("film", "method", "pbf, linearized, orthomin",
+                 {"correction.linearize": "true", "correction.linear_update": "orthomin",
+                  "correction.linear_target": 1.0}))
     for frac in [0.25, 0.5, 0.9]:
         runs.append(("film", "dt / viscous limit", str(frac), {"time.dt": frac * FILM_LIMIT}))
     # Implicit viscosity has no viscous limit: dt up to 16x it (0.02, just
@@ -94,6 +98,9 @@ def sweeps():
     runs.append(("column", "method", "pbf, linearized", {"correction.linearize": "true"}))
     runs.append(("column", "method", "pbf + chebyshev 0.9, linearized",
                  {"correction.chebyshev": 0.9, "correction.linearize": "true"}))
+    runs.append(("column", "method", "pbf, linearized, orthomin",
+                 {"correction.linearize": "true", "correction.linear_update": "orthomin",
+                  "correction.linear_target": 1.0}))
     for cfl in [0.1, 0.25, 0.5]:
         runs.append(("column", "cfl (adaptive)", str(cfl),
                      {"time.dt_policy": "adaptive", "time.cfl": cfl, "time.dt": 0.2}))
@@ -108,19 +115,28 @@ def sweeps():
                      {**dam, "correction.tolerance": "1e-4", "correction.max_iterations": cap}))
     runs.append(("dam_break", "method", "gradient_shift",
                  {**dam, "correction.method": "gradient_shift", "correction.chebyshev": 0}))
-    runs.append(("dam_break", "method", "pbf, plain Jacobi", {**dam, "correction.chebyshev": 0}))
-    # The dam-break configs linearize with a 1 % bound on the max error (and
-    # keep the denominator where the correction is nonlinear).
+    # The dam-break configs linearize with Orthomin updates, a round's target
+    # at the tolerance, and a 1 % bound on the max error (and keep the
+    # denominator where the correction is nonlinear). The Jacobi updates are
+    # those of the configs before 122fb23.
+    jacobi = {"correction.linear_update": "jacobi", "correction.linear_target": 0.7}
+    runs.append(("dam_break", "method", "pbf, linearized, plain Jacobi",
+                 {**dam, **jacobi, "correction.chebyshev": 0}))
+    runs.append(("dam_break", "method", "pbf, linearized, Jacobi + chebyshev 0.98",
+                 {**dam, **jacobi, "correction.chebyshev": 0.98}))
     runs.append(("dam_break", "method", "pbf, linearized, no max bound",
                  {**dam, "correction.max_tolerance": 0}))
     runs.append(("dam_break", "method", "pbf, linearized, 2 rounds, no max bound",
                  {**dam, "correction.max_tolerance": 0, "correction.linear_rounds": 2}))
-    runs.append(("dam_break", "method", "pbf, nonlinear, denominator kept",
-                 {**dam, "correction.linearize": "false"}))
-    runs.append(("dam_break", "method", "pbf, nonlinear, denominator kept, no max bound",
-                 {**dam, "correction.linearize": "false", "correction.max_tolerance": 0}))
-    runs.append(("dam_break", "method", "pbf, nonlinear, denominator summed each time",
-                 {**dam, "correction.linearize": "false", "correction.denominator": "each"}))
+    nonlinear = {"correction.linearize": "false", "correction.chebyshev": 0.98}
+    runs.append(("dam_break", "method", "pbf + chebyshev 0.98, nonlinear, denominator kept",
+                 {**dam, **nonlinear}))
+    runs.append(("dam_break", "method",
+                 "pbf + chebyshev 0.98, nonlinear, denominator kept, no max bound",
+                 {**dam, **nonlinear, "correction.max_tolerance": 0}))
+    runs.append(("dam_break", "method",
+                 "pbf + chebyshev 0.98, nonlinear, denominator summed each time",
+                 {**dam, **nonlinear, "correction.denominator": "each"}))
     for cfl in [0.1, 0.2, 0.3, 0.4, 0.5]:
         runs.append(("dam_break", "cfl", str(cfl), {**dam, "time.cfl": cfl}))
     for s in [0.1, 0.07, 0.05]:
