@@ -55,7 +55,7 @@ target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_features(glacier_core INTERFACE cxx_std_17)
 # No errno from sqrt: nothing reads it, and without this the compiler guards
 # every square root with a branch and cannot vectorize the kernel loops
-# (include/glacier/kernel.hpp). The results are unchanged.
+# (include/glacier/core/kernel.hpp). The results are unchanged.
 # No multiply and add fused into one rounding: every expression rounds as
 # written, so a build for any instruction set gives the same bits (and the
 # batch forms of the kernel match the scalar ones, which tests check).

@@ -17,15 +17,15 @@
 #include <optional>
 #include <sstream>
 
-#include "glacier/config.hpp"
-#include "glacier/error.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/core/error.hpp"
 #include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
-#include "glacier/output.hpp"
-#include "glacier/recorder.hpp"
-#include "glacier/restart.hpp"
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
-#include "glacier/timestep.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/app/recorder.hpp"
+#include "glacier/app/restart.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
+#include "glacier/solver/timestep.hpp"
 
 using namespace glacier;
 

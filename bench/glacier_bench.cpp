@@ -32,12 +32,12 @@
 #include <string>
 #include <vector>
 
-#include "glacier/config.hpp"
-#include "glacier/error.hpp"
-#include "glacier/neighbor_grid.hpp"
-#include "glacier/output.hpp"
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
 
 using namespace glacier;
 

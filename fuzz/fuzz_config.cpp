@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "glacier/config.hpp"
-#include "glacier/error.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/core/error.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   static const std::string path = "/tmp/glacier_fuzz_config_" + std::to_string(getpid()) + ".ini";

@@ -1,4 +1,4 @@
-#include "glacier/config.hpp"
+#include "glacier/app/config.hpp"
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
@@ -10,7 +10,7 @@
 #include <memory>
 #include <sstream>
 
-#include "glacier/error.hpp"
+#include "glacier/core/error.hpp"
 
 namespace glacier {
 

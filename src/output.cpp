@@ -1,5 +1,5 @@
 // HDF5 snapshots (C API), the XDMF series index and the diagnostics CSV.
-#include "glacier/output.hpp"
+#include "glacier/app/output.hpp"
 
 #include <fcntl.h>
 #include <hdf5.h>
@@ -17,7 +17,7 @@
 #include <system_error>
 #include <utility>
 
-#include "glacier/error.hpp"
+#include "glacier/core/error.hpp"
 
 namespace glacier {
 namespace {

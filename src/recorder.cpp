@@ -1,11 +1,11 @@
-#include "glacier/recorder.hpp"
+#include "glacier/app/recorder.hpp"
 
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <system_error>
 
-#include "glacier/error.hpp"
+#include "glacier/core/error.hpp"
 
 namespace glacier {
 

@@ -1,4 +1,4 @@
-#include "glacier/restart.hpp"
+#include "glacier/app/restart.hpp"
 
 #include <map>
 #include <sstream>

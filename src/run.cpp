@@ -1,4 +1,4 @@
-#include "glacier/run.hpp"
+#include "glacier/app/run.hpp"
 
 #include <algorithm>
 #include <chrono>

@@ -1,11 +1,11 @@
-#include "glacier/scenes.hpp"
+#include "glacier/scene/scenes.hpp"
 
 #include <cmath>
 
-#include "glacier/config.hpp"
-#include "glacier/error.hpp"
-#include "glacier/lattice.hpp"
-#include "glacier/slope.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/scene/lattice.hpp"
+#include "glacier/scene/slope.hpp"
 
 namespace glacier {
 

@@ -1,13 +1,13 @@
-#include "glacier/slope.hpp"
+#include "glacier/scene/slope.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <sstream>
 
-#include "glacier/config.hpp"
-#include "glacier/error.hpp"
-#include "glacier/flow_boundaries.hpp"
-#include "glacier/neighbor_grid.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/scene/flow_boundaries.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
 
 namespace glacier {
 

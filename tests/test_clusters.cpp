@@ -4,7 +4,7 @@
 #include <queue>
 #include <random>
 
-#include "glacier/clusters.hpp"
+#include "glacier/physics/clusters.hpp"
 
 using namespace glacier;
 

@@ -7,10 +7,10 @@
 #include <fstream>
 #include <sstream>
 
-#include "glacier/config.hpp"
-#include "glacier/error.hpp"
-#include "glacier/output.hpp"
-#include "glacier/scenes.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/scene/scenes.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;

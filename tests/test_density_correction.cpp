@@ -3,8 +3,8 @@
 #include <catch2/catch.hpp>
 #include <random>
 
-#include "glacier/density_correction.hpp"
-#include "glacier/lattice.hpp"
+#include "glacier/correction/corrector.hpp"
+#include "glacier/scene/lattice.hpp"
 
 using namespace glacier;
 

@@ -11,11 +11,11 @@
 #include <cstdlib>
 #include <filesystem>
 
-#include "glacier/config.hpp"
-#include "glacier/lattice.hpp"
-#include "glacier/output.hpp"
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/scene/lattice.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;

@@ -8,12 +8,12 @@
 #include <random>
 #include <sstream>
 
-#include "glacier/config.hpp"
-#include "glacier/density.hpp"
-#include "glacier/implicit_viscosity.hpp"
-#include "glacier/lattice.hpp"
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/physics/density.hpp"
+#include "glacier/physics/implicit_viscosity.hpp"
+#include "glacier/scene/lattice.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;

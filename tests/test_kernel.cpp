@@ -2,7 +2,7 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 
-#include "glacier/kernel.hpp"
+#include "glacier/core/kernel.hpp"
 
 using glacier::CubicSpline;
 using glacier::real;

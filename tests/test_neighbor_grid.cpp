@@ -6,7 +6,8 @@
 #include <set>
 #include <utility>
 
-#include "glacier/neighbor_grid.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/neighbors/pair_traversal.hpp"
 
 using namespace glacier;
 
@@ -595,7 +596,7 @@ TEST_CASE("listed batches keep exactly the pairs inside r2max, in list order", "
       std::vector<Index> got;
       std::vector<real> got_r2;
       PairBatch b;
-      for_each_listed_batch(nl, g, x, i, r2max, b, [&](const PairBatch& pb) {
+      for_each_listed_batch(nl, g, x, i, 0, nl.count(i), r2max, b, [&](const PairBatch& pb, Index) {
         CHECK(pb.n > 0);  // an empty batch is never handed over
         CHECK(pb.n <= PairBatch::kMax);
         for (int k = 0; k < pb.n; ++k) {

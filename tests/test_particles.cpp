@@ -4,7 +4,7 @@
 #include <numeric>
 #include <random>
 
-#include "glacier/particles.hpp"
+#include "glacier/core/particles.hpp"
 
 using namespace glacier;
 

@@ -3,10 +3,10 @@
 #include <filesystem>
 #include <fstream>
 
-#include "glacier/error.hpp"
-#include "glacier/recorder.hpp"
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/app/recorder.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;

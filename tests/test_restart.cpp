@@ -9,11 +9,11 @@
 #include <filesystem>
 #include <fstream>
 
-#include "glacier/config.hpp"
-#include "glacier/output.hpp"
-#include "glacier/restart.hpp"
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/app/restart.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;

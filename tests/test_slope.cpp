@@ -7,13 +7,13 @@
 #include <filesystem>
 #include <set>
 
-#include "glacier/config.hpp"
-#include "glacier/error.hpp"
-#include "glacier/flow_boundaries.hpp"
-#include "glacier/kernel.hpp"
-#include "glacier/output.hpp"
-#include "glacier/run.hpp"
-#include "glacier/slope.hpp"
+#include "glacier/app/config.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/scene/flow_boundaries.hpp"
+#include "glacier/core/kernel.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/slope.hpp"
 
 using namespace glacier;
 

@@ -12,14 +12,14 @@
 #include <random>
 #include <set>
 
-#include "glacier/density.hpp"
-#include "glacier/kernel.hpp"
-#include "glacier/lattice.hpp"
-#include "glacier/output.hpp"
-#include "glacier/parallel.hpp"
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
-#include "glacier/solver.hpp"
+#include "glacier/physics/density.hpp"
+#include "glacier/core/kernel.hpp"
+#include "glacier/scene/lattice.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
+#include "glacier/solver/solver.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;

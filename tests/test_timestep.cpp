@@ -2,9 +2,9 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 
-#include "glacier/run.hpp"
-#include "glacier/scenes.hpp"
-#include "glacier/timestep.hpp"
+#include "glacier/app/run.hpp"
+#include "glacier/scene/scenes.hpp"
+#include "glacier/solver/timestep.hpp"
 
 using namespace glacier;
 

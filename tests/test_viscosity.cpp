@@ -3,9 +3,9 @@
 #include <catch2/catch.hpp>
 #include <random>
 
-#include "glacier/density.hpp"
-#include "glacier/lattice.hpp"
-#include "glacier/viscosity.hpp"
+#include "glacier/physics/density.hpp"
+#include "glacier/scene/lattice.hpp"
+#include "glacier/physics/explicit_viscosity.hpp"
 
 using namespace glacier;
 

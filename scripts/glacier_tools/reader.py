@@ -1,6 +1,6 @@
 """Reading glacier_sph snapshots (HDF5) and diagnostics (CSV).
 
-Snapshot layout (see include/glacier/output.hpp): datasets position (N x 3),
+Snapshot layout (see include/glacier/app/output.hpp): datasets position (N x 3),
 velocity (N x 3), density, mass, kind (0 fluid, 1 boundary), cluster_id
 (-1 for fluid), cluster_size, id, connectivity; attributes time, step,
 particle_count, config, version, git_revision.

@@ -6,10 +6,10 @@
 #include <string>
 #include <vector>
 
-#include "glacier/flow_boundaries.hpp"
-#include "glacier/particles.hpp"
-#include "glacier/solver.hpp"
-#include "glacier/timestep.hpp"
+#include "glacier/scene/flow_boundaries.hpp"
+#include "glacier/core/particles.hpp"
+#include "glacier/solver/solver.hpp"
+#include "glacier/solver/timestep.hpp"
 
 namespace glacier {
 

@@ -11,7 +11,7 @@
 
 #include <string>
 
-#include "glacier/scenes.hpp"
+#include "glacier/scene/scenes.hpp"
 
 namespace glacier {
 

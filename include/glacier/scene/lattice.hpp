@@ -3,7 +3,7 @@
 
 #include <cstdint>
 
-#include "glacier/particles.hpp"
+#include "glacier/core/particles.hpp"
 
 namespace glacier {
 

@@ -10,8 +10,8 @@
 #include <limits>
 #include <vector>
 
-#include "glacier/particles.hpp"
-#include "glacier/types.hpp"
+#include "glacier/core/particles.hpp"
+#include "glacier/core/types.hpp"
 
 namespace glacier {
 

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "glacier/types.hpp"
+#include "glacier/core/types.hpp"
 
 namespace glacier {
 

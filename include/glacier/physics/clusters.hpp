@@ -1,4 +1,4 @@
-// Group formation and fluidization (REFERENCE §1; paper §3.1-3.2).
+// Group formation and fluidization (docs/model.md §1.6; paper §3.1-3.2).
 //
 // Two neighbouring ice particles belong to one cluster when every component of
 // their velocity difference is below epsilon; clusters are the connected
@@ -14,8 +14,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "glacier/neighbor_grid.hpp"
-#include "glacier/particles.hpp"
+#include "glacier/neighbors/pair_traversal.hpp"
+#include "glacier/core/particles.hpp"
 
 namespace glacier {
 
@@ -91,23 +91,49 @@ struct ClusterSet {
   }
 };
 
+/// The group-formation link as a pair term (docs/model.md §1.6): i and j,
+/// both eligible, closer than `reach` and with velocities matching within
+/// eps, join one set. Each pair once (j > i), in list order.
+struct ClusterLinkTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::None;
+  const std::uint8_t* eligible;
+  const Vec3* vel;
+  real reach2, eps;
+  UnionFind* uf;
+
+  struct Self {
+    Index i;
+    Vec3 v;
+  };
+  struct Sum {};
+  Self self(Index i) const { return {i, vel[i]}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum&, const Self& me, const Pair& q) const {
+    static_assert(G == Group::Whole, "clusters read whole fluid lists");
+    const Index j = q.j;
+    if (j > me.i && eligible[j] && q.r2 < reach2 && velocities_match(me.v, vel[j], eps))
+      uf->unite(me.i, j);
+  }
+};
+
 /// Builds clusters among the particles i with eligible[i] != 0, joining listed
-/// neighbour pairs closer than `reach` whose velocities match within eps.
+/// neighbour pairs closer than `reach` (at most the list's radius) whose
+/// velocities match within eps.
 inline void build_clusters(const Particles& p, const std::vector<Vec3>& vel,
                            const std::vector<std::uint8_t>& eligible, const NeighborList& nl,
                            const NeighborGrid& grid, real reach, real eps, UnionFind& uf,
                            ClusterSet& out) {
   const Index n = p.size();
   uf.reset(n);
-  const real reach2 = reach * reach;
   if (eps > 0) {
-    for (Index i = 0; i < n; ++i) {
-      if (!eligible[i]) continue;
-      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
-        if (j > i && eligible[j] && r2 < reach2 && velocities_match(vel[i], vel[j], eps))
-          uf.unite(i, j);
-      });
-    }
+    // Every entry is visited (the term tests the reach), and the unions run
+    // in index order on one thread: the sets' roots, and so the cluster ids,
+    // are the same with any number of threads.
+    const ClusterLinkTerm term{eligible.data(), vel.data(), reach * reach, eps, &uf};
+    whole_list_pass<Entries::Every>(
+        PairContext{nl, grid, p.x}, p, Exec::Serial, ParticleSet::flagged(p, eligible.data()), term,
+        [](Index) { return ClusterLinkTerm::Sum{}; }, [](Index, const ClusterLinkTerm::Sum&) {});
   }
   out.id.assign(static_cast<std::size_t>(n), kNoCluster);
   out.size.clear();

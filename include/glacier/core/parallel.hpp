@@ -8,13 +8,17 @@
 // equal static shares would leave one thread idle.
 #pragma once
 
+#include <omp.h>
+
 #include <algorithm>
+#include <cstdint>
+#include <limits>
 #include <array>
 #include <cstddef>
 #include <utility>
 #include <vector>
 
-#include "glacier/types.hpp"
+#include "glacier/core/types.hpp"
 
 namespace glacier {
 
@@ -57,6 +61,97 @@ void parallel_tasks(Exec exec, Index n, F&& f) {
   } else {
     for (Index t = 0; t < n; ++t) f(t);
   }
+}
+
+/// The number of threads a parallel region of `exec` gets (1 serially).
+inline int thread_count(Exec exec) {
+  return exec == Exec::Parallel ? std::max(1, omp_get_max_threads()) : 1;
+}
+
+/// A team of threads running one function together (parallel_team): thread
+/// t of T, with barriers between the phases of its work.
+struct Team {
+  int t = 0;
+  int T = 1;
+  /// Every thread of the team waits here until all have arrived.
+  void barrier() const {
+    if (T > 1) {
+#pragma omp barrier
+    }
+  }
+  /// f() on one thread of the team, the others waiting until it is done.
+  template <class F>
+  void single(F&& f) const {
+    if (T == 1) {
+      f();
+      return;
+    }
+#pragma omp single
+    f();
+  }
+};
+
+/// f(team) on each of nt threads at once (nt <= 1: on the calling thread).
+/// For work divided into shares by thread, with barriers between its phases
+/// (the counting sorts of the grid and of the lists).
+template <class F>
+void parallel_team(int nt, F&& f) {
+  if (nt <= 1) {
+    f(Team{0, 1});
+    return;
+  }
+#pragma omp parallel num_threads(nt)
+  f(Team{omp_get_thread_num(), omp_get_num_threads()});
+}
+
+/// The sum of the integers f(i) over [0, n) (wrapping modulo 2^64): exact,
+/// so the same with any order and number of threads.
+template <class F>
+std::uint64_t parallel_sum_exact(Exec exec, Index n, F&& f) {
+  std::uint64_t sum = 0;
+  if (exec == Exec::Parallel) {
+#pragma omp parallel for schedule(static) reduction(+ : sum)
+    for (Index i = 0; i < n; ++i) sum += f(i);
+  } else {
+    for (Index i = 0; i < n; ++i) sum += f(i);
+  }
+  return sum;
+}
+
+/// The lowest i in [0, n) where pred(i) holds, or n where none does.
+template <class F>
+Index parallel_first(Exec exec, Index n, F&& pred) {
+  Index first = n;
+  if (exec == Exec::Parallel) {
+#pragma omp parallel for reduction(min : first)
+    for (Index i = 0; i < n; ++i)
+      if (i < first && pred(i)) first = i;
+  } else {
+    for (Index i = 0; i < n && first == n; ++i)
+      if (pred(i)) first = i;
+  }
+  return first;
+}
+
+/// The least and the greatest f(i) over [0, n) ({max, lowest} where n = 0).
+template <class F>
+std::pair<real, real> parallel_min_max(Exec exec, Index n, F&& f) {
+  real mn = std::numeric_limits<real>::max(), mx = std::numeric_limits<real>::lowest();
+  if (exec == Exec::Parallel) {
+#pragma omp parallel for reduction(min : mn) reduction(max : mx)
+    for (Index i = 0; i < n; ++i) {
+      const real v = f(i);
+      mn = std::min(mn, v);
+      mx = std::max(mx, v);
+    }
+  } else {
+    for (Index i = 0; i < n; ++i) {
+      const real v = f(i);
+      mn = std::min(mn, v);
+      mx = std::max(mx, v);
+    }
+  }
+  return {mn, mx};
 }
 
 /// Sum of f(i) over i in r: partial sums over fixed blocks of kBlock indices

@@ -13,92 +13,23 @@
 #include <sstream>
 #include <vector>
 
-#include "glacier/clusters.hpp"
-#include "glacier/density.hpp"
-#include "glacier/density_correction.hpp"
-#include "glacier/error.hpp"
-#include "glacier/implicit_viscosity.hpp"
-#include "glacier/kernel.hpp"
-#include "glacier/neighbor_grid.hpp"
-#include "glacier/parallel.hpp"
-#include "glacier/particles.hpp"
-#include "glacier/restart.hpp"
-#include "glacier/viscosity.hpp"
+#include "glacier/physics/clusters.hpp"
+#include "glacier/physics/density.hpp"
+#include "glacier/correction/corrector.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/physics/implicit_viscosity.hpp"
+#include "glacier/core/kernel.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/core/particles.hpp"
+#include "glacier/solver/params.hpp"
+#include "glacier/solver/state.hpp"
+#include "glacier/solver/stats.hpp"
+#include "glacier/solver/watchdog.hpp"
+#include "glacier/physics/explicit_viscosity.hpp"
+#include "glacier/physics/wall_velocity.hpp"
 
 namespace glacier {
-
-enum class ViscosityMethod { Off, Explicit, Implicit };
-
-struct SolverParams {
-  real h = 1;      ///< smoothing length [length]; kernel support 2h
-  real rho0 = 1;   ///< rest density [mass/length^3]
-  real dt = 0.01;  ///< time step [time]
-  Vec3 gravity = Vec3(0, 0, -1);
-  ViscosityMethod viscosity = ViscosityMethod::Explicit;
-  real nu = 0;                       ///< kinematic viscosity [length^2/time]
-  ImplicitViscosityParams implicit;  ///< conjugate-gradient settings of ViscosityMethod::Implicit
-  WallVelocity wall_velocity = WallVelocity::Mirrored;
-  bool correction = true;  ///< density uniformization on/off
-  CorrectionParams correction_params;
-  bool clusters = false;     ///< group formation and fluidization on/off
-  real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]
-  FluidizationRule fluidization = FluidizationRule::Any;
-  std::array<bool, 3> periodic{false, false, false};
-  Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)
-  Vec3 domain_hi = Vec3::Zero();
-  real skin = 0.1;         ///< neighbour-list skin as a fraction of the support
-  int sort_interval = 10;  ///< steps between reorderings of the particles by cell
-  /// Watchdog: a fluid speed above this after any stage stops the run (0: no
-  /// speed check; non-finite values are always checked).
-  real max_speed = 0;
-  Exec exec = Exec::Parallel;
-};
-
-/// Wall seconds each stage of one step took (a stage that is off takes none).
-struct StageTimes {
-  double grid = 0;        ///< wrap, bin, reorder, neighbour lists
-  double viscosity = 0;   ///< density, wall velocity, viscous and body forces, provisional state
-  double correction = 0;  ///< density uniformization (list refreshes inside it included)
-  double clusters = 0;    ///< fluidization, union-find, rigid moves
-  double other = 0;       ///< velocity update, energy and speed reductions
-  double total() const { return grid + viscosity + correction + clusters + other; }
-};
-
-struct StepStats {
-  real dt = 0;                   ///< the step's dt
-  int iterations = 0;            ///< density-correction iterations
-  int correction_rounds = 0;     ///< linearized correction: rounds (kernel passes), else 0
-  int correction_fallbacks = 0;  ///< linearized Orthomin: rounds finished with Jacobi updates
-  int viscosity_iterations = 0;  ///< implicit viscosity: conjugate-gradient iterations
-  real viscosity_residual = 0;   ///< implicit viscosity: final relative residual
-  bool viscosity_converged = true;
-  real max_density_error = 0;
-  real mean_density_error = 0;
-  bool converged = true;
-  Index clusters = 0;
-  Index largest_cluster = 0;
-  Index cluster_particles = 0;
-  Index fluidized = 0;  ///< cluster particles returned to fluid this step
-  real kinetic_energy = 0;
-  real max_speed = 0;
-  int list_builds = 0;
-  StageTimes times;
-  Index inserted = 0;  ///< particles the inflow added before this step (set by the run loop)
-  Index removed = 0;   ///< particles the outflow removed before this step (set by the run loop)
-  Index escaped = 0;   ///< of those, fluid that left the scene's escape bound
-  const char* dt_limit = "fixed";  ///< what set dt (set by the run loop)
-  bool last = false;               ///< the run's last step (set by the run loop)
-};
-
-/// Heap bytes each stage of the solver holds (a stage that is off holds none).
-struct SolverMemory {
-  std::size_t grid = 0;        ///< cells, sorted order, neighbour lists
-  std::size_t step = 0;        ///< provisional state shared by every stage
-  std::size_t viscosity = 0;   ///< wall velocity field
-  std::size_t correction = 0;  ///< lambda and displacement buffers
-  std::size_t clusters = 0;    ///< union-find, cluster sets, eligibility
-  std::size_t total() const { return grid + step + viscosity + correction + clusters; }
-};
 
 class Solver {
  public:
@@ -135,7 +66,7 @@ class Solver {
   /// The solver's part of a restart point, after a step: time, steps, the
   /// reordering schedule, the positions the neighbour list was built at, the
   /// implicit viscosity's warm start.
-  void capture(const Particles& p, RestartState& r) const {
+  void capture(const Particles& p, SolverState& r) const {
     r.step = steps_;
     r.time = time_;
     r.dt = prm_.dt;
@@ -147,7 +78,7 @@ class Solver {
 
   /// Continues from a restart point: the particles `p` as the snapshot holds
   /// them, and the state capture() wrote beside them.
-  void restore(const Particles& p, const RestartState& r) {
+  void restore(const Particles& p, const SolverState& r) {
     time_ = r.time;
     steps_ = r.step;
     prm_.dt = r.dt > 0 ? r.dt : prm_.dt;
@@ -164,22 +95,41 @@ class Solver {
     implicit_.restore_increment(r.viscosity_increment, p.layout);
   }
 
+  /// One time step (docs/model.md §1.1), its stages in order.
   StepStats step(Particles& p) {
     StepStats st;
-    const Index n = p.size();
-    const real dt = prm_.dt;
-    st.dt = dt;
+    st.dt = prm_.dt;
     builds_ = 0;
     StageClock clock;
     // Only the clusters read the last step's velocity: without them it is
     // not kept (and with them it is, whoever built the particles).
     p.keep_v_prev(prm_.clusters);
+    grid_stage(p);
+    st.times.grid = clock.lap();
+    viscosity_stage(p, st);
+    st.times.viscosity = clock.lap();
+    if (prm_.correction) correction_stage(p, st);
+    st.times.correction = clock.lap();
+    velocity_stage(p);
+    st.times.other = clock.lap();
+    if (prm_.clusters) {
+      form_clusters(p, st);
+      check_state(p, WatchdogStage::Clusters);
+    }
+    st.times.clusters = clock.lap();
+    finish_step(p, st);
+    st.times.other += clock.lap();
+    return st;
+  }
 
-    // Grid: wrap into the periodic box. The list of the last step (built where
-    // the correction left the particles) serves while it is valid; every
-    // sort_interval steps, and whenever particles were added, removed or
-    // reordered, the particles are binned afresh and every field is reordered
-    // by cell for locality.
+ private:
+  // Grid: wrap into the periodic box. The list of the last step (built where
+  // the correction left the particles) serves while it is valid; every
+  // sort_interval steps, and whenever particles were added, removed or
+  // reordered, the particles are binned afresh and every field is reordered
+  // by cell for locality.
+  void grid_stage(Particles& p) {
+    const Index n = p.size();
     if (prm_.periodic[0] || prm_.periodic[1] || prm_.periodic[2])
       parallel_for(prm_.exec, n, [&](Index i) { p.x[i] = grid_.wrap(p.x[i]); });
     if (p.layout != list_layout_ || list_.size() != n || since_sort_ >= prm_.sort_interval) {
@@ -195,9 +145,11 @@ class Solver {
       refresh_list(p);
     }
     ++since_sort_;
-    st.times.grid = clock.lap();
+  }
 
-    // Viscosity and gravity give the provisional velocity and position.
+  // Viscosity and gravity give the provisional velocity and position.
+  void viscosity_stage(Particles& p, StepStats& st) {
+    const real dt = prm_.dt;
     x_old_ = p.x;
     const bool need_density = prm_.nu > 0 && prm_.viscosity != ViscosityMethod::Off;
     if (need_density && !density_current(p)) {
@@ -208,10 +160,10 @@ class Solver {
       wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec);
       // Over a split list the step sums into the correction's sums buffer,
       // dead until the correction.
-      corrector_.swap_sums_buffer(visc_sums_);
+      corrector_.lend_sums_buffer(visc_sums_);
       apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, prm_.gravity, dt, visc_sums_,
                          prm_.exec);
-      corrector_.swap_sums_buffer(visc_sums_);
+      corrector_.lend_sums_buffer(visc_sums_);
     } else {
       const Vec3 dv = dt * prm_.gravity;
       parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
@@ -233,45 +185,43 @@ class Solver {
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
     });
-    check_state(p, Stage::Viscosity);
-    st.times.viscosity = clock.lap();
+    check_state(p, WatchdogStage::Viscosity);
+  }
 
-    // Density uniformization at fixed time.
-    if (prm_.correction) {
-      auto refresh = [&] { refresh_list(p); };
-      // The viscosity's velocity field is dead until the next step: it serves
-      // as the correction's positions array, so the two share one buffer.
-      corrector_.swap_positions_buffer(u_visc_);
-      const CorrectionStats cs = corrector_.apply(p, list_, grid_, kernel_, prm_.rho0,
-                                                  prm_.correction_params, prm_.exec, refresh);
-      corrector_.swap_positions_buffer(u_visc_);
-      st.iterations = cs.iterations;
-      st.max_density_error = cs.max_error;
-      st.mean_density_error = cs.mean_error;
-      st.converged = cs.converged;
-      st.correction_rounds = cs.rounds;
-      st.correction_fallbacks = cs.fallbacks;
-    }
-    st.times.correction = clock.lap();
+  // Density uniformization at fixed time.
+  void correction_stage(Particles& p, StepStats& st) {
+    auto refresh = [&] { refresh_list(p); };
+    // The viscosity's velocity field is dead until the next step: its storage
+    // serves the correction, so the two share one allocation.
+    corrector_.lend_vector_buffer(u_visc_, prm_.correction_params);
+    const CorrectionStats cs = corrector_.apply(p, list_, grid_, kernel_, prm_.rho0,
+                                                prm_.correction_params, prm_.exec, refresh);
+    corrector_.lend_vector_buffer(u_visc_, prm_.correction_params);
+    st.iterations = cs.iterations;
+    st.max_density_error = cs.max_error;
+    st.mean_density_error = cs.mean_error;
+    st.converged = cs.converged;
+    st.correction_rounds = cs.rounds;
+    st.correction_fallbacks = cs.fallbacks;
+  }
 
-    // The corrected position is the true one; the velocity follows from it:
-    // (x - x_old) / dt, written as v* + (correction's move) / dt. The two are
-    // equal, but at a dt so small that dt v* is below the rounding of x the
-    // first loses v* entirely; the second keeps it exactly when nothing moved.
+  // The corrected position is the true one; the velocity follows from it:
+  // (x - x_old) / dt, written as v* + (correction's move) / dt. The two are
+  // equal, but at a dt so small that dt v* is below the rounding of x the
+  // first loses v* entirely; the second keeps it exactly when nothing moved.
+  void velocity_stage(Particles& p) {
+    const real dt = prm_.dt;
     const real inv_dt = 1 / dt;
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid)
         p.v[i] += (p.x[i] - provisional(x_old_[i], p.v[i], dt)) * inv_dt;
     });
-    check_state(p, prm_.correction ? Stage::Correction : Stage::Velocity);
-    st.times.other = clock.lap();
+    check_state(p, prm_.correction ? WatchdogStage::Correction : WatchdogStage::Velocity);
+  }
 
-    if (prm_.clusters) {
-      form_clusters(p, st);
-      check_state(p, Stage::Clusters);
-    }
-    st.times.clusters = clock.lap();
-
+  // Statistics (energy, speed), the velocity the clusters compare with next
+  // step, the density kept for the next step's viscosity, the clock.
+  void finish_step(Particles& p, StepStats& st) {
     st.kinetic_energy = parallel_sum(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       return p.kind[i] == Kind::Fluid ? real(0.5) * p.mass[i] * p.v[i].squaredNorm() : real(0);
     });
@@ -285,14 +235,10 @@ class Solver {
       mark_density_current(p);
     else
       density_fingerprint_ = 0;
-    time_ += dt;
+    time_ += prm_.dt;
     ++steps_;
     st.list_builds = builds_;
-    st.times.other += clock.lap();
-    return st;
   }
-
- private:
   // Wall time between successive laps.
   struct StageClock {
     std::chrono::steady_clock::time_point t = std::chrono::steady_clock::now();
@@ -357,13 +303,7 @@ class Solver {
       return h ^ (h >> 31);
     };
     const Index n = p.size();
-    std::uint64_t sum = static_cast<std::uint64_t>(n);
-    if (prm_.exec == Exec::Parallel) {
-#pragma omp parallel for schedule(static) reduction(+ : sum)
-      for (Index i = 0; i < n; ++i) sum += one(i);
-    } else {
-      for (Index i = 0; i < n; ++i) sum += one(i);
-    }
+    const std::uint64_t sum = static_cast<std::uint64_t>(n) + parallel_sum_exact(prm_.exec, n, one);
     return sum == 0 ? 1 : sum;
   }
 
@@ -516,54 +456,8 @@ class Solver {
     st.fluidized = fluidized;
   }
 
-  enum class Stage { Viscosity, Correction, Velocity, Clusters };
-
-  // The watchdog: every position and velocity finite, and no fluid particle
-  // faster than prm_.max_speed. Names the first offending particle (lowest
-  // index, so the message is the same with any number of threads), the stage,
-  // step, time and dt, and what to change.
-  void check_state(const Particles& p, Stage stage) const {
-    const Index n = p.size();
-    const real vmax = prm_.max_speed;
-    auto bad = [&](Index i) {
-      if (!p.x[i].allFinite() || !p.v[i].allFinite()) return true;
-      return vmax > 0 && p.kind[i] == Kind::Fluid && p.v[i].squaredNorm() > vmax * vmax;
-    };
-    // The lowest bad index i scores n - i; none scores 0. Only fluid moves
-    // within a step: the boundary particles are checked once a step, with
-    // the first stage.
-    const IndexRange range = stage == Stage::Viscosity ? IndexRange{0, n} : p.span(Kind::Fluid);
-    const real score = parallel_max(
-        prm_.exec, range, 0, [&](Index i) { return bad(i) ? static_cast<real>(n - i) : real(0); });
-    if (score == 0) return;
-    const Index i = n - static_cast<Index>(score);
-    const bool finite = p.x[i].allFinite() && p.v[i].allFinite();
-    static const char* const names[] = {"viscosity and gravity", "density correction",
-                                        "velocity update", "clusters"};
-    const char* const fixes[] = {
-        prm_.viscosity == ViscosityMethod::Explicit
-            ? "lower time.dt, set time.dt_policy = adaptive, or set viscosity.method = implicit "
-              "(no viscous limit)"
-            : "lower time.dt or set time.dt_policy = adaptive",
-        "the correction moved the particle too far in one step: lower time.dt or time.cfl, "
-        "raise correction.max_iterations, or lower correction.omega or correction.chebyshev",
-        "lower time.dt or set time.dt_policy = adaptive",
-        "a cluster's mean velocity ran away: lower time.dt, or raise clusters.epsilon"};
-    const int k = static_cast<int>(stage);
-    std::ostringstream os;
-    os << "watchdog: ";
-    if (finite)
-      os << "particle id " << p.id[i] << " moves at speed " << p.v[i].norm()
-         << ", above the watchdog's limit " << vmax
-         << " (watchdog.speed_factor x the scene's velocity scale),";
-    else
-      os << "non-finite state: particle id " << p.id[i] << ",";
-    os << " after the " << names[k] << " stage of step " << steps_ + 1 << " (t = " << time_
-       << " to " << time_ + prm_.dt << ", dt = " << prm_.dt << "), at (" << p.x[i].x() << ", "
-       << p.x[i].y() << ", " << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", "
-       << p.v[i].y() << ", " << p.v[i].z() << "); likely fix: " << fixes[k];
-    if (finite) os << " (or raise watchdog.speed_factor if such speeds are real)";
-    throw NumericalError(os.str(), steps_ + 1, time_ + prm_.dt);
+  void check_state(const Particles& p, WatchdogStage stage) const {
+    watchdog_check(p, stage, prm_, steps_, time_);
   }
 
   SolverParams prm_;

@@ -1,6 +1,6 @@
 // Implicit (backward-Euler) viscosity: the provisional velocity solves
 //   (I - dt nu L) v = v*,   v* = v^n + dt g,
-// with L the Morris SPH Laplacian of the explicit step (viscosity.hpp), for
+// with L the Morris SPH Laplacian (morris.hpp; docs/model.md §1.4), for
 // every fluid particle at once. It has no time-step limit, which is what a
 // viscosity 10^4 times above the explicit limit needs.
 //
@@ -25,11 +25,13 @@
 #include <cstdint>
 #include <vector>
 
-#include "glacier/kernel.hpp"
-#include "glacier/neighbor_grid.hpp"
-#include "glacier/parallel.hpp"
-#include "glacier/particles.hpp"
-#include "glacier/viscosity.hpp"
+#include "glacier/core/kernel.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/core/particles.hpp"
+#include "glacier/neighbors/pair_traversal.hpp"
+#include "glacier/physics/morris.hpp"
+#include "glacier/physics/wall_velocity.hpp"
 
 namespace glacier {
 
@@ -43,6 +45,65 @@ struct ImplicitViscosityStats {
   int iterations = 0;
   real residual = 0;  ///< final |r|_M / |b|_M
   bool converged = true;
+};
+
+/// The pair terms of the backward-Euler system, with c_ij = -(the Morris
+/// weight of j in i's sum) >= 0. Row i's diagonal sum and right-hand side: a
+/// fluid j adds c_ij to the diagonal; a wall j, whose velocity is known,
+/// kappa c_ij to the diagonal and a kappa c_ij v_j to the right-hand side.
+struct ImplicitDiagonalTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::Grad;
+  MorrisWeight weight;
+  const real* mass;
+  const real* rho;
+  const Kind* kind;
+  const Vec3* v;
+  real a, kappa;  ///< dt nu, and the walls' factor (1 own velocity, 2 mirrored)
+
+  struct Self {
+    real rho;
+  };
+  struct Sum {
+    Vec3 rhs;
+    real dsum;
+  };
+  Self self(Index i) const { return {rho[i]}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self& me, const Pair& q) const {
+    static_assert(G == Group::Whole, "the implicit viscosity reads whole fluid lists");
+    const real c = -weight(mass[q.j], me.rho, rho[q.j], q.f, q.r2);
+    if (kind[q.j] == Kind::Fluid) {
+      s.dsum += c;
+    } else {
+      s.dsum += kappa * c;
+      s.rhs += a * kappa * c * v[q.j];
+    }
+  }
+};
+
+/// Row i's off-diagonal product: sum over fluid j of c_ij x_j.
+struct ImplicitOffDiagonalTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::Grad;
+  MorrisWeight weight;
+  const real* mass;
+  const real* rho;
+  const Kind* kind;
+  const Vec3* x;
+
+  struct Self {
+    real rho;
+  };
+  struct Sum {
+    Vec3 off;
+  };
+  Self self(Index i) const { return {rho[i]}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self& me, const Pair& q) const {
+    static_assert(G == Group::Whole, "the implicit viscosity reads whole fluid lists");
+    if (kind[q.j] == Kind::Fluid) s.off += -weight(mass[q.j], me.rho, rho[q.j], q.f, q.r2) * x[q.j];
+  }
 };
 
 class ImplicitViscosity {
@@ -59,7 +120,6 @@ class ImplicitViscosity {
     const auto sn = static_cast<std::size_t>(n);
     const real a = dt * nu;
     const real kappa = mode == WallVelocity::Mirrored ? real(2) : real(1);
-    const real eta2 = real(0.01) * kernel.h * kernel.h;
     b_.resize(sn);
     diag_.resize(sn);
     x_.resize(sn);
@@ -69,45 +129,32 @@ class ImplicitViscosity {
     q_.resize(sn);
     const bool warm = prm.warm_start && warm_layout_ == p.layout && dv_.size() == sn;
 
-    // c_ij = -(Morris weight) >= 0 for the pair i, j at squared distance r2.
-    auto coeff = [&](Index i, Index j, real r2) {
-      const real rdotgrad = kernel.dWdr_over_r(std::sqrt(r2)) * r2;
-      const real rho_i = p.rho[i], rho_j = p.rho[j];
-      return -p.mass[j] * (rho_i + rho_j) / (rho_i * rho_j) * rdotgrad / (r2 + eta2);
-    };
+    const PairContext c{nl, grid, p.x, &kernel};
+    const MorrisWeight weight(kernel);
     // Right-hand side, diagonal and first guess.
+    const ImplicitDiagonalTerm diag_term{weight, p.mass.data(), p.rho.data(), p.kind.data(),
+                                         p.v.data(), a, kappa};
     parallel_for(exec, n, [&](Index i) {
       if (p.kind[i] != Kind::Fluid) {
         b_[i] = x_[i] = Vec3::Zero();
         diag_[i] = 1;
         return;
       }
-      Vec3 rhs = p.v[i];
-      real dsum = 0;
-      for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
-        const real c = coeff(i, j, r2);
-        if (p.kind[j] == Kind::Fluid) {
-          dsum += c;
-        } else {
-          dsum += kappa * c;
-          rhs += a * kappa * c * p.v[j];
-        }
-      });
-      b_[i] = rhs;
-      diag_[i] = 1 + a * dsum;
+      const ImplicitDiagonalTerm::Sum s = sum_whole_list(c, diag_term, i, {p.v[i], 0});
+      b_[i] = s.rhs;
+      diag_[i] = 1 + a * s.dsum;
       x_[i] = warm ? Vec3(p.v[i] + dv_[i]) : p.v[i];
     });
     // q = A x over fluid particles (boundary entries stay zero).
     auto apply = [&](const std::vector<Vec3>& x, std::vector<Vec3>& q) {
+      const ImplicitOffDiagonalTerm term{weight, p.mass.data(), p.rho.data(), p.kind.data(),
+                                         x.data()};
       parallel_for(exec, n, [&](Index i) {
         if (p.kind[i] != Kind::Fluid) {
           q[i] = Vec3::Zero();
           return;
         }
-        Vec3 off = Vec3::Zero();
-        for_each_listed_neighbor(nl, grid, p.x, i, [&](Index j, const Vec3&, real r2) {
-          if (p.kind[j] == Kind::Fluid) off += coeff(i, j, r2) * x[j];
-        });
+        const Vec3 off = sum_whole_list(c, term, i, {Vec3::Zero()}).off;
         q[i] = diag_[i] * x[i] - a * off;
       });
     };

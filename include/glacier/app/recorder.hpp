@@ -8,8 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "glacier/output.hpp"
-#include "glacier/solver.hpp"
+#include "glacier/app/output.hpp"
+#include "glacier/solver/solver.hpp"
 
 namespace glacier {
 

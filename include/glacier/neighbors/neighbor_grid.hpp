@@ -3,8 +3,6 @@
 // arrays, optional periodic wrap on any axis with minimum-image displacements.
 #pragma once
 
-#include <omp.h>
-
 #include <algorithm>
 #include <array>
 #include <cassert>
@@ -14,9 +12,9 @@
 #include <utility>
 #include <vector>
 
-#include "glacier/error.hpp"
-#include "glacier/parallel.hpp"
-#include "glacier/types.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/core/types.hpp"
 
 namespace glacier {
 
@@ -325,12 +323,7 @@ class NeighborGrid {
       }
       if (!kind) trim(buf);
     };
-    if (exec == Exec::Parallel) {
-#pragma omp parallel for schedule(dynamic)
-      for (Index b = 0; b < nblocks; ++b) search(b);
-    } else {
-      for (Index b = 0; b < nblocks; ++b) search(b);
-    }
+    parallel_tasks(exec, nblocks, search);
     out.wet.clear();
     out.has_wet = kind != nullptr;
     if (!kind) return;
@@ -434,21 +427,15 @@ class NeighborGrid {
         for (Index b = b0; b < b1; ++b) trim(out.blocks[b]);
       }
     };
-    const int nt = exec == Exec::Parallel ? std::max(1, omp_get_max_threads()) : 1;
+    const int nt = thread_count(exec);
     if (hist_.size() < static_cast<std::size_t>(nt) * nb)
       hist_.resize(static_cast<std::size_t>(nt) * nb);
-    if (nt == 1 || nblocks < 2) {
-      for (int k = 0; k < 4; ++k) phase(k, 0, 1);
-      return;
-    }
-#pragma omp parallel num_threads(nt)
-    {
-      const int t = omp_get_thread_num(), T = omp_get_num_threads();
+    parallel_team(nblocks < 2 ? 1 : nt, [&](const Team& team) {
       for (int k = 0; k < 4; ++k) {
-        phase(k, t, T);
-#pragma omp barrier
+        phase(k, team.t, team.T);
+        team.barrier();
       }
-    }
+    });
   }
 
   // [first, last + 1) of the particles that are fluid (or not), from the
@@ -466,15 +453,7 @@ class NeighborGrid {
 
   void check_finite(const std::vector<Vec3>& x, Exec exec) const {
     const Index n = static_cast<Index>(x.size());
-    Index bad = n;
-    if (exec == Exec::Parallel) {
-#pragma omp parallel for reduction(min : bad)
-      for (Index i = 0; i < n; ++i)
-        if (!x[i].allFinite() && i < bad) bad = i;
-    } else {
-      for (Index i = 0; i < n && bad == n; ++i)
-        if (!x[i].allFinite()) bad = i;
-    }
+    const Index bad = parallel_first(exec, n, [&](Index i) { return !x[i].allFinite(); });
     if (bad < n) {
       std::ostringstream os;
       os << "particle " << bad << " has a non-finite position (" << x[bad].x() << ", " << x[bad].y()
@@ -496,19 +475,7 @@ class NeighborGrid {
         hi[k] = spec_.hi[k];
         continue;
       }
-      real mn = std::numeric_limits<real>::max(), mx = std::numeric_limits<real>::lowest();
-      if (exec == Exec::Parallel) {
-#pragma omp parallel for reduction(min : mn) reduction(max : mx)
-        for (Index i = 0; i < n; ++i) {
-          mn = std::min(mn, x[i][k]);
-          mx = std::max(mx, x[i][k]);
-        }
-      } else {
-        for (Index i = 0; i < n; ++i) {
-          mn = std::min(mn, x[i][k]);
-          mx = std::max(mx, x[i][k]);
-        }
-      }
+      auto [mn, mx] = parallel_min_max(exec, n, [&](Index i) { return x[i][k]; });
       if (n == 0) mn = mx = 0;
       lo[k] = mn;
       hi[k] = mx;
@@ -585,7 +552,7 @@ class NeighborGrid {
     // number of threads.
     const std::pair<Index, Index> fluid_span = kind_span(kind, true);
     const Index f_lo = fluid_span.first, f_end = fluid_span.second;
-    const int nt = exec == Exec::Parallel && f_end - f_lo >= 4096 ? omp_get_max_threads() : 1;
+    const int nt = f_end - f_lo >= 4096 ? thread_count(exec) : 1;
     std::vector<Index>& count = slab_count_;
     count.assign(static_cast<std::size_t>(std::max(nt, 1)) * static_cast<std::size_t>(d), 0);
     sp.slab_start.assign(static_cast<std::size_t>(d) + 1, 0);
@@ -617,21 +584,12 @@ class NeighborGrid {
       sp.slab_start[d] = offset;
       sp.order.resize(static_cast<std::size_t>(offset));
     };
-    if (nt <= 1) {
-      part(0, 1, false);
-      layout(1);
-      part(0, 1, true);
-    } else {
-#pragma omp parallel num_threads(nt)
-      {
-        const int t = omp_get_thread_num(), T = omp_get_num_threads();
-        part(t, T, false);
-#pragma omp barrier
-#pragma omp single
-        layout(T);
-        part(t, T, true);
-      }
-    }
+    parallel_team(nt, [&](const Team& team) {
+      part(team.t, team.T, false);
+      team.barrier();
+      team.single([&] { layout(team.T); });
+      part(team.t, team.T, true);
+    });
     for (auto& ph : sp.phases) ph.clear();
     for (int s = 0; s < d; ++s) {
       if (sp.slab_start[s + 1] == sp.slab_start[s]) continue;
@@ -894,7 +852,7 @@ class NeighborGrid {
       return kind && (*kind)[i] == Kind::Fluid ? ncell_ + cell_of_[i] : cell_of_[i];
     };
     sorted_.resize(static_cast<std::size_t>(n));
-    const int nt = (exec == Exec::Parallel) ? std::max(1, omp_get_max_threads()) : 1;
+    const int nt = thread_count(exec);
     if (nt == 1 || n < 4096) {
       cell_count_.assign(nrun, 0);
       cell_start_.assign(nrun + 1, 0);
@@ -915,14 +873,13 @@ class NeighborGrid {
     cell_start_.resize(nrun + 1);
     hist_.resize(static_cast<std::size_t>(nt) * nrun);
     share_.assign(static_cast<std::size_t>(nt) + 1, 0);
-#pragma omp parallel num_threads(nt)
-    {
-      const int t = omp_get_thread_num(), T = omp_get_num_threads();
+    parallel_team(nt, [&](const Team& team) {
+      const int t = team.t, T = team.T;
       auto part = [&](long long total, int k) { return static_cast<std::size_t>(total * k / T); };
       Index* h = hist_.data() + static_cast<std::size_t>(t) * nrun;
       std::fill(h, h + nrun, 0);
       for (std::size_t i = part(n, t); i < part(n, t + 1); ++i) ++h[run_of(static_cast<Index>(i))];
-#pragma omp barrier
+team.barrier();
       const std::size_t c0 = part(static_cast<long long>(nrun), t);
       const std::size_t c1 = part(static_cast<long long>(nrun), t + 1);
       Index sum = 0;
@@ -931,7 +888,7 @@ class NeighborGrid {
         for (std::size_t c = c0; c < c1; ++c) sum += hu[c];
       }
       share_[static_cast<std::size_t>(t) + 1] = sum;
-#pragma omp barrier
+team.barrier();
       Index run = 0;
       for (int u = 0; u < t; ++u) run += share_[static_cast<std::size_t>(u) + 1];
       for (std::size_t c = c0; c < c1; ++c) {
@@ -945,12 +902,12 @@ class NeighborGrid {
         cell_count_[c] = run - cell_start_[c];
       }
       if (t == T - 1) cell_start_[nrun] = run;
-#pragma omp barrier
+team.barrier();
       for (std::size_t i = part(n, t); i < part(n, t + 1); ++i) {
         const Index j = static_cast<Index>(i);
         sorted_[h[run_of(j)]++] = j;
       }
-    }
+    });
   }
 
   GridSpec spec_;
@@ -1048,83 +1005,6 @@ inline bool list_holds_pairs(const NeighborGrid& grid, const NeighborList& nl,
     return ok ? real(0) : real(1);
   });
   return missing == 0;
-}
-
-/// A run of listed neighbours of one particle, laid out as plain arrays
-/// (index, displacement r_ij = x_i - x_j by component, squared distance) so
-/// that the kernel can be evaluated over the run in one vectorized loop.
-struct PairBatch {
-  static constexpr int kMax = 64;
-  int n = 0;
-  Index j[kMax];
-  real dx[kMax], dy[kMax], dz[kMax], r2[kMax];
-};
-
-/// Calls f(batch) for the listed neighbours j of i with r_ij^2 < r2max, in
-/// list order, up to kMax at a time; `batch` is scratch the caller provides
-/// (and may extend with arrays of its own, indexed like the batch). The list
-/// carries a skin, so about a quarter of its pairs lie beyond the kernel
-/// support: they are dropped here, before any kernel is evaluated. Each
-/// listed pair is written and the batch's end advanced by whether it is kept,
-/// so the drop costs no branch. With r2max = infinity it visits the same
-/// pairs, in the same order, as for_each_listed_neighbor.
-///
-/// The overload with `begin` and `end` visits i's entries [begin, end) only
-/// (the groups of a split list, ListSplit).
-template <class F>
-inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
-                                  const std::vector<Vec3>& x, Index i, Index begin, Index end,
-                                  real r2max, PairBatch& batch, F&& f) {
-  const Vec3& xi = x[i];
-  const Index* js = nl.neighbors(i) + begin;
-  const Index count = end - begin;
-  // The periodic test is taken once, out of the pair loop.
-  auto run = [&](auto&& displacement) {
-    for (Index k0 = 0; k0 < count; k0 += PairBatch::kMax) {
-      const int n = static_cast<int>(std::min<Index>(PairBatch::kMax, count - k0));
-      int m = 0;
-      for (int k = 0; k < n; ++k) {
-        const Index j = js[k0 + k];
-        const Vec3 d = displacement(x[j]);
-        const real r2 = d.squaredNorm();
-        batch.j[m] = j;
-        batch.dx[m] = d.x();
-        batch.dy[m] = d.y();
-        batch.dz[m] = d.z();
-        batch.r2[m] = r2;
-        m += r2 < r2max ? 1 : 0;
-      }
-      batch.n = m;
-      if (m > 0) f(static_cast<const PairBatch&>(batch));
-    }
-  };
-  if (grid.any_periodic())
-    run([&](const Vec3& xj) { return grid.displacement(xi, xj); });
-  else
-    run([&](const Vec3& xj) -> Vec3 { return xi - xj; });
-}
-
-template <class F>
-inline void for_each_listed_batch(const NeighborList& nl, const NeighborGrid& grid,
-                                  const std::vector<Vec3>& x, Index i, real r2max, PairBatch& batch,
-                                  F&& f) {
-  assert(!nl.split.half || nl.split.forward[i] + nl.split.walls[i] == 0);  // whole lists only
-  for_each_listed_batch(nl, grid, x, i, 0, nl.counts[i], r2max, batch, std::forward<F>(f));
-}
-
-/// Runs f(i) for every fluid particle i of a split list (ListSplit), slab by
-/// slab in the split's phases: f may add terms to any particle of i's slab and
-/// of the next one, and each particle receives them in an order fixed by the
-/// list, whatever the number of threads.
-template <class F>
-inline void for_each_split_particle(const NeighborList& nl, Exec exec, F&& f) {
-  const ListSplit& sp = nl.split;
-  for (const std::vector<Index>& phase : sp.phases) {
-    parallel_tasks(exec, static_cast<Index>(phase.size()), [&](Index t) {
-      const Index s = phase[t];
-      for (Index k = sp.slab_start[s]; k < sp.slab_start[s + 1]; ++k) f(sp.order[k]);
-    });
-  }
 }
 
 }  // namespace glacier

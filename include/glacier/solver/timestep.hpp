@@ -9,9 +9,9 @@
 #include <limits>
 #include <sstream>
 
-#include "glacier/error.hpp"
-#include "glacier/solver.hpp"
-#include "glacier/viscosity.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/solver/solver.hpp"
+#include "glacier/physics/explicit_viscosity.hpp"
 
 namespace glacier {
 

@@ -26,9 +26,9 @@
 
 #include <optional>
 
-#include "glacier/particles.hpp"
-#include "glacier/restart.hpp"
-#include "glacier/types.hpp"
+#include "glacier/core/particles.hpp"
+#include "glacier/app/restart.hpp"
+#include "glacier/core/types.hpp"
 
 namespace glacier {
 

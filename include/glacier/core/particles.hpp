@@ -8,8 +8,8 @@
 #include <cstring>
 #include <vector>
 
-#include "glacier/parallel.hpp"
-#include "glacier/types.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/core/types.hpp"
 
 namespace glacier {
 

@@ -5,8 +5,8 @@
 #include <iosfwd>
 #include <vector>
 
-#include "glacier/restart.hpp"
-#include "glacier/scenes.hpp"
+#include "glacier/app/restart.hpp"
+#include "glacier/scene/scenes.hpp"
 
 namespace glacier {
 

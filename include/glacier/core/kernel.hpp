@@ -5,7 +5,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "glacier/types.hpp"
+#include "glacier/core/types.hpp"
 
 namespace glacier {
 

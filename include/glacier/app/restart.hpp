@@ -6,21 +6,13 @@
 #include <string>
 #include <vector>
 
-#include "glacier/types.hpp"
+#include "glacier/core/types.hpp"
+#include "glacier/solver/state.hpp"
 
 namespace glacier {
 
-struct RestartState {
-  long step = 0;    ///< steps taken
-  double time = 0;  ///< simulated time reached
-  double dt = 0;    ///< the last step's dt (the adaptive controller's growth bound starts from it)
-  int since_sort = 0;  ///< steps since the particles were last reordered by cell
-  /// Positions at which the current neighbour list was built (empty: none yet).
-  /// The list is a function of them, so rebuilding it there reproduces it, pair
-  /// order included.
-  std::vector<Vec3> list_position;
-  /// The implicit viscosity's warm start (empty: none).
-  std::vector<Vec3> viscosity_increment;
+/// The solver's state (solver/state.hpp) and the scene's and the output's.
+struct RestartState : SolverState {
   std::uint64_t next_id = 0;  ///< the id the next inserted particle gets
   bool inflow_tracking = false;
   std::uint64_t inflow_last_first = 0;  ///< first id of the last inserted layer

@@ -1,0 +1,44 @@
+// Every switch and parameter of the solver (docs/model.md §1.1): what a
+// scene's config maps onto (app/config.hpp, src/scenes.cpp). Each stage is
+// off by default where it is optional, and costs nothing when off.
+#pragma once
+
+#include <array>
+
+#include "glacier/core/parallel.hpp"
+#include "glacier/core/types.hpp"
+#include "glacier/correction/params.hpp"
+#include "glacier/physics/clusters.hpp"
+#include "glacier/physics/implicit_viscosity.hpp"
+#include "glacier/physics/wall_velocity.hpp"
+
+namespace glacier {
+
+enum class ViscosityMethod { Off, Explicit, Implicit };
+
+struct SolverParams {
+  real h = 1;      ///< smoothing length [length]; kernel support 2h
+  real rho0 = 1;   ///< rest density [mass/length^3]
+  real dt = 0.01;  ///< time step [time]
+  Vec3 gravity = Vec3(0, 0, -1);
+  ViscosityMethod viscosity = ViscosityMethod::Explicit;
+  real nu = 0;                       ///< kinematic viscosity [length^2/time]
+  ImplicitViscosityParams implicit;  ///< conjugate-gradient settings of ViscosityMethod::Implicit
+  WallVelocity wall_velocity = WallVelocity::Mirrored;
+  bool correction = true;  ///< density uniformization on/off
+  CorrectionParams correction_params;
+  bool clusters = false;     ///< group formation and fluidization on/off
+  real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]
+  FluidizationRule fluidization = FluidizationRule::Any;
+  std::array<bool, 3> periodic{false, false, false};
+  Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)
+  Vec3 domain_hi = Vec3::Zero();
+  real skin = 0.1;         ///< neighbour-list skin as a fraction of the support
+  int sort_interval = 10;  ///< steps between reorderings of the particles by cell
+  /// Watchdog: a fluid speed above this after any stage stops the run (0: no
+  /// speed check; non-finite values are always checked).
+  real max_speed = 0;
+  Exec exec = Exec::Parallel;
+};
+
+}  // namespace glacier
