@@ -18,12 +18,12 @@
 #include <sstream>
 
 #include "glacier/app/config.hpp"
-#include "glacier/core/error.hpp"
-#include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
 #include "glacier/app/output.hpp"
 #include "glacier/app/recorder.hpp"
 #include "glacier/app/restart.hpp"
 #include "glacier/app/run.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/timestep.hpp"
 

@@ -33,10 +33,10 @@
 #include <vector>
 
 #include "glacier/app/config.hpp"
-#include "glacier/core/error.hpp"
-#include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/app/output.hpp"
 #include "glacier/app/run.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/scene/scenes.hpp"
 
 using namespace glacier;

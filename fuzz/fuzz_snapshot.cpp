@@ -8,8 +8,8 @@
 #include <fstream>
 #include <string>
 
-#include "glacier/core/error.hpp"
 #include "glacier/app/output.hpp"
+#include "glacier/core/error.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   static const std::string path = "/tmp/glacier_fuzz_snapshot_" + std::to_string(getpid()) + ".h5";

@@ -6,7 +6,7 @@ docs/tradeoff.md (tables, the Pareto front of each problem), one plot per
 problem (error against wall time) and a CSV of every run:
 
   film        the inclined Newtonian film: relative L2 error of the velocity
-              profile against the analytic solution (REFERENCE section 2)
+              profile against the analytic solution (docs/model.md section 2.1)
   column      the hydrostatic column: peak spurious speed (the exact answer
               is rest) and the mean density error
   dam_break   the coarse dam break to t = 0.4 s: surge-front position against

@@ -6,8 +6,8 @@
 
 #include "glacier/app/config.hpp"
 #include "glacier/core/error.hpp"
-#include "glacier/scene/flow_boundaries.hpp"
 #include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/scene/flow_boundaries.hpp"
 
 namespace glacier {
 

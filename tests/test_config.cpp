@@ -8,8 +8,8 @@
 #include <sstream>
 
 #include "glacier/app/config.hpp"
-#include "glacier/core/error.hpp"
 #include "glacier/app/output.hpp"
+#include "glacier/core/error.hpp"
 #include "glacier/scene/scenes.hpp"
 
 using namespace glacier;

@@ -12,9 +12,9 @@
 #include <filesystem>
 
 #include "glacier/app/config.hpp"
-#include "glacier/scene/lattice.hpp"
 #include "glacier/app/output.hpp"
 #include "glacier/app/run.hpp"
+#include "glacier/scene/lattice.hpp"
 #include "glacier/scene/scenes.hpp"
 
 using namespace glacier;

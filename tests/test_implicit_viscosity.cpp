@@ -9,10 +9,10 @@
 #include <sstream>
 
 #include "glacier/app/config.hpp"
+#include "glacier/app/run.hpp"
 #include "glacier/physics/density.hpp"
 #include "glacier/physics/implicit_viscosity.hpp"
 #include "glacier/scene/lattice.hpp"
-#include "glacier/app/run.hpp"
 #include "glacier/scene/scenes.hpp"
 
 using namespace glacier;

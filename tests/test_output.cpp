@@ -14,8 +14,8 @@
 #include <string>
 #include <vector>
 
-#include "glacier/core/error.hpp"
 #include "glacier/app/output.hpp"
+#include "glacier/core/error.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;

@@ -3,9 +3,9 @@
 #include <filesystem>
 #include <fstream>
 
-#include "glacier/core/error.hpp"
 #include "glacier/app/recorder.hpp"
 #include "glacier/app/run.hpp"
+#include "glacier/core/error.hpp"
 #include "glacier/scene/scenes.hpp"
 
 using namespace glacier;

@@ -8,11 +8,11 @@
 #include <set>
 
 #include "glacier/app/config.hpp"
-#include "glacier/core/error.hpp"
-#include "glacier/scene/flow_boundaries.hpp"
-#include "glacier/core/kernel.hpp"
 #include "glacier/app/output.hpp"
 #include "glacier/app/run.hpp"
+#include "glacier/core/error.hpp"
+#include "glacier/core/kernel.hpp"
+#include "glacier/scene/flow_boundaries.hpp"
 #include "glacier/scene/slope.hpp"
 
 using namespace glacier;

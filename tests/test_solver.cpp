@@ -1,4 +1,4 @@
-// One time step and the two physics checks of REFERENCE §2: a hydrostatic
+// One time step and the two physics checks of docs/model.md §1.1 and §2: a hydrostatic
 // column and a Newtonian film on an incline.
 #include <sys/wait.h>
 #include <algorithm>
@@ -12,12 +12,12 @@
 #include <random>
 #include <set>
 
-#include "glacier/physics/density.hpp"
-#include "glacier/core/kernel.hpp"
-#include "glacier/scene/lattice.hpp"
 #include "glacier/app/output.hpp"
-#include "glacier/core/parallel.hpp"
 #include "glacier/app/run.hpp"
+#include "glacier/core/kernel.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/physics/density.hpp"
+#include "glacier/scene/lattice.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/solver.hpp"
 

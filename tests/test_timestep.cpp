@@ -18,7 +18,7 @@ SolverParams params() {
 }
 }  // namespace
 
-TEST_CASE("the limits follow REFERENCE section 3", "[timestep]") {
+TEST_CASE("the limits follow docs/model.md section 3.1", "[timestep]") {
   const SolverParams sp = params();
   const DtLimits l = dt_limits(sp, 2.0, 0.4);
   CHECK(l.cfl.dt == Approx(0.4 * 0.1 / 2.0));

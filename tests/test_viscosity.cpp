@@ -4,8 +4,8 @@
 #include <random>
 
 #include "glacier/physics/density.hpp"
-#include "glacier/scene/lattice.hpp"
 #include "glacier/physics/explicit_viscosity.hpp"
+#include "glacier/scene/lattice.hpp"
 
 using namespace glacier;
 

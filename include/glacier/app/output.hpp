@@ -26,8 +26,8 @@
 
 #include <optional>
 
-#include "glacier/core/particles.hpp"
 #include "glacier/app/restart.hpp"
+#include "glacier/core/particles.hpp"
 #include "glacier/core/types.hpp"
 
 namespace glacier {

@@ -1,4 +1,4 @@
-// Cubic-spline smoothing kernel (REFERENCE §1; Yamashita & Komurasaki eq. 2,
+// Cubic-spline smoothing kernel (docs/model.md §1.2; Yamashita & Komurasaki eq. 2,
 // Monaghan & Lattanzio 1985), support 2h, normalised in 3D with sigma = 1/(pi h^3).
 #pragma once
 

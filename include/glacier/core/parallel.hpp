@@ -11,10 +11,10 @@
 #include <omp.h>
 
 #include <algorithm>
-#include <cstdint>
-#include <limits>
 #include <array>
 #include <cstddef>
+#include <cstdint>
+#include <limits>
 #include <utility>
 #include <vector>
 

@@ -1,4 +1,4 @@
-// Density uniformization (docs/model.md §1.5; paper §2.2): an iteration at
+// Density uniformization (docs/model.md §1.7; paper §2.2): an iteration at
 // fixed time that moves fluid particles until the density is uniform; it
 // stands in for the pressure gradient. Boundary particles add to the density
 // and never move. With `clamp` on (the default) only compression is
@@ -231,8 +231,7 @@ class DensityCorrector {
       }
       extrapolate_boundary_lambda(p, c, cs_, exec);
       linear_displacement(p, c, cs_, exec);
-      const CorrectionStats predicted =
-          jacobi_update(p, c, rho0, prm, nfluid, cheb, w, cs_, exec);
+      const CorrectionStats predicted = jacobi_update(p, c, rho0, prm, nfluid, cheb, w, cs_, exec);
       st.iterations = ++it;
       if (meets_tolerance(predicted, prm, stop, stop_max) || it >= prm.max_iterations) break;
     }

@@ -1,4 +1,4 @@
-// The paper's gradient shift (docs/model.md §1.5; paper §2.2), which moves
+// The paper's gradient shift (docs/model.md §1.10; paper §2.2), which moves
 // each particle down the local density gradient with a fixed step. Two
 // weights:
 //  - Kernel (default): dx_i = -alpha h^2 sum_j V_j (C_i + C_j) grad W_ij, which
@@ -84,7 +84,9 @@ inline void displace_paper_shift(const Particles& p, const PairContext& c, real 
   const PaperShiftTerm term{cs.compared.data(), h, c.kernel->support(), rho0};
   whole_list_pass<Entries::Every>(
       c, p, exec, ParticleSet::fluid(p), term,
-      [](Index) { return PaperShiftTerm::Sum{Vec3::Zero(), 0}; },
+      [](Index) {
+        return PaperShiftTerm::Sum{Vec3::Zero(), 0};
+      },
       [&](Index i, const PaperShiftTerm::Sum& s) {
         emit(i, s.den > 0 ? Vec3((-step * 3 / s.den) * s.num) : Vec3(Vec3::Zero()));
       });

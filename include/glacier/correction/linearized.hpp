@@ -1,4 +1,4 @@
-// The linearized position-based correction (docs/model.md §1.5;
+// The linearized position-based correction (docs/model.md §1.9;
 // CorrectionParams::linearize). A round holds the particles at the positions
 // x0 it starts from and takes, at them, in one kernel pass: the density
 // (which is also the test of convergence), the denominators, and every pair's
@@ -141,8 +141,8 @@ inline void linear_start(Particles& p, const PairContext& c, real rho0, const Co
     acc[i] = Vec3::Zero();
     lambda[i] = 0;
   });
-  const LambdaSumsTerm<true> term{p.mass.data(), p.kind.data(), p.rho.data(), acc.data(),
-                                  lambda.data(),  cs.grad.data(), cs.goff.data(), f0};
+  const LambdaSumsTerm<true> term{p.mass.data(), p.kind.data(),  p.rho.data(),   acc.data(),
+                                  lambda.data(), cs.grad.data(), cs.goff.data(), f0};
   split_pass<Entries::Every>(c, exec, term, [&](Index i, const LambdaSumsTerm<true>::Sum& s) {
     p.rho[i] += s.rho;
     acc[i] += Vec3(s.gx, s.gy, s.gz);
@@ -163,10 +163,9 @@ inline void linear_displacement(const Particles& p, const PairContext& c, Correc
                                 Exec exec) {
   std::vector<Vec3>& acc = cs.acc;
   const LinearDisplacementTerm term{p.mass.data(), cs.lambda.data(), acc.data()};
-  split_pass_stored(c, exec, stored_factors(p, cs), term,
-                    [&](Index i, const LinearDisplacementTerm::Sum& s) {
-                      acc[i] += Vec3(s.x, s.y, s.z);
-                    });
+  split_pass_stored(
+      c, exec, stored_factors(p, cs), term,
+      [&](Index i, const LinearDisplacementTerm::Sum& s) { acc[i] += Vec3(s.x, s.y, s.z); });
 }
 
 /// The density change B D caused, to first order, by the displacement D of

@@ -1,4 +1,4 @@
-// The density correction's parameters and statistics (docs/model.md §1.5):
+// The density correction's parameters and statistics (docs/model.md §1.7):
 // the methods, the error norm the tolerance applies to, and each variant's
 // switch. The methods themselves: position_based.hpp, gradient_shift.hpp,
 // linearized.hpp; the iteration that runs them: corrector.hpp.

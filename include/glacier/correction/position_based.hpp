@@ -1,4 +1,4 @@
-// The position-based density constraint (docs/model.md §1.5; Macklin & Müller
+// The position-based density constraint (docs/model.md §1.8; Macklin & Müller
 // 2013, "Position Based Fluids", eqs. 1-12): C_i = rho_i/rho0 - 1,
 // lambda_i = -omega C_i / (sum_k |grad_k C_i|^2 + eps_r),
 // dx_i = (1/rho0) sum_j m_j (lambda_i + lambda_j) grad W_ij; a boundary j has
@@ -124,8 +124,7 @@ struct LambdaDisplacementTerm {
     } else {
       // In a whole list the walls are mixed in: a wall's lambda only where
       // i is compressed, as walls() gives a split pass.
-      const real lj =
-          G == Group::Wall || kind[j] == Kind::Fluid || me.l != 0 ? lambda[j] : real(0);
+      const real lj = G == Group::Wall || kind[j] == Kind::Fluid || me.l != 0 ? lambda[j] : real(0);
       const real w = weight(mass[j], me.l, lj, q.f);
       s.x += w * q.dx;
       s.y += w * q.dy;
@@ -215,10 +214,9 @@ inline void evaluate_lambda_from_density(Particles& p, const PairContext& c, rea
 /// terms, which carry lambda_i + lambda_j, outweigh the wall.
 inline void extrapolate_boundary_lambda(const Particles& p, const PairContext& c,
                                         CorrectionState& cs, Exec exec) {
-  fluid_average_at_walls(p, c.nl, c.grid, *c.kernel, cs.lambda, exec,
-                         [&](Index i, real sum, real wsum) {
-                           cs.lambda[i] = wsum > 0 ? sum / wsum : 0;
-                         });
+  fluid_average_at_walls(
+      p, c.nl, c.grid, *c.kernel, cs.lambda, exec,
+      [&](Index i, real sum, real wsum) { cs.lambda[i] = wsum > 0 ? sum / wsum : 0; });
 }
 
 /// The displacement of every fluid particle from lambda, handed to
@@ -229,7 +227,8 @@ inline void displace_lambda(const Particles& p, const PairContext& c, real rho0,
   if (!c.nl.split.on) {
     const LambdaDisplacementTerm term{p.mass.data(), p.kind.data(), cs.lambda.data(), nullptr};
     whole_list_pass(
-        c, p, exec, ParticleSet::fluid(p), term, [](Index) { return LambdaDisplacementTerm::Sum{}; },
+        c, p, exec, ParticleSet::fluid(p), term,
+        [](Index) { return LambdaDisplacementTerm::Sum{}; },
         [&](Index i, const LambdaDisplacementTerm::Sum& s) {
           emit(i, Vec3(s.x, s.y, s.z) / rho0);
         });
@@ -242,9 +241,8 @@ inline void displace_lambda(const Particles& p, const PairContext& c, real rho0,
     if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
   });
   const LambdaDisplacementTerm term{p.mass.data(), p.kind.data(), cs.lambda.data(), acc.data()};
-  split_pass(c, exec, term, [&](Index i, const LambdaDisplacementTerm::Sum& s) {
-    acc[i] += Vec3(s.x, s.y, s.z);
-  });
+  split_pass(c, exec, term,
+             [&](Index i, const LambdaDisplacementTerm::Sum& s) { acc[i] += Vec3(s.x, s.y, s.z); });
   parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] == Kind::Fluid) emit(i, acc[i] / rho0);
   });

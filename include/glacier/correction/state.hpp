@@ -1,4 +1,4 @@
-// The density correction's shared data (docs/model.md §1.5): the buffers its
+// The density correction's shared data (docs/model.md §1.7): the buffers its
 // passes read and write, kept between steps to avoid reallocation, and the
 // measures of the error the tolerance tests. Each method's passes
 // (position_based.hpp, gradient_shift.hpp, linearized.hpp) take it by

@@ -879,7 +879,7 @@ class NeighborGrid {
       Index* h = hist_.data() + static_cast<std::size_t>(t) * nrun;
       std::fill(h, h + nrun, 0);
       for (std::size_t i = part(n, t); i < part(n, t + 1); ++i) ++h[run_of(static_cast<Index>(i))];
-team.barrier();
+      team.barrier();
       const std::size_t c0 = part(static_cast<long long>(nrun), t);
       const std::size_t c1 = part(static_cast<long long>(nrun), t + 1);
       Index sum = 0;
@@ -888,7 +888,7 @@ team.barrier();
         for (std::size_t c = c0; c < c1; ++c) sum += hu[c];
       }
       share_[static_cast<std::size_t>(t) + 1] = sum;
-team.barrier();
+      team.barrier();
       Index run = 0;
       for (int u = 0; u < t; ++u) run += share_[static_cast<std::size_t>(u) + 1];
       for (std::size_t c = c0; c < c1; ++c) {
@@ -902,7 +902,7 @@ team.barrier();
         cell_count_[c] = run - cell_start_[c];
       }
       if (t == T - 1) cell_start_[nrun] = run;
-team.barrier();
+      team.barrier();
       for (std::size_t i = part(n, t); i < part(n, t + 1); ++i) {
         const Index j = static_cast<Index>(i);
         sorted_[h[run_of(j)]++] = j;

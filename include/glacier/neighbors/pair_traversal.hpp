@@ -192,24 +192,23 @@ inline void add_group(const PairContext& c, const Term& term, Index i, Index beg
     const real support = c.kernel->support();
     r2max = support * support;
   }
-  for_each_listed_batch(c.nl, c.grid, c.x, i, begin, end, r2max, b,
-                        [&](const PairBatch&, Index first) {
-                          evaluate_kernel<T>(c.kernel, b);
-                          typename Term::Sum local = s;  // in the batch loop and back
-                          for (int k = 0; k < b.n; ++k) {
-                            const Pair q{b.j[k],
-                                         E == Entries::Every ? first + k : Index(-1),
-                                         b.dx[k],
-                                         b.dy[k],
-                                         b.dz[k],
-                                         b.r2[k],
-                                         T == KernelTerms::W || T == KernelTerms::Both ? b.w[k] : 0,
-                                         T == KernelTerms::Grad || T == KernelTerms::Both ? b.f[k]
-                                                                                          : 0};
-                            term.template pair<G>(local, me, q);
-                          }
-                          s = local;
-                        });
+  for_each_listed_batch(
+      c.nl, c.grid, c.x, i, begin, end, r2max, b, [&](const PairBatch&, Index first) {
+        evaluate_kernel<T>(c.kernel, b);
+        typename Term::Sum local = s;  // in the batch loop and back
+        for (int k = 0; k < b.n; ++k) {
+          const Pair q{b.j[k],
+                       E == Entries::Every ? first + k : Index(-1),
+                       b.dx[k],
+                       b.dy[k],
+                       b.dz[k],
+                       b.r2[k],
+                       T == KernelTerms::W || T == KernelTerms::Both ? b.w[k] : 0,
+                       T == KernelTerms::Grad || T == KernelTerms::Both ? b.f[k] : 0};
+          term.template pair<G>(local, me, q);
+        }
+        s = local;
+      });
 }
 
 // i's entries [begin, end) as group G, over factors stored per entry (f[k]
@@ -263,9 +262,8 @@ template <Entries E = Entries::Support, class Term, class Start, class Finish>
 inline void whole_list_pass(const PairContext& c, const Particles& p, Exec exec,
                             const ParticleSet& set, const Term& term, Start&& start,
                             Finish&& finish) {
-  detail::for_each_in(exec, set, p.kind, [&](Index i) {
-    finish(i, sum_whole_list<Term, E>(c, term, i, start(i)));
-  });
+  detail::for_each_in(exec, set, p.kind,
+                      [&](Index i) { finish(i, sum_whole_list<Term, E>(c, term, i, start(i))); });
 }
 
 /// Runs f(i) for every fluid particle i of a split list (ListSplit), slab by

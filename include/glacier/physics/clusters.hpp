@@ -1,4 +1,4 @@
-// Group formation and fluidization (docs/model.md §1.6; paper §3.1-3.2).
+// Group formation and fluidization (docs/model.md §1.12-1.13; paper §3.1-3.2).
 //
 // Two neighbouring ice particles belong to one cluster when every component of
 // their velocity difference is below epsilon; clusters are the connected
@@ -14,8 +14,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "glacier/neighbors/pair_traversal.hpp"
 #include "glacier/core/particles.hpp"
+#include "glacier/neighbors/pair_traversal.hpp"
 
 namespace glacier {
 
@@ -91,7 +91,7 @@ struct ClusterSet {
   }
 };
 
-/// The group-formation link as a pair term (docs/model.md §1.6): i and j,
+/// The group-formation link as a pair term (docs/model.md §1.12): i and j,
 /// both eligible, closer than `reach` and with velocities matching within
 /// eps, join one set. Each pair once (j > i), in list order.
 struct ClusterLinkTerm {

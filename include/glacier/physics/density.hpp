@@ -1,4 +1,4 @@
-// SPH density summation (docs/model.md §1.3; paper eq. 4):
+// SPH density summation (docs/model.md §1.4; paper eq. 4):
 // rho_i = sum_j m_j W_ij over fluid and boundary neighbours, i itself included.
 #pragma once
 
@@ -32,7 +32,9 @@ struct DensityTerm {
   }
 };
 
-inline DensityTerm density_term(Particles& p) { return {p.mass.data(), p.rho.data()}; }
+inline DensityTerm density_term(Particles& p) {
+  return {p.mass.data(), p.rho.data()};
+}
 
 /// The density at particle i from its whole list.
 inline real density_at(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,

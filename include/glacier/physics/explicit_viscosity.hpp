@@ -1,4 +1,4 @@
-// The explicit viscous step (docs/model.md §1.4): v* = v + dt (g + nu lap v),
+// The explicit viscous step (docs/model.md §1.5): v* = v + dt (g + nu lap v),
 // with the Morris Laplacian (morris.hpp) and the walls' velocity for no-slip
 // (wall_velocity.hpp), and its time-step limit.
 #pragma once
@@ -59,7 +59,7 @@ inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const N
   });
 }
 
-/// Largest stable explicit time step for kinematic viscosity nu (docs/model.md §3).
+/// Largest stable explicit time step for kinematic viscosity nu (docs/model.md §3.1).
 inline real explicit_viscous_dt_limit(real h, real nu) {
   return nu > 0 ? real(0.125) * h * h / nu : std::numeric_limits<real>::infinity();
 }

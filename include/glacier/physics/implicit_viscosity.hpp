@@ -1,6 +1,6 @@
 // Implicit (backward-Euler) viscosity: the provisional velocity solves
 //   (I - dt nu L) v = v*,   v* = v^n + dt g,
-// with L the Morris SPH Laplacian (morris.hpp; docs/model.md §1.4), for
+// with L the Morris SPH Laplacian (morris.hpp; docs/model.md §1.6), for
 // every fluid particle at once. It has no time-step limit, which is what a
 // viscosity 10^4 times above the explicit limit needs.
 //
@@ -26,9 +26,9 @@
 #include <vector>
 
 #include "glacier/core/kernel.hpp"
-#include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/core/parallel.hpp"
 #include "glacier/core/particles.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/neighbors/pair_traversal.hpp"
 #include "glacier/physics/morris.hpp"
 #include "glacier/physics/wall_velocity.hpp"
@@ -132,8 +132,8 @@ class ImplicitViscosity {
     const PairContext c{nl, grid, p.x, &kernel};
     const MorrisWeight weight(kernel);
     // Right-hand side, diagonal and first guess.
-    const ImplicitDiagonalTerm diag_term{weight, p.mass.data(), p.rho.data(), p.kind.data(),
-                                         p.v.data(), a, kappa};
+    const ImplicitDiagonalTerm diag_term{
+        weight, p.mass.data(), p.rho.data(), p.kind.data(), p.v.data(), a, kappa};
     parallel_for(exec, n, [&](Index i) {
       if (p.kind[i] != Kind::Fluid) {
         b_[i] = x_[i] = Vec3::Zero();

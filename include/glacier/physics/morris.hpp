@@ -1,6 +1,6 @@
 // The SPH Laplacian of Morris, Fox & Zhu (1997, J. Comput. Phys. 136, eq. 8),
 // which replaces the paper's eq. 3 (not dimensionally a Laplacian;
-// docs/model.md §1.4):
+// docs/model.md §1.5):
 //   (lap u)_i = sum_j m_j (rho_i + rho_j)/(rho_i rho_j)
 //               * (r_ij . grad_i W_ij) / (|r_ij|^2 + 0.01 h^2) * (u_i - u_j).
 // Its pair weight is written here once; the explicit step (explicit_viscosity
@@ -78,7 +78,8 @@ inline Vec3 laplacian_morris(const Particles& p, const std::vector<Vec3>& u, con
                              const NeighborGrid& grid, const CubicSpline& kernel, Index i) {
   const MorrisLaplacianTerm term{MorrisWeight(kernel), p.mass.data(), p.rho.data(), u.data(),
                                  nullptr};
-  const MorrisLaplacianTerm::Sum s = sum_whole_list(PairContext{nl, grid, p.x, &kernel}, term, i, {});
+  const MorrisLaplacianTerm::Sum s =
+      sum_whole_list(PairContext{nl, grid, p.x, &kernel}, term, i, {});
   return Vec3(s.x, s.y, s.z);
 }
 

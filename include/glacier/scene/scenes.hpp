@@ -1,4 +1,4 @@
-// Built-in verification scenes (REFERENCE §2) and their analytic solutions.
+// Built-in verification scenes (docs/model.md §2) and their analytic solutions.
 #pragma once
 
 #include <array>
@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "glacier/scene/flow_boundaries.hpp"
 #include "glacier/core/particles.hpp"
+#include "glacier/scene/flow_boundaries.hpp"
 #include "glacier/solver/solver.hpp"
 #include "glacier/solver/timestep.hpp"
 
@@ -48,7 +48,7 @@ struct FilmSetup {
 
 Scene make_film(const FilmSetup& f);
 
-/// u(z) = (g_x / nu) (delta z - z^2 / 2) (REFERENCE §2, g_x = g sin alpha).
+/// u(z) = (g_x / nu) (delta z - z^2 / 2) (docs/model.md §2.1, g_x = g sin alpha).
 real film_velocity(const FilmSetup& f, real z);
 
 struct FilmProfile {

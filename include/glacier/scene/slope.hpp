@@ -1,4 +1,4 @@
-// The paper's test scene (REFERENCE §1, "Scene"): ice fed at the top of a
+// The paper's test scene (docs/model.md §4.2): ice fed at the top of a
 // tilted slope of solid particles flows past a pillar at mid-slope.
 //
 // Frame: the scene is built in the slope's frame, x down the slope, y across

@@ -1,4 +1,4 @@
-// One time step of the model, in the order of REFERENCE §1:
+// One time step of the model, in the order of docs/model.md §1.1:
 //   grid -> viscosity and gravity -> (cluster particles: the cluster's mean
 //   provisional velocity) -> provisional positions -> density uniformization ->
 //   velocity from displacement -> fluidization -> clusters.
@@ -13,21 +13,21 @@
 #include <sstream>
 #include <vector>
 
-#include "glacier/physics/clusters.hpp"
-#include "glacier/physics/density.hpp"
-#include "glacier/correction/corrector.hpp"
 #include "glacier/core/error.hpp"
-#include "glacier/physics/implicit_viscosity.hpp"
 #include "glacier/core/kernel.hpp"
-#include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/core/parallel.hpp"
 #include "glacier/core/particles.hpp"
+#include "glacier/correction/corrector.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/physics/clusters.hpp"
+#include "glacier/physics/density.hpp"
+#include "glacier/physics/explicit_viscosity.hpp"
+#include "glacier/physics/implicit_viscosity.hpp"
+#include "glacier/physics/wall_velocity.hpp"
 #include "glacier/solver/params.hpp"
 #include "glacier/solver/state.hpp"
 #include "glacier/solver/stats.hpp"
 #include "glacier/solver/watchdog.hpp"
-#include "glacier/physics/explicit_viscosity.hpp"
-#include "glacier/physics/wall_velocity.hpp"
 
 namespace glacier {
 

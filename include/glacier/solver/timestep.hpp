@@ -1,4 +1,4 @@
-// Time-step limits (REFERENCE §3) and the adaptive step controller.
+// Time-step limits (docs/model.md §3) and the adaptive step controller.
 //   CFL          C h / v_max          (C = time.cfl, 0.25 by default)
 //   body force   0.25 sqrt(h / |g|)
 //   viscosity    0.125 h^2 / nu       (explicit viscosity only)
@@ -10,8 +10,8 @@
 #include <sstream>
 
 #include "glacier/core/error.hpp"
-#include "glacier/solver/solver.hpp"
 #include "glacier/physics/explicit_viscosity.hpp"
+#include "glacier/solver/solver.hpp"
 
 namespace glacier {
 

@@ -21,7 +21,7 @@ enum class WatchdogStage { Viscosity, Correction, Velocity, Clusters };
 /// so the message is the same with any number of threads), the stage, step,
 /// time and dt, and what to change.
 inline void watchdog_check(const Particles& p, WatchdogStage stage, const SolverParams& prm,
-                         long steps, real t) {
+                           long steps, real t) {
   const Index n = p.size();
   const real vmax = prm.max_speed;
   auto bad = [&](Index i) {
@@ -31,7 +31,8 @@ inline void watchdog_check(const Particles& p, WatchdogStage stage, const Solver
   // The lowest bad index i scores n - i; none scores 0. Only fluid moves
   // within a step: the boundary particles are checked once a step, with
   // the first stage.
-  const IndexRange range = stage == WatchdogStage::Viscosity ? IndexRange{0, n} : p.span(Kind::Fluid);
+  const IndexRange range =
+      stage == WatchdogStage::Viscosity ? IndexRange{0, n} : p.span(Kind::Fluid);
   const real score = parallel_max(
       prm.exec, range, 0, [&](Index i) { return bad(i) ? static_cast<real>(n - i) : real(0); });
   if (score == 0) return;
@@ -57,10 +58,10 @@ inline void watchdog_check(const Particles& p, WatchdogStage stage, const Solver
        << " (watchdog.speed_factor x the scene's velocity scale),";
   else
     os << "non-finite state: particle id " << p.id[i] << ",";
-  os << " after the " << names[k] << " stage of step " << steps + 1 << " (t = " << t
-     << " to " << t + prm.dt << ", dt = " << prm.dt << "), at (" << p.x[i].x() << ", "
-     << p.x[i].y() << ", " << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", "
-     << p.v[i].y() << ", " << p.v[i].z() << "); likely fix: " << fixes[k];
+  os << " after the " << names[k] << " stage of step " << steps + 1 << " (t = " << t << " to "
+     << t + prm.dt << ", dt = " << prm.dt << "), at (" << p.x[i].x() << ", " << p.x[i].y() << ", "
+     << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", " << p.v[i].y() << ", " << p.v[i].z()
+     << "); likely fix: " << fixes[k];
   if (finite) os << " (or raise watchdog.speed_factor if such speeds are real)";
   throw NumericalError(os.str(), steps + 1, t + prm.dt);
 }
