@@ -34,21 +34,10 @@ inline StoredFactors stored_factors(const Particles& p, const CorrectionState& c
 /// stored factor): m_j (lambda_i + lambda_j) g_ij to i and, for a forward
 /// pair, -m_i (lambda_i + lambda_j) g_ij to j (written to `acc`); no wall term
 /// where lambda_i = 0, as the nonlinear pass. The gradient is formed first:
-/// it rounds as its own expression, not as LambdaDisplacementTerm's.
-struct LinearDisplacementTerm {
+/// it rounds as its own expression, not as LambdaDisplacementTerm's, whose
+/// fields, i's values and sums it shares.
+struct LinearDisplacementTerm : LambdaDisplacementTerm {
   static constexpr KernelTerms kTerms = KernelTerms::None;
-  const real* mass;
-  const real* lambda;
-  Vec3* acc;
-
-  struct Self {
-    real l, m;
-  };
-  struct Sum {
-    real x, y, z;
-  };
-  Self self(Index i) const { return {lambda[i], mass[i]}; }
-  bool walls(const Self& me) const { return me.l != 0; }
   template <Group G>
   void pair(Sum& s, const Self& me, const Pair& q) const {
     const Index j = q.j;
@@ -162,7 +151,7 @@ inline void linear_start(Particles& p, const PairContext& c, real rho0, const Co
 inline void linear_displacement(const Particles& p, const PairContext& c, CorrectionState& cs,
                                 Exec exec) {
   std::vector<Vec3>& acc = cs.acc;
-  const LinearDisplacementTerm term{p.mass.data(), cs.lambda.data(), acc.data()};
+  const LinearDisplacementTerm term{{p.mass.data(), p.kind.data(), cs.lambda.data(), acc.data()}};
   split_pass_stored(
       c, exec, stored_factors(p, cs), term,
       [&](Index i, const LinearDisplacementTerm::Sum& s) { acc[i] += Vec3(s.x, s.y, s.z); });
