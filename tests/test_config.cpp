@@ -11,8 +11,10 @@
 #include "glacier/app/output.hpp"
 #include "glacier/core/error.hpp"
 #include "glacier/scene/scenes.hpp"
+#include "support/run_app.hpp"
 
 using namespace glacier;
+using glacier::test::run_app;
 namespace fs = std::filesystem;
 
 namespace {
@@ -154,12 +156,8 @@ TEST_CASE("docs/config.md is generated from the declarations", "[config]") {
 }
 
 TEST_CASE("the executable's exit codes", "[config][app]") {
-  const std::string exe = GLACIER_APP;
   const std::string cfg = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
-  auto run = [&](const std::string& args) {
-    const int rc = std::system((exe + " " + args + " > /dev/null 2>&1").c_str());
-    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  };
+  auto run = [](const std::string& args) { return run_app(args).exit_code; };
   CHECK(run(cfg + " --dry-run") == kExitOk);
   CHECK(run("--help") == kExitOk);
   CHECK(run("--version") == kExitOk);
@@ -231,13 +229,12 @@ TEST_CASE("scene.resolution refines the film, the column and the dam break", "[c
 // built, not when the build was configured (a build configured at an older
 // commit used to stamp that one).
 TEST_CASE("snapshots record the revision the executable was built from", "[config][app]") {
-  const std::string exe = GLACIER_APP;
   const fs::path dir = fs::temp_directory_path() / "glacier_revision";
   fs::remove_all(dir);
   fs::create_directories(dir);
-  const fs::path version = dir / "version.txt";
-  REQUIRE(std::system((exe + " --version > \"" + version.string() + "\"").c_str()) == 0);
-  const std::string printed = slurp(version);
+  const test::AppRun version = run_app("--version");
+  REQUIRE(version.exit_code == 0);
+  const std::string printed = version.out;
   const std::string prefix = "glacier_sph ";
   REQUIRE(printed.rfind(prefix, 0) == 0);
   const std::size_t open = printed.find('('), close = printed.find(')');
@@ -246,16 +243,15 @@ TEST_CASE("snapshots record the revision the executable was built from", "[confi
   const std::string revision = printed.substr(open + 1, close - open - 1);
   const std::string cfg = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
   const fs::path out = dir / "run";
-  REQUIRE(std::system((exe + " " + cfg + " --quiet --set time.end=0.01 --set \"output.dir=" +
-                       out.string() + "\" > /dev/null 2>&1")
-                          .c_str()) == 0);
+  REQUIRE(run_app(cfg + " --quiet --set time.end=0.01 --set \"output.dir=" + out.string() + "\"")
+              .exit_code == 0);
   const SnapshotMeta meta = read_snapshot((out / "snapshot_000000.h5").string()).meta;
   CHECK(meta.git_revision == revision);
   // The sources' commit, where git can tell it.
   const fs::path head = dir / "head.txt";
   const std::string git = "git -C \"" + std::string(GLACIER_SOURCE_DIR) +
                           "\" rev-parse --short=12 HEAD > \"" + head.string() + "\" 2> /dev/null";
-  if (std::system(git.c_str()) == 0) {
+  if (test::run_shell(git) == 0) {
     const std::string commit = slurp(head).substr(0, 12);
     INFO("built from " << revision << ", sources at " << commit
                        << " (a commit since the last build? rebuild, then test)");

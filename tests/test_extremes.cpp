@@ -4,7 +4,6 @@
 // is tagged [.long] (hidden) and runs on demand:
 //   build/release/tests/test_extremes "[long]"
 #include <sys/resource.h>
-#include <sys/wait.h>
 
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -16,6 +15,7 @@
 #include "glacier/app/run.hpp"
 #include "glacier/scene/lattice.hpp"
 #include "glacier/scene/scenes.hpp"
+#include "support/run_app.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;
@@ -309,13 +309,13 @@ TEST_CASE("0 fluid particles: the run completes and writes snapshots without flu
           "[extremes][app]") {
   const fs::path out = fs::temp_directory_path() / "glacier_no_fluid";
   fs::remove_all(out);
-  const std::string cmd = std::string(GLACIER_APP) + " " + kConfigs +
-                          "dam_break_coarse.ini --quiet --set \"dam.size=0.01 0.01 0.01\" "
-                          "--set time.end=0.05 --set output.dir=" +
-                          out.string() + " > /dev/null 2>&1";
-  const int rc = std::system(cmd.c_str());
-  REQUIRE(WIFEXITED(rc));
-  CHECK(WEXITSTATUS(rc) == kExitOk);
+  const test::AppRun r =
+      test::run_app(kConfigs +
+                    "dam_break_coarse.ini --quiet --set \"dam.size=0.01 0.01 0.01\" "
+                    "--set time.end=0.05 --set output.dir=" +
+                    out.string());
+  REQUIRE(r.exit_code >= 0);
+  CHECK(r.exit_code == kExitOk);
   const SnapshotData last = read_snapshot((out / "snapshot_000001.h5").string());
   CHECK(last.particles.count(Kind::Fluid) == 0);
   CHECK(last.particles.size() > 0);

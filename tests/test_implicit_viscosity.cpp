@@ -1,12 +1,9 @@
 // Implicit viscosity: the solve against the explicit operator, its invariants,
 // the warm start, and the inclined film far above the explicit viscous limit.
-#include <sys/wait.h>
 #include <catch2/catch.hpp>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <random>
-#include <sstream>
 
 #include "glacier/app/config.hpp"
 #include "glacier/app/run.hpp"
@@ -14,6 +11,7 @@
 #include "glacier/physics/implicit_viscosity.hpp"
 #include "glacier/scene/lattice.hpp"
 #include "glacier/scene/scenes.hpp"
+#include "support/run_app.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;
@@ -60,19 +58,6 @@ struct Block {
     return acc;
   }
 };
-
-int run_app(const std::string& args, std::string* err = nullptr) {
-  const fs::path log = fs::temp_directory_path() / "glacier_implicit_stderr.txt";
-  const int rc = std::system(
-      (std::string(GLACIER_APP) + " " + args + " > /dev/null 2> " + log.string()).c_str());
-  if (err) {
-    std::ifstream in(log);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    *err = ss.str();
-  }
-  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-}
 
 const std::string kFilm = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
 }  // namespace
@@ -202,24 +187,23 @@ TEST_CASE("the film 100x and 1e4x above the explicit viscous limit reaches the a
     const std::vector<DtLimit> over = exceeded_dt_limits(make_scene(ex));
     REQUIRE(over.size() == 1u);
     CHECK(std::string(over[0].name) == "viscous");
-    std::string err;
-    CHECK(run_app(kFilm + " --set physics.nu=" + std::to_string(nu) +
-                      " --set time.dt=0.00125 --dry-run",
-                  &err) == kExitConfig);
-    CHECK_THAT(err, Catch::Contains("explicit viscous limit 0.125 h^2 / nu"));
-    CHECK_THAT(err, Catch::Contains("viscosity.method = implicit"));
-    CHECK_THAT(err, Catch::Contains("command line: time.dt = 0.00125"));
+    const test::AppRun r = test::run_app(kFilm + " --set physics.nu=" + std::to_string(nu) +
+                                         " --set time.dt=0.00125 --dry-run");
+    CHECK(r.exit_code == kExitConfig);
+    CHECK_THAT(r.err, Catch::Contains("explicit viscous limit 0.125 h^2 / nu"));
+    CHECK_THAT(r.err, Catch::Contains("viscosity.method = implicit"));
+    CHECK_THAT(r.err, Catch::Contains("command line: time.dt = 0.00125"));
   }
 }
 
 TEST_CASE("allow-unstable runs a fixed dt above a limit, with a warning", "[viscosity][app]") {
   const fs::path out = fs::temp_directory_path() / "glacier_allow_unstable";
   fs::remove_all(out);
-  std::string err;
   const std::string args = kFilm + " --set time.dt=0.0015 --set time.end=0.003 --quiet " +
                            "--set output.dir=" + out.string();
-  CHECK(run_app(args, &err) == kExitConfig);
-  CHECK(run_app(args + " --allow-unstable", &err) == kExitOk);
-  CHECK_THAT(err, Catch::Contains("warning (--allow-unstable)"));
-  CHECK_THAT(err, Catch::Contains("explicit viscous limit"));
+  CHECK(test::run_app(args).exit_code == kExitConfig);
+  const test::AppRun r = test::run_app(args + " --allow-unstable");
+  CHECK(r.exit_code == kExitOk);
+  CHECK_THAT(r.err, Catch::Contains("warning (--allow-unstable)"));
+  CHECK_THAT(r.err, Catch::Contains("explicit viscous limit"));
 }

@@ -2,7 +2,6 @@
 // uninterrupted run takes; signals and kills lose nothing; a config that would
 // change the physics, or a damaged snapshot, is refused with a clear error.
 #include <omp.h>
-#include <sys/wait.h>
 
 #include <catch2/catch.hpp>
 #include <cstdlib>
@@ -14,6 +13,7 @@
 #include "glacier/app/restart.hpp"
 #include "glacier/app/run.hpp"
 #include "glacier/scene/scenes.hpp"
+#include "support/run_app.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;
@@ -66,11 +66,6 @@ void check_restart(const std::string& config, const std::vector<std::string>& se
   require_identical(straight.particles, second.particles);
 }
 
-int shell(const std::string& cmd) {
-  const int rc = std::system(cmd.c_str());
-  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-}
-
 std::string slurp(const fs::path& p) {
   std::ifstream in(p);
   return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
@@ -100,8 +95,6 @@ int check_complete_snapshots(const fs::path& dir, bool* tmp_left = nullptr) {
   }
   return complete;
 }
-
-const std::string kApp = GLACIER_APP;
 
 // The kill-and-resume tests run the executable a dozen times over; under the
 // sanitizers that takes minutes and tests nothing the other restart cases do
@@ -171,17 +164,18 @@ TEST_CASE("the executable restarts, refuses a changed physics without --force, a
           "[restart][app]") {
   const fs::path dir = fs::temp_directory_path() / "glacier_restart_app";
   fs::remove_all(dir);
-  const std::string film = kApp + " " + kConfigs + "film.ini --quiet --set time.end=0.1 " +
+  const std::string film = kConfigs + "film.ini --quiet --set time.end=0.1 " +
                            "--set output.interval=0.05 --set output.dir=" + dir.string();
-  REQUIRE(shell(film + " > /dev/null") == kExitOk);
-  const fs::path mid = dir / "snapshot_000001.h5", err = dir.string() + ".err";
+  REQUIRE(test::run_app(film).exit_code == kExitOk);
+  const fs::path mid = dir / "snapshot_000001.h5";
   const SnapshotData straight = read_snapshot((dir / "snapshot_000002.h5").string());
 
-  CHECK(shell(film + " --restart " + mid.string() + " --set correction.tolerance=1e-4 2> " +
-              err.string() + " > /dev/null") == kExitConfig);
-  CHECK_THAT(slurp(err), Catch::Contains("correction.tolerance: 1e-3 in the snapshot, 1e-4 now") &&
-                             Catch::Contains("--force"));
-  CHECK(shell(film + " --restart " + mid.string() + " > /dev/null") == kExitOk);
+  const test::AppRun refused =
+      test::run_app(film + " --restart " + mid.string() + " --set correction.tolerance=1e-4");
+  CHECK(refused.exit_code == kExitConfig);
+  CHECK_THAT(refused.err, Catch::Contains("correction.tolerance: 1e-3 in the snapshot, 1e-4 now") &&
+                              Catch::Contains("--force"));
+  CHECK(test::run_app(film + " --restart " + mid.string()).exit_code == kExitOk);
   const SnapshotData again = read_snapshot((dir / "snapshot_000002.h5").string());
   require_identical(straight.particles, again.particles);
   // The diagnostics hold each step once.
@@ -189,8 +183,9 @@ TEST_CASE("the executable restarts, refuses a changed physics without --force, a
   std::ifstream csv(dir / "diagnostics.csv");
   for (std::string line; std::getline(csv, line);) ++rows;
   CHECK(rows == straight.meta.step);
-  CHECK(shell(film + " --restart " + mid.string() +
-              " --set correction.tolerance=1e-4 --force > /dev/null 2>&1") == kExitOk);
+  CHECK(test::run_app(film + " --restart " + mid.string() +
+                      " --set correction.tolerance=1e-4 --force")
+            .exit_code == kExitOk);
 
   // Damaged files: a clear I/O error naming the file, never a crash.
   const fs::path cut = dir.string() + "_cut.h5", junk = dir.string() + "_junk.h5";
@@ -201,9 +196,9 @@ TEST_CASE("the executable restarts, refuses a changed physics without --force, a
   }
   for (const fs::path& bad : {cut, junk, fs::path(dir / "missing.h5")}) {
     INFO(bad);
-    CHECK(shell(film + " --restart " + bad.string() + " 2> " + err.string() + " > /dev/null") ==
-          kExitIo);
-    CHECK_THAT(slurp(err), Catch::Contains(bad.string()));
+    const test::AppRun r = test::run_app(film + " --restart " + bad.string());
+    CHECK(r.exit_code == kExitIo);
+    CHECK_THAT(r.err, Catch::Contains(bad.string()));
   }
 }
 
@@ -219,19 +214,20 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
   const std::string args = kConfigs + "obstacle_slope.ini --quiet --set time.end=250 " +
                            "--set output.interval=2.5 --set output.dir=";
   fs::remove_all(base);
-  REQUIRE(shell(kApp + " " + args + (base / "straight").string() + " > /dev/null") == kExitOk);
+  REQUIRE(test::run_app(args + (base / "straight").string()).exit_code == kExitOk);
   const SnapshotData straight = read_snapshot(newest(base / "straight").string());
 
   for (const char* sig : {"TERM", "KILL"}) {
     const fs::path dir = base / sig;
     // timeout sends the signal after 0.7 s; --preserve-status returns ours.
-    const int rc = shell(std::string("timeout --preserve-status -s ") + sig + " 0.7 " + kApp + " " +
-                         args + dir.string() + " > /dev/null 2>&1");
+    const int rc = test::run_app_under(std::string("timeout --preserve-status -s ") + sig + " 0.7",
+                                       args + dir.string())
+                       .exit_code;
     INFO("signal " << sig << ": exit status " << rc);
     if (std::string(sig) == "TERM") CHECK(rc == kExitInterrupted);
     // Nothing under a final name is half-written.
     CHECK(check_complete_snapshots(dir) >= 1);
-    REQUIRE(shell(kApp + " " + args + dir.string() + " --resume > /dev/null") == kExitOk);
+    REQUIRE(test::run_app(args + dir.string() + " --resume").exit_code == kExitOk);
     // SIGTERM's snapshot is one more than the schedule's: compare the last ones.
     const SnapshotData resumed = read_snapshot(newest(dir).string());
     require_identical(straight.particles, resumed.particles);
@@ -254,21 +250,21 @@ TEST_CASE(
   fs::remove_all(base);
   const std::string args = kConfigs + "dam_break_coarse.ini --quiet --set time.end=0.12 " +
                            "--set output.interval=0.015 --set output.dir=";
-  REQUIRE(shell(kApp + " " + args + (base / "straight").string() + " > /dev/null") == kExitOk);
+  REQUIRE(test::run_app(args + (base / "straight").string()).exit_code == kExitOk);
   const SnapshotData straight = read_snapshot(newest(base / "straight").string());
   bool landed = false;
   fs::path dir;
   for (int attempt = 0; attempt < 5 && !landed; ++attempt) {
     dir = base / ("killed" + std::to_string(attempt));
-    const std::string watch = "bash -c '" + kApp + " " + args + dir.string() +
+    const std::string watch = "bash -c '" + test::app_path() + " " + args + dir.string() +
                               " > /dev/null 2>&1 & pid=$!; " + "for i in $(seq 100000); do ls " +
                               dir.string() + "/*_00000[2-9].h5.tmp > /dev/null " +
                               "2>&1 && break; done; kill -9 $pid; wait $pid; exit 0'";
-    REQUIRE(shell(watch) == 0);
+    REQUIRE(test::run_shell(watch) == 0);
     check_complete_snapshots(dir, &landed);  // nothing under a final name half-written
   }
   CHECK(landed);  // a kill did land inside a write
-  REQUIRE(shell(kApp + " " + args + dir.string() + " --resume > /dev/null") == kExitOk);
+  REQUIRE(test::run_app(args + dir.string() + " --resume").exit_code == kExitOk);
   const SnapshotData resumed = read_snapshot(newest(dir).string());
   require_identical(straight.particles, resumed.particles);
 }
@@ -280,18 +276,19 @@ TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so
   // 300 KiB file-size limit (ulimit -f), which fails the write that crosses it
   // the same way: the diagnostics (550 KiB by the end) cross it mid-run.
   const fs::path dir = fs::temp_directory_path() / "glacier_full_disk";
-  shell("umount " + dir.string() + " > /dev/null 2>&1");
+  test::run_shell("umount " + dir.string() + " > /dev/null 2>&1");
   fs::remove_all(dir);
   fs::create_directories(dir);
   const bool tmpfs =
-      shell("mount -t tmpfs -o size=600k tmpfs " + dir.string() + " 2> /dev/null") == 0;
-  const fs::path out = dir / "out", err = dir.string() + ".err";
-  const std::string run = kApp + " " + kConfigs + "film.ini --quiet --set output.interval=0.05 " +
-                          "--set output.dir=" + out.string() + " > /dev/null 2> " + err.string();
-  const int rc = shell(tmpfs ? run : "bash -c 'ulimit -f 300; exec " + run + "'");
-  INFO((tmpfs ? "tmpfs" : "ulimit -f") << ": " << slurp(err));
-  CHECK(rc == kExitIo);
-  CHECK_THAT(slurp(err), Catch::Contains("snapshot '") || Catch::Contains("diagnostics"));
+      test::run_shell("mount -t tmpfs -o size=600k tmpfs " + dir.string() + " 2> /dev/null") == 0;
+  const fs::path out = dir / "out";
+  const std::string args = kConfigs + "film.ini --quiet --set output.interval=0.05 " +
+                           "--set output.dir=" + out.string();
+  const test::AppRun r =
+      test::run_app_under(tmpfs ? "" : "bash -c 'ulimit -f 300; exec \"$0\" \"$@\"'", args);
+  INFO((tmpfs ? "tmpfs" : "ulimit -f") << ": " << r.err);
+  CHECK(r.exit_code == kExitIo);
+  CHECK_THAT(r.err, Catch::Contains("snapshot '") || Catch::Contains("diagnostics"));
   // Every snapshot under a final name, and every one the series lists, reads;
   // the failed write left no temporary file behind.
   bool tmp_left = false;
@@ -304,5 +301,5 @@ TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so
     std::snprintf(name, sizeof name, "snapshot_%06d.h5", k);
     if (xmf.find(name) != std::string::npos) CHECK(fs::exists(out / name));
   }
-  if (tmpfs) shell("umount " + dir.string());
+  if (tmpfs) test::run_shell("umount " + dir.string());
 }

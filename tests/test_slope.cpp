@@ -1,5 +1,4 @@
 // The obstacle-slope scene: inflow, outflow, the pillar, and the shipped config.
-#include <sys/wait.h>
 
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -14,6 +13,7 @@
 #include "glacier/core/kernel.hpp"
 #include "glacier/scene/flow_boundaries.hpp"
 #include "glacier/scene/slope.hpp"
+#include "support/run_app.hpp"
 
 using namespace glacier;
 
@@ -302,14 +302,14 @@ TEST_CASE("a short run of the shipped obstacle_slope config forms clusters and f
   namespace fs = std::filesystem;
   const fs::path out = fs::temp_directory_path() / "glacier_obstacle_slope_short";
   fs::remove_all(out);
-  const std::string cmd = std::string(GLACIER_APP) + " " + GLACIER_SOURCE_DIR +
-                          "/configs/obstacle_slope.ini --quiet --overwrite --set time.end=400"
-                          " --set slope.length=30 --set pillar.x=14 --set output.interval=0"
-                          " --set \"output.dir=" +
-                          out.string() + "\" > " + (out.string() + ".log") + " 2>&1";
-  const int rc = std::system(cmd.c_str());
-  REQUIRE(WIFEXITED(rc));
-  REQUIRE(WEXITSTATUS(rc) == 0);
+  const test::AppRun r = test::run_app(std::string(GLACIER_SOURCE_DIR) +
+                                       "/configs/obstacle_slope.ini --quiet --overwrite --set "
+                                       "time.end=400 --set slope.length=30 --set pillar.x=14 "
+                                       "--set output.interval=0 --set \"output.dir=" +
+                                       out.string() + "\"");
+  INFO(r.out << r.err);
+  REQUIRE(r.exit_code >= 0);
+  REQUIRE(r.exit_code == 0);
   const SnapshotData last = read_snapshot((out / "snapshot_000001.h5").string());
   CHECK(last.meta.time == Approx(400));
   const Particles& p = last.particles;

@@ -1,6 +1,5 @@
 // One time step and the two physics checks of docs/model.md §1.1 and §2: a hydrostatic
 // column and a Newtonian film on an incline.
-#include <sys/wait.h>
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -20,6 +19,7 @@
 #include "glacier/scene/lattice.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/solver.hpp"
+#include "support/run_app.hpp"
 
 using namespace glacier;
 namespace fs = std::filesystem;
@@ -104,16 +104,14 @@ TEST_CASE("a watchdog stop writes the failing state beside the last good snapsho
   // speeds up; at speed_factor 2 (2 u_s) the watchdog stops it at step 155.
   const fs::path out = fs::temp_directory_path() / "glacier_watchdog";
   fs::remove_all(out);
-  const std::string cmd = std::string(GLACIER_APP) + " " + GLACIER_SOURCE_DIR +
-                          "/configs/film.ini --quiet --set correction.enabled=false "
-                          "--set viscosity.method=off --set time.end=0.5 "
-                          "--set watchdog.speed_factor=2 --set output.dir=" +
-                          out.string() + " > /dev/null 2> " + (out.string() + ".err");
-  const int rc = std::system(cmd.c_str());
-  REQUIRE(WIFEXITED(rc));
-  CHECK(WEXITSTATUS(rc) == kExitNumerical);
-  std::ifstream err(out.string() + ".err");
-  const std::string msg((std::istreambuf_iterator<char>(err)), std::istreambuf_iterator<char>());
+  const test::AppRun r = test::run_app(std::string(GLACIER_SOURCE_DIR) +
+                                       "/configs/film.ini --quiet --set correction.enabled=false "
+                                       "--set viscosity.method=off --set time.end=0.5 "
+                                       "--set watchdog.speed_factor=2 --set output.dir=" +
+                                       out.string());
+  REQUIRE(r.exit_code >= 0);
+  CHECK(r.exit_code == kExitNumerical);
+  const std::string& msg = r.err;
   CHECK_THAT(msg, Catch::Contains("watchdog: particle id"));
   CHECK_THAT(msg, Catch::Contains("snapshot_failure.h5"));
   CHECK_THAT(msg, Catch::Contains("the last good snapshot is"));
@@ -131,13 +129,12 @@ TEST_CASE("a watchdog stop writes the failing state beside the last good snapsho
   for (std::string line; std::getline(csv, line);) ++rows;
   CHECK(rows == bad.meta.step - 1);
   // A successful rerun into the folder leaves no failure snapshot behind.
-  const std::string again = std::string(GLACIER_APP) + " " + GLACIER_SOURCE_DIR +
-                            "/configs/film.ini --quiet --overwrite --set time.end=0.01 "
-                            "--set output.dir=" +
-                            out.string() + " > /dev/null 2>&1";
-  const int rc2 = std::system(again.c_str());
-  REQUIRE(WIFEXITED(rc2));
-  CHECK(WEXITSTATUS(rc2) == kExitOk);
+  const test::AppRun again = test::run_app(std::string(GLACIER_SOURCE_DIR) +
+                                           "/configs/film.ini --quiet --overwrite --set "
+                                           "time.end=0.01 --set output.dir=" +
+                                           out.string());
+  REQUIRE(again.exit_code >= 0);
+  CHECK(again.exit_code == kExitOk);
   CHECK_FALSE(fs::exists(out / "snapshot_failure.h5"));
 }
 
