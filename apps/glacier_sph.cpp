@@ -51,16 +51,13 @@ void install_stop_handlers() {
   std::signal(SIGXFSZ, SIG_IGN);
 }
 
-// The derived numbers a user checks before a long run.
-void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
+// The particles, the kernel, the units and the flow boundaries.
+void print_scene_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const real h = sp.h;
   const real s = sp.h / cfg.real_value("kernel.h_factor");  // the spacing, after scene.resolution
   const real u = sc.velocity_scale;
   const RunUnits units = run_units(cfg);
-  const char* tu = units.scaled() ? " L/U" : " s";
-  os << "resolved parameters:\n" << cfg.to_ini() << "\n";
-  os << "derived:\n" << std::setprecision(4);
   os << "  particles        " << sc.particles.size() << " (" << sc.particles.count(Kind::Fluid)
      << " fluid, " << sc.particles.count(Kind::Boundary) << " boundary)\n";
   os << "  h                " << h << " (support " << 2 * h << ")\n";
@@ -85,9 +82,15 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   if (sc.outflow)
     os << "  outflow          ice past x = " << sc.outflow->x_end
        << " or below z = " << sc.outflow->z_floor << " is removed\n";
+}
+
+// The time step, fixed or adaptive, and each stability limit at the scene's
+// velocity scale, the active one marked.
+void print_step_summary(std::ostream& os, const Scene& sc, const char* tu) {
+  const SolverParams& sp = sc.solver;
   const TimeStepping& ts = sc.time_stepping;
   const bool adaptive = ts.policy == DtPolicy::Adaptive;
-  const DtLimits lim = dt_limits(sp, u, ts.cfl);
+  const DtLimits lim = dt_limits(sp, sc.velocity_scale, ts.cfl);
   const DtLimit* limits[] = {&lim.cfl, &lim.body_force, &lim.viscous};
   std::ostringstream cfl;
   cfl << "CFL (" << ts.cfl << " h / U)";
@@ -108,6 +111,17 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
          << (!adaptive && sp.dt > limits[k]->dt ? "   (dt ABOVE this limit)" : "");
     os << "\n";
   }
+}
+
+// The derived numbers a user checks before a long run.
+void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
+  const SolverParams& sp = sc.solver;
+  const TimeStepping& ts = sc.time_stepping;
+  const char* tu = run_units(cfg).scaled() ? " L/U" : " s";
+  os << "resolved parameters:\n" << cfg.to_ini() << "\n";
+  os << "derived:\n" << std::setprecision(4);
+  print_scene_summary(os, cfg, sc);
+  print_step_summary(os, sc, tu);
   if (sp.max_speed > 0)
     os << "  watchdog         a fluid speed above " << sp.max_speed
        << " (watchdog.speed_factor x U) or a non-finite value stops the run\n";
@@ -118,7 +132,8 @@ void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   os << "  neighbours       ~" << std::lround(neighbours) << " per particle in the lists\n";
   os << "  memory estimate  ~" << std::setprecision(3) << bytes / (1 << 20)
      << " MiB for the particles at the start\n";
-  if (adaptive) {
+  if (ts.policy == DtPolicy::Adaptive) {
+    const DtLimits lim = dt_limits(sp, sc.velocity_scale, ts.cfl);
     const real first = std::min<real>(sp.dt, ts.safety * lim.active().dt);
     os << "  steps            at least " << std::lround(std::ceil(sc.end_time / sp.dt - 1e-9))
        << " to t = " << sc.end_time << tu << " (about " << std::lround(sc.end_time / first)
@@ -243,269 +258,325 @@ class Progress {
   double last_plain_ = 0, last_bar_ = -1;
 };
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  glacier::configure_allocator();
-  CLI::App app{"glacier_sph " GLACIER_VERSION
-               " -- incompressible SPH of glacier flow with group formation.\n"
-               "Runs the scene described by CONFIG (INI); see docs/config.md."};
-  std::string config_path, log_path, profile_csv;
-  std::vector<std::string> sets;
+// What the command line asks for.
+struct Options {
+  std::string config_path, log_path, profile_csv, restart_path;
+  std::vector<std::string> sets;  ///< "section.key=value", from --set and --section.key
   int threads = 0;
   double progress_s = 10;
   bool serial = false, quiet = false, dry_run = false, print_doc = false, overwrite = false,
-       allow_unstable = false, resume = false, force = false, deterministic = false;
-  std::string restart_path;
-  app.add_option("config", config_path, "scene file (INI)");
-  app.add_option("--set", sets, "override a key: --set section.key=value (repeatable)");
-  app.add_flag("--dry-run", dry_run,
+       allow_unstable = false, resume = false, force = false;
+};
+
+// The options and flags, and every config key as an option --section.key
+// (its value lands in cli_values).
+void declare_options(CLI::App& app, Options& o, std::map<std::string, std::string>& cli_values) {
+  app.add_option("config", o.config_path, "scene file (INI)");
+  app.add_option("--set", o.sets, "override a key: --set section.key=value (repeatable)");
+  app.add_flag("--dry-run", o.dry_run,
                "validate, print the resolved parameters and derived numbers, exit");
-  app.add_option("--threads", threads, "OpenMP threads (default: OMP_NUM_THREADS or all cores)")
+  app.add_option("--threads", o.threads, "OpenMP threads (default: OMP_NUM_THREADS or all cores)")
       ->check(CLI::Range(1, 1024));
-  app.add_flag("--serial", serial, "run every stage serially");
-  app.add_flag("--allow-unstable", allow_unstable,
+  app.add_flag("--serial", o.serial, "run every stage serially");
+  app.add_flag("--allow-unstable", o.allow_unstable,
                "run a fixed time.dt above a stability limit (a warning instead of exit code 2; for "
                "experiments)");
-  app.add_option("--restart", restart_path,
+  app.add_option("--restart", o.restart_path,
                  "continue the run from this snapshot (every snapshot is a restart point)");
-  app.add_flag("--resume", resume,
+  app.add_flag("--resume", o.resume,
                "continue from the newest complete snapshot in output.dir (or start afresh when "
                "there is none)");
-  app.add_flag("--deterministic", deterministic,
-               "require results that are the same to the bit with any thread count and from run "
-               "to run (every run is: sums add fixed blocks in order; the flag lets a job script "
-               "state the requirement, and the banner confirms it)");
-  app.add_flag("--force", force,
+  app.add_flag("--force", o.force,
                "restart even though the config now differs from the snapshot's in a key that "
                "changes the physics");
-  app.add_flag("--overwrite", overwrite, "replace snapshots an earlier run left in output.dir");
-  app.add_option("--progress-seconds", progress_s,
+  app.add_flag("--overwrite", o.overwrite, "replace snapshots an earlier run left in output.dir");
+  app.add_option("--progress-seconds", o.progress_s,
                  "seconds between plain progress lines when stdout is not a terminal")
       ->check(CLI::Range(0.0, 1e9))
       ->capture_default_str();
-  app.add_option("--log", log_path, "also write the banner, progress and summary to FILE");
-  app.add_option("--profile-csv", profile_csv, "film: write the final profile z,u,u_exact to FILE");
-  app.add_flag("-q,--quiet", quiet, "no progress on stdout");
-  app.add_flag("--print-config-doc", print_doc,
+  app.add_option("--log", o.log_path, "also write the banner, progress and summary to FILE");
+  app.add_option("--profile-csv", o.profile_csv,
+                 "film: write the final profile z,u,u_exact to FILE");
+  app.add_flag("-q,--quiet", o.quiet, "no progress on stdout");
+  app.add_flag("--print-config-doc", o.print_doc,
                "print docs/config.md (the key reference) and exit");
   app.set_version_flag("--version", "glacier_sph " GLACIER_VERSION " (" GLACIER_GIT_REVISION ")",
                        "print the version and the git revision built from, and exit");
-  // Every config key is also an option --section.key, listed by --help.
-  std::map<std::string, std::string> cli_values;
   for (const ParamSpec& p : parameter_specs()) {
     std::string desc = p.description + "; " + p.range_text();
     if (!p.unit.empty()) desc += " [" + p.unit + "]";
     desc += "; default " + p.default_value;
     app.add_option("--" + p.key, cli_values[p.key], desc)->group("Scene keys (override the file)");
   }
+}
+
+// Phase 1, the command line. Returns the exit code where the program is done
+// (--help, --version, --print-config-doc, a usage error), nothing where it
+// goes on to run `o`.
+std::optional<int> parse_command_line(int argc, char** argv, Options& o) {
+  CLI::App app{"glacier_sph " GLACIER_VERSION
+               " -- incompressible SPH of glacier flow with group formation.\n"
+               "Runs the scene described by CONFIG (INI); see docs/config.md."};
+  std::map<std::string, std::string> cli_values;
+  declare_options(app, o, cli_values);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     // --help and --version exit 0; every other command-line error exits 1.
     return app.exit(e) == 0 ? kExitOk : kExitUsage;
   }
-  if (print_doc) {
+  if (o.print_doc) {
     std::cout << config_reference_markdown();
     return kExitOk;
   }
-  if (config_path.empty()) {
+  if (o.config_path.empty()) {
     std::cerr << "glacier_sph: error: a scene file is required (see --help)\n";
     return kExitUsage;
   }
+  for (const ParamSpec& p : parameter_specs())
+    if (app.get_option("--" + p.key)->count() > 0)
+      o.sets.push_back(p.key + "=" + cli_values[p.key]);
+  return std::nullopt;
+}
 
+// The run's config, its scene, and the log beside stdout.
+struct Session {
+  Config cfg;
+  Scene sc;
+  std::ofstream log_file;
+  std::ostream* log = nullptr;  ///< the log file, where --log names one
+
+  // To stdout and the log.
+  void say(const std::string& text) {
+    std::cout << text;
+    if (log) *log << text;
+  }
+  // To stderr and the log.
+  void warn(const std::string& flag, const std::string& what) {
+    std::cerr << "glacier_sph: warning (" << flag << "): " << what << "\n";
+    if (log) *log << "warning (" << flag << "): " << what << "\n";
+  }
+};
+
+// Phase 2, the scene: the config read, the scene built, the banner and the
+// derived numbers printed, a fixed dt above a stability limit refused (or,
+// with --allow-unstable, warned of).
+void set_up(Session& s, const Options& o) {
+  s.cfg = load_config(o.config_path, o.sets);
+  if (o.threads > 0) omp_set_num_threads(o.threads);
+  s.sc = make_scene(s.cfg);
+  s.sc.solver.exec = o.serial ? Exec::Serial : Exec::Parallel;
+  if (!o.log_path.empty()) {
+    s.log_file.open(o.log_path);
+    if (!s.log_file) throw IoError("cannot write the log file '" + o.log_path + "'");
+    s.log = &s.log_file;
+  }
+  std::ostringstream banner;
+  banner << "glacier_sph " << GLACIER_VERSION << " (" << GLACIER_GIT_REVISION << ")  config "
+         << o.config_path << "  threads " << (o.serial ? 1 : omp_get_max_threads()) << "\n";
+  print_summary(banner, s.cfg, s.sc);
+  s.say(banner.str());
+  if (const std::vector<DtLimit> over = exceeded_dt_limits(s.sc); !over.empty()) {
+    const std::string what = dt_limit_message(s.cfg, s.sc, over);
+    if (!o.allow_unstable) throw ConfigError(what + "; --allow-unstable runs it anyway");
+    s.warn("--allow-unstable", what);
+  }
+}
+
+// What the recorder writes, from the config and the command line.
+RecorderOptions recorder_options(const Config& cfg, const Options& o) {
+  RecorderOptions ro;
+  ro.dir = cfg.string_value("output.dir");
+  ro.prefix = cfg.string_value("output.prefix");
+  ro.interval = cfg.real_value("output.interval");
+  ro.snapshots = cfg.bool_value("output.snapshots");
+  ro.diagnostics = cfg.bool_value("output.diagnostics");
+  ro.overwrite = o.overwrite;
+  ro.meta.config_text = cfg.to_ini();
+  ro.meta.version = GLACIER_VERSION;
+  ro.meta.git_revision = GLACIER_GIT_REVISION;
+  return ro;
+}
+
+// Phase 3, the restart point: the snapshot --restart names, or with --resume
+// the newest complete one, read and put into the scene; nothing for a fresh
+// start. A config that changes the physics is refused without --force.
+std::optional<RestartState> restart(Session& s, const Options& o, RecorderOptions& ro) {
+  std::string path = o.restart_path;
+  if (o.resume && path.empty()) path = newest_snapshot(ro.dir, ro.prefix);
+  if (path.empty()) return std::nullopt;
+  SnapshotData data = read_snapshot(path);
+  if (!data.meta.restart)
+    throw IoError("snapshot '" + path + "' holds no restart state (written by glacier_sph " +
+                  data.meta.version + ", before snapshots were restart points)");
+  const std::vector<ConfigDifference> diffs =
+      physics_differences(data.meta.config_text, s.cfg.to_ini());
+  if (!diffs.empty()) {
+    std::ostringstream os;
+    os << "the config differs from the one snapshot '" << path
+       << "' was run with, in keys that change the physics:";
+    for (const ConfigDifference& d : diffs)
+      os << "\n  " << d.key << ": " << d.snapshot_value << " in the snapshot, " << d.current_value
+         << " now";
+    if (!o.force) throw ConfigError(os.str() + "\npass --force to continue with the new values");
+    s.warn("--force", os.str());
+  }
+  std::optional<RestartState> r = data.meta.restart;
+  restore_scene(s.sc, std::move(data.particles), *r);
+  ro.resume = r;
+  std::ostringstream os;
+  os << "restarting from " << path << ": step " << r->step << ", t = " << r->time << ", "
+     << s.sc.particles.size() << " particles\n";
+  s.say(os.str());
+  return r;
+}
+
+// A numerical failure's message, with where the run's state was kept: the
+// failing state beside the snapshots already written.
+std::string with_failure_state(const NumericalError& e, Recorder& rec, const Scene& sc,
+                               long last_step, double last_time) {
+  std::string what = e.what();
   try {
-    for (const ParamSpec& p : parameter_specs()) {
-      const auto* opt = app.get_option("--" + p.key);
-      if (opt->count() > 0) sets.push_back(p.key + "=" + cli_values[p.key]);
-    }
-    const Config cfg = load_config(config_path, sets);
-    if (threads > 0) omp_set_num_threads(threads);
-    Scene sc = make_scene(cfg);
-    sc.solver.exec = serial ? Exec::Serial : Exec::Parallel;
-    std::ofstream log_file;
-    if (!log_path.empty()) {
-      log_file.open(log_path);
-      if (!log_file) throw IoError("cannot write the log file '" + log_path + "'");
-    }
-    std::ostream* log = log_path.empty() ? nullptr : &log_file;
-    std::ostringstream banner;
-    banner << "glacier_sph " << GLACIER_VERSION << " (" << GLACIER_GIT_REVISION << ")  config "
-           << config_path << "  threads " << (serial ? 1 : omp_get_max_threads())
-           << (deterministic ? "  deterministic (bit-identical with any thread count)" : "")
-           << "\n";
-    print_summary(banner, cfg, sc);
-    std::cout << banner.str();
-    if (log) *log << banner.str();
-    if (const std::vector<DtLimit> over = exceeded_dt_limits(sc); !over.empty()) {
-      const std::string what = dt_limit_message(cfg, sc, over);
-      if (!allow_unstable) throw ConfigError(what + "; --allow-unstable runs it anyway");
-      std::cerr << "glacier_sph: warning (--allow-unstable): " << what << "\n";
-      if (log) *log << "warning (--allow-unstable): " << what << "\n";
-    }
-    if (dry_run) return kExitOk;
+    // An error that does not know its step failed in the step after the last one seen.
+    const long step = e.step() >= 0 ? e.step() : last_step + 1;
+    const double time = e.step() >= 0 ? e.time() : last_time;
+    const std::string path = rec.write_failure(sc.particles, time, step);
+    what += path.empty() ? "\n  no failure snapshot (output.snapshots = false)"
+                         : "\n  the failing state is in " + path;
+  } catch (const Error& w) {
+    what += std::string("\n  the failure snapshot could not be written: ") + w.what();
+  }
+  if (!rec.written().empty()) what += "; the last good snapshot is " + rec.written().back();
+  return what;
+}
 
-    RecorderOptions ro;
-    ro.dir = cfg.string_value("output.dir");
-    ro.prefix = cfg.string_value("output.prefix");
-    ro.interval = cfg.real_value("output.interval");
-    ro.snapshots = cfg.bool_value("output.snapshots");
-    ro.diagnostics = cfg.bool_value("output.diagnostics");
-    ro.overwrite = overwrite;
-    ro.meta.config_text = cfg.to_ini();
-    ro.meta.version = GLACIER_VERSION;
-    ro.meta.git_revision = GLACIER_GIT_REVISION;
-    // A restart point: the snapshot named, or the newest complete one.
-    if (resume && restart_path.empty()) restart_path = newest_snapshot(ro.dir, ro.prefix);
-    std::optional<RestartState> restart;
-    if (!restart_path.empty()) {
-      SnapshotData data = read_snapshot(restart_path);
-      if (!data.meta.restart)
-        throw IoError("snapshot '" + restart_path +
-                      "' holds no restart state (written by glacier_sph " + data.meta.version +
-                      ", before snapshots were restart points)");
-      const std::vector<ConfigDifference> diffs =
-          physics_differences(data.meta.config_text, cfg.to_ini());
-      if (!diffs.empty()) {
-        std::ostringstream os;
-        os << "the config differs from the one snapshot '" << restart_path
-           << "' was run with, in keys that change the physics:";
-        for (const ConfigDifference& d : diffs)
-          os << "\n  " << d.key << ": " << d.snapshot_value << " in the snapshot, "
-             << d.current_value << " now";
-        if (!force) throw ConfigError(os.str() + "\npass --force to continue with the new values");
-        std::cerr << "glacier_sph: warning (--force): " << os.str() << "\n";
-        if (log) *log << "warning (--force): " << os.str() << "\n";
-      }
-      restart = data.meta.restart;
-      restore_scene(sc, std::move(data.particles), *restart);
-      ro.resume = restart;
+// What the run leaves for the report.
+struct RunOutcome {
+  RunSummary sum;
+  SolverMemory memory;
+};
+
+// Phase 4, the run: each step recorded and shown as progress; SIGINT or
+// SIGTERM stops it after a step, with that step written (exit code 5); a
+// numerical failure keeps what the run had (exit code 4).
+RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOptions& ro,
+               const std::optional<RestartState>& restart) {
+  Scene& sc = s.sc;
+  const Solver* current = nullptr;  // the run's solver, once it has taken a step
+  rec.set_restart_source([&] {
+    if (current) return restart_state(sc, *current);
+    Solver fresh(sc.solver);  // before the first step: the scene as built
+    return restart_state(sc, fresh);
+  });
+  if (!restart) rec.start(sc.particles);
+  install_stop_handlers();
+  Progress progress(o.quiet, o.progress_s, s.log, sc.end_time);
+  const auto t0 = std::chrono::steady_clock::now();
+  RunOutcome out;
+  long last_step = 0;
+  double last_time = 0;
+  auto on_step = [&](const Solver& solver, const Particles& p, const StepStats& st) {
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    current = &solver;
+    rec.after_step(solver, p, st, st.dt_limit, wall);
+    last_step = solver.step_count();
+    last_time = solver.time();
+    progress.update(solver, st, p.size(), wall, st.last);
+    if (st.last) {
+      rec.finish(solver, p);
+      out.memory = solver.memory();
+    }
+    // SIGINT or SIGTERM: the step is done; write it and stop.
+    if (g_stop_signal != 0 && !st.last) {
+      rec.finish(solver, p);
       std::ostringstream os;
-      os << "restarting from " << restart_path << ": step " << restart->step
-         << ", t = " << restart->time << ", " << sc.particles.size() << " particles\n";
-      std::cout << os.str();
-      if (log) *log << os.str();
+      os << (g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM") << " received: stopped after step "
+         << solver.step_count() << " (t = " << solver.time() << ") with its snapshot "
+         << (ro.snapshots ? rec.written().back() : std::string("(snapshots off)"))
+         << " and the diagnostics written; continue with --resume";
+      if (s.log) *s.log << os.str() << "\n" << std::flush;
+      throw Error(os.str(), kExitInterrupted);
     }
+  };
+  try {
+    out.sum = run_scene(sc, nullptr, 0, on_step, 0, restart ? &*restart : nullptr);
+  } catch (const NumericalError& e) {
+    const std::string what = with_failure_state(e, rec, sc, last_step, last_time);
+    if (s.log) *s.log << "error: " << what << "\n" << std::flush;
+    throw NumericalError(what, e.step(), e.time());  // exit code 4
+  }
+  return out;
+}
+
+// The solver's statistics and memory, and the files written.
+void report_run(std::ostream& done, const Scene& sc, const RunOutcome& out, const Recorder& rec,
+                const RecorderOptions& ro) {
+  const RunSummary& sum = out.sum;
+  const SolverMemory& memory = out.memory;
+  done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
+       << sum.wall_seconds << " s (" << std::setprecision(0)
+       << (sum.wall_seconds > 0 ? sum.particle_steps / sum.wall_seconds : 0)
+       << " particle-steps/s), worst density error " << std::scientific << std::setprecision(3)
+       << sum.worst_density_error << ", most iterations " << sum.most_iterations
+       << ", steps at the iteration cap " << sum.unconverged_steps << "\n"
+       << "mean iterations per step " << std::defaultfloat << std::setprecision(4)
+       << (sum.steps > 0 ? double(sum.total_iterations) / sum.steps : 0.0)
+       << ", mean density error " << std::scientific << std::setprecision(3)
+       << sum.mean_of_mean_density_error << " (per step, averaged), peak speed " << sum.peak_speed
+       << "\n"
+       << (sc.solver.viscosity == ViscosityMethod::Implicit ? viscosity_line(sum) : std::string())
+       << "solver memory " << std::fixed << std::setprecision(2) << memory.total() / 1048576.0
+       << " MiB (grid and lists " << memory.grid / 1048576.0 << ", step " << memory.step / 1048576.0
+       << ", viscosity " << memory.viscosity / 1048576.0 << ", correction "
+       << memory.correction / 1048576.0 << ", clusters " << memory.clusters / 1048576.0 << ")\n"
+       << "wrote " << rec.written().size() << " snapshots";
+  if (ro.snapshots) done << " and " << rec.xmf_path();
+  if (ro.diagnostics) done << (ro.snapshots ? ", " : " and ") << rec.diagnostics_path();
+  done << "\n";
+}
+
+// The particles the scene's flow boundaries added and removed.
+void report_particles(std::ostream& done, const Scene& sc, const RunSummary& sum) {
+  if (sc.inflow)
+    done << "inflow inserted " << sc.inflow->inserted() << " particles (" << sc.inflow->layers()
+         << " layers, " << sc.inflow->skipped()
+         << " sites left empty: a particle was in the way)\n";
+  if (sc.outflow) done << "outflow removed " << sc.outflow->removed << " particles\n";
+  if (sum.escaped > 0)
+    done << "WARNING: " << sum.escaped << " fluid particles left the scene's region ["
+         << sc.escape->lo.transpose() << "] to [" << sc.escape->hi.transpose()
+         << "] and were removed (the diagnostics' removed column has them by step)\n";
+  if (sc.inflow || sc.outflow)
+    done << "particles at the end " << sc.particles.size() << " ("
+         << sc.particles.count(Kind::Fluid) << " ice)\n";
+}
+
+// Phase 5, the report: the run's summary, then the scene's own epilogue.
+void report(Session& s, const Options& o, const RunOutcome& out, const Recorder& rec,
+            const RecorderOptions& ro) {
+  std::ostringstream done;
+  report_run(done, s.sc, out, rec, ro);
+  report_particles(done, s.sc, out.sum);
+  if (s.sc.epilogue) s.sc.epilogue(s.sc.particles, done, o.profile_csv);
+  s.say(done.str());
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  glacier::configure_allocator();
+  Options o;
+  if (const std::optional<int> done = parse_command_line(argc, argv, o)) return *done;
+  try {
+    Session s;
+    set_up(s, o);
+    if (o.dry_run) return kExitOk;
+    RecorderOptions ro = recorder_options(s.cfg, o);
+    const std::optional<RestartState> from = restart(s, o, ro);
     Recorder rec(ro);
-    const Solver* current = nullptr;  // the run's solver, once it has taken a step
-    rec.set_restart_source([&] {
-      if (current) return restart_state(sc, *current);
-      Solver fresh(sc.solver);  // before the first step: the scene as built
-      return restart_state(sc, fresh);
-    });
-    if (!restart) rec.start(sc.particles);
-    install_stop_handlers();
-    Progress progress(quiet, progress_s, log, sc.end_time);
-    const auto t0 = std::chrono::steady_clock::now();
-    SolverMemory memory;
-    RunSummary sum;
-    long last_step = 0;
-    double last_time = 0;
-    try {
-      sum = run_scene(
-          sc, nullptr, 0,
-          [&](const Solver& s, const Particles& p, const StepStats& st) {
-            const double wall =
-                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-            current = &s;
-            rec.after_step(s, p, st, st.dt_limit, wall);
-            last_step = s.step_count();
-            last_time = s.time();
-            progress.update(s, st, p.size(), wall, st.last);
-            if (st.last) {
-              rec.finish(s, p);
-              memory = s.memory();
-            }
-            // SIGINT or SIGTERM: the step is done; write it and stop.
-            if (g_stop_signal != 0 && !st.last) {
-              rec.finish(s, p);
-              std::ostringstream os;
-              os << (g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM")
-                 << " received: stopped after step " << s.step_count() << " (t = " << s.time()
-                 << ") with its snapshot "
-                 << (ro.snapshots ? rec.written().back() : std::string("(snapshots off)"))
-                 << " and the diagnostics written; continue with --resume";
-              if (log) *log << os.str() << "\n" << std::flush;
-              throw Error(os.str(), kExitInterrupted);
-            }
-          },
-          0, restart ? &*restart : nullptr);
-    } catch (const NumericalError& e) {
-      // Keep what the run had: the diagnostics so far, the snapshots already
-      // written, and the failing state beside them.
-      std::string what = e.what();
-      try {
-        // An error that does not know its step failed in the step after the last one seen.
-        const long step = e.step() >= 0 ? e.step() : last_step + 1;
-        const double time = e.step() >= 0 ? e.time() : last_time;
-        const std::string path = rec.write_failure(sc.particles, time, step);
-        what += path.empty() ? "\n  no failure snapshot (output.snapshots = false)"
-                             : "\n  the failing state is in " + path;
-      } catch (const Error& w) {
-        what += std::string("\n  the failure snapshot could not be written: ") + w.what();
-      }
-      if (!rec.written().empty()) what += "; the last good snapshot is " + rec.written().back();
-      if (log) *log << "error: " << what << "\n" << std::flush;
-      throw NumericalError(what, e.step(), e.time());  // exit code 4
-    }
-    std::ostringstream done;
-    done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
-         << sum.wall_seconds << " s (" << std::setprecision(0)
-         << (sum.wall_seconds > 0 ? sum.particle_steps / sum.wall_seconds : 0)
-         << " particle-steps/s), worst density error " << std::scientific << std::setprecision(3)
-         << sum.worst_density_error << ", most iterations " << sum.most_iterations
-         << ", steps at the iteration cap " << sum.unconverged_steps << "\n"
-         << "mean iterations per step " << std::defaultfloat << std::setprecision(4)
-         << (sum.steps > 0 ? double(sum.total_iterations) / sum.steps : 0.0)
-         << ", mean density error " << std::scientific << std::setprecision(3)
-         << sum.mean_of_mean_density_error << " (per step, averaged), peak speed " << sum.peak_speed
-         << "\n"
-         << (sc.solver.viscosity == ViscosityMethod::Implicit ? viscosity_line(sum) : std::string())
-         << "solver memory " << std::fixed << std::setprecision(2) << memory.total() / 1048576.0
-         << " MiB (grid and lists " << memory.grid / 1048576.0 << ", step "
-         << memory.step / 1048576.0 << ", viscosity " << memory.viscosity / 1048576.0
-         << ", correction " << memory.correction / 1048576.0 << ", clusters "
-         << memory.clusters / 1048576.0 << ")\n"
-         << "wrote " << rec.written().size() << " snapshots";
-    if (ro.snapshots) done << " and " << rec.xmf_path();
-    if (ro.diagnostics) done << (ro.snapshots ? ", " : " and ") << rec.diagnostics_path();
-    done << "\n";
-    if (sc.inflow)
-      done << "inflow inserted " << sc.inflow->inserted() << " particles (" << sc.inflow->layers()
-           << " layers, " << sc.inflow->skipped()
-           << " sites left empty: a particle was in the way)\n";
-    if (sc.outflow) done << "outflow removed " << sc.outflow->removed << " particles\n";
-    if (sum.escaped > 0)
-      done << "WARNING: " << sum.escaped << " fluid particles left the scene's region ["
-           << sc.escape->lo.transpose() << "] to [" << sc.escape->hi.transpose()
-           << "] and were removed (the diagnostics' removed column has them by step)\n";
-    if (sc.inflow || sc.outflow)
-      done << "particles at the end " << sc.particles.size() << " ("
-           << sc.particles.count(Kind::Fluid) << " ice)\n";
-    if (sc.name == "dam_break") {
-      const DamBreakSetup d = dam_break_setup(cfg);
-      done << std::defaultfloat << std::setprecision(5)
-           << "dam break surge front (fluid below z = " << 0.1 * d.dam.z()
-           << ") at x = " << surge_front(sc.particles, 0.1 * d.dam.z()) << "\n";
-    }
-    if (sc.name == "film") {
-      const FilmSetup film = film_setup(cfg);
-      const FilmProfile prof = measure_film(sc.particles, film);
-      done << std::defaultfloat << std::setprecision(5) << "film profile (z, u, u_exact):\n";
-      for (std::size_t k = 0; k < prof.z.size(); ++k)
-        done << "  " << prof.z[k] << "  " << prof.u[k] << "  " << prof.u_exact[k] << "\n";
-      done << "film relative L2 error " << prof.rel_l2 << "\n";
-      if (!profile_csv.empty()) {
-        std::ofstream out(profile_csv);
-        if (!out) throw IoError("cannot write the profile file '" + profile_csv + "'");
-        out << "z,u,u_exact\n" << std::setprecision(10);
-        for (std::size_t k = 0; k < prof.z.size(); ++k)
-          out << prof.z[k] << "," << prof.u[k] << "," << prof.u_exact[k] << "\n";
-        if (!out) throw IoError("writing the profile file '" + profile_csv + "' failed");
-      }
-    }
-    std::cout << done.str();
-    if (log) *log << done.str();
+    const RunOutcome out = run(s, o, rec, ro, from);
+    report(s, o, out, rec, ro);
     return kExitOk;
   } catch (const Error& e) {
     std::cerr << "\nglacier_sph: error: " << e.what() << "\n";

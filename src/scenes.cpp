@@ -1,6 +1,9 @@
 #include "glacier/scene/scenes.hpp"
 
 #include <cmath>
+#include <fstream>
+#include <iomanip>
+#include <ostream>
 
 #include "glacier/app/config.hpp"
 #include "glacier/core/error.hpp"
@@ -38,6 +41,20 @@ Scene make_film(const FilmSetup& f) {
       f.nu > 0 ? std::abs(film_velocity(f, f.depth())) : std::sqrt(f.gravity.norm() * f.depth());
   sc.length_scale = f.depth();
   sc.next_id = id;
+  sc.epilogue = [f](const Particles& end, std::ostream& os, const std::string& profile_csv) {
+    const FilmProfile prof = measure_film(end, f);
+    os << std::defaultfloat << std::setprecision(5) << "film profile (z, u, u_exact):\n";
+    for (std::size_t k = 0; k < prof.z.size(); ++k)
+      os << "  " << prof.z[k] << "  " << prof.u[k] << "  " << prof.u_exact[k] << "\n";
+    os << "film relative L2 error " << prof.rel_l2 << "\n";
+    if (profile_csv.empty()) return;
+    std::ofstream out(profile_csv);
+    if (!out) throw IoError("cannot write the profile file '" + profile_csv + "'");
+    out << "z,u,u_exact\n" << std::setprecision(10);
+    for (std::size_t k = 0; k < prof.z.size(); ++k)
+      out << prof.z[k] << "," << prof.u[k] << "," << prof.u_exact[k] << "\n";
+    if (!out) throw IoError("writing the profile file '" + profile_csv + "' failed");
+  };
   return sc;
 }
 
@@ -146,6 +163,12 @@ Scene make_dam_break(const DamBreakSetup& d) {
   sc.length_scale = d.dam.z();
   sc.velocity_scale = std::sqrt(2 * d.gravity.norm() * d.dam.z());
   sc.next_id = id;
+  const real front_height = 0.1 * d.dam.z();
+  sc.epilogue = [front_height](const Particles& end, std::ostream& os, const std::string&) {
+    os << std::defaultfloat << std::setprecision(5)
+       << "dam break surge front (fluid below z = " << front_height
+       << ") at x = " << surge_front(end, front_height) << "\n";
+  };
   return sc;
 }
 

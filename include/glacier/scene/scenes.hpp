@@ -2,6 +2,8 @@
 #pragma once
 
 #include <array>
+#include <functional>
+#include <iosfwd>
 #include <optional>
 #include <string>
 #include <vector>
@@ -14,6 +16,13 @@
 namespace glacier {
 
 class Config;
+
+/// What a scene measures at the end of a run and adds to the run's summary
+/// (the film's velocity profile, the dam break's surge front), from the
+/// particles at the end. `profile_csv`, where not empty, is a file the scene
+/// writes its profile to (--profile-csv; the film only).
+using SceneEpilogue = std::function<void(const Particles& end, std::ostream& summary,
+                                         const std::string& profile_csv)>;
 
 struct Scene {
   std::string name;
@@ -28,6 +37,7 @@ struct Scene {
   std::optional<Outflow> outflow;     ///< ice removed between steps, when it has an outflow
   std::optional<EscapeBound> escape;  ///< fluid that leaves it is removed (set by make_scene)
   std::uint64_t next_id = 0;          ///< the id the next inserted particle gets
+  SceneEpilogue epilogue;             ///< the scene's own closing lines, where it has any
 };
 
 /// A Newtonian film on an incline, in the slope's frame: periodic in x and y,
