@@ -435,7 +435,7 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
 // failing state beside the snapshots already written.
 std::string with_failure_state(const NumericalError& e, Recorder& rec, const Scene& sc,
                                long last_step, double last_time) {
-  std::string what = e.what();
+  std::string what = explain_failure(e);
   try {
     // An error that does not know its step failed in the step after the last one seen.
     const long step = e.step() >= 0 ? e.step() : last_step + 1;

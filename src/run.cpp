@@ -5,6 +5,8 @@
 #include <cmath>
 #include <ostream>
 
+#include "glacier/solver/watchdog.hpp"
+
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
@@ -60,6 +62,25 @@ double memory_estimate_bytes(const Scene& sc) {
   return 1.4 * (static_cast<double>(sc.particles.size()) *
                     (81.0 + v_prev + 32.0 + 48.0 + 32.0 + 24.0 + implicit) +
                 listed * 8.0 * listed_neighbours(sc));
+}
+
+std::string explain_failure(const NumericalError& e) {
+  const auto* w = dynamic_cast<const WatchdogError*>(&e);
+  if (!w) return e.what();
+  const char* const fixes[] = {
+      w->viscosity() == ViscosityMethod::Explicit
+          ? "lower time.dt, set time.dt_policy = adaptive, or set viscosity.method = implicit "
+            "(no viscous limit)"
+          : "lower time.dt or set time.dt_policy = adaptive",
+      "the correction moved the particle too far in one step: lower time.dt or time.cfl, "
+      "raise correction.max_iterations, or lower correction.omega or correction.chebyshev",
+      "lower time.dt or set time.dt_policy = adaptive",
+      "a cluster's mean velocity ran away: lower time.dt, or raise clusters.epsilon"};
+  std::string m = "watchdog: " + w->subject();
+  if (w->speeding()) m += " (watchdog.speed_factor x the scene's velocity scale)";
+  m += ", " + w->where() + "; likely fix: " + fixes[static_cast<int>(w->stage())];
+  if (w->speeding()) m += " (or raise watchdog.speed_factor if such speeds are real)";
+  return m;
 }
 
 long fixed_step_count(const Scene& sc) {

@@ -82,7 +82,11 @@ TEST_CASE("the speed watchdog stops the step, naming particle, stage, step and f
     s.step(p);
     FAIL("no watchdog");
   } catch (const NumericalError& e) {
-    const std::string m = e.what();
+    // The core describes the state; the app's message adds the settings to change.
+    const std::string core = e.what();
+    CHECK_THAT(core, Catch::Contains("particle id 7 moves at speed 0.03"));
+    CHECK_THAT(core, !Catch::Contains("watchdog.speed_factor") && !Catch::Contains("time.dt"));
+    const std::string m = explain_failure(e);
     CHECK_THAT(m, Catch::Contains("particle id 7 moves at speed 0.03"));
     CHECK_THAT(m, Catch::Contains("after the viscosity and gravity stage of step 3"));
     CHECK_THAT(m, Catch::Contains("watchdog.speed_factor"));

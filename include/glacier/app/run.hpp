@@ -3,9 +3,11 @@
 
 #include <functional>
 #include <iosfwd>
+#include <string>
 #include <vector>
 
 #include "glacier/app/restart.hpp"
+#include "glacier/core/error.hpp"
 #include "glacier/scene/scenes.hpp"
 
 namespace glacier {
@@ -57,6 +59,12 @@ double memory_estimate_bytes(const Scene& sc);
 /// returned to the system (glibc only; elsewhere a no-op). Process-wide: the
 /// executables call it first thing in main.
 void configure_allocator();
+
+/// A numerical failure as the user reads it: a watchdog stop (WatchdogError)
+/// with the settings that would likely fix it (time.dt, viscosity.method,
+/// watchdog.speed_factor, ...) added to the core's description; any other
+/// failure's message as it is.
+std::string explain_failure(const NumericalError& e);
 
 /// Steps of a fixed-dt run: ceil(end_time / dt).
 long fixed_step_count(const Scene& sc);

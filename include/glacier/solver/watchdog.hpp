@@ -1,9 +1,11 @@
 // The watchdog (docs/stability.md): after each stage of a step, every
 // position and velocity finite and no fluid faster than the limit, or the run
-// stops with the particle, the stage and the likely fix named.
+// stops with the particle and the stage named (the application adds the
+// likely fix, in terms of its own settings).
 #pragma once
 
 #include <sstream>
+#include <string>
 
 #include "glacier/core/error.hpp"
 #include "glacier/core/parallel.hpp"
@@ -15,11 +17,41 @@ namespace glacier {
 /// The stages after which the watchdog looks.
 enum class WatchdogStage { Viscosity, Correction, Velocity, Clusters };
 
+/// A watchdog stop. what() describes the state: the particle, the stage, the
+/// step, time and dt, the position and velocity. The members say what an
+/// application needs to add which of its settings would help (the app's
+/// explain_failure, app/run.hpp).
+class WatchdogError : public NumericalError {
+ public:
+  /// `subject`: the particle and, when `speeding`, its speed and the limit;
+  /// `where`: the stage, step and time, position and velocity.
+  WatchdogError(WatchdogStage stage, bool speeding, ViscosityMethod viscosity,
+                const std::string& subject, const std::string& where, long step, double time)
+      : NumericalError("watchdog: " + subject + ", " + where, step, time),
+        stage_(stage),
+        speeding_(speeding),
+        viscosity_(viscosity),
+        subject_(subject),
+        where_(where) {}
+  WatchdogStage stage() const noexcept { return stage_; }
+  /// Finite but faster than the limit (otherwise: a non-finite value).
+  bool speeding() const noexcept { return speeding_; }
+  ViscosityMethod viscosity() const noexcept { return viscosity_; }
+  const std::string& subject() const noexcept { return subject_; }
+  const std::string& where() const noexcept { return where_; }
+
+ private:
+  WatchdogStage stage_;
+  bool speeding_;
+  ViscosityMethod viscosity_;
+  std::string subject_, where_;
+};
+
 /// The watchdog: every position and velocity finite, and no fluid particle
 /// faster than prm.max_speed, after `stage` of step steps + 1 (from time t).
-/// Throws NumericalError naming the first offending particle (lowest index,
+/// Throws WatchdogError naming the first offending particle (lowest index,
 /// so the message is the same with any number of threads), the stage, step,
-/// time and dt, and what to change.
+/// time and dt.
 inline void watchdog_check(const Particles& p, WatchdogStage stage, const SolverParams& prm,
                            long steps, real t) {
   const Index n = p.size();
@@ -40,30 +72,18 @@ inline void watchdog_check(const Particles& p, WatchdogStage stage, const Solver
   const bool finite = p.x[i].allFinite() && p.v[i].allFinite();
   static const char* const names[] = {"viscosity and gravity", "density correction",
                                       "velocity update", "clusters"};
-  const char* const fixes[] = {
-      prm.viscosity == ViscosityMethod::Explicit
-          ? "lower time.dt, set time.dt_policy = adaptive, or set viscosity.method = implicit "
-            "(no viscous limit)"
-          : "lower time.dt or set time.dt_policy = adaptive",
-      "the correction moved the particle too far in one step: lower time.dt or time.cfl, "
-      "raise correction.max_iterations, or lower correction.omega or correction.chebyshev",
-      "lower time.dt or set time.dt_policy = adaptive",
-      "a cluster's mean velocity ran away: lower time.dt, or raise clusters.epsilon"};
-  const int k = static_cast<int>(stage);
-  std::ostringstream os;
-  os << "watchdog: ";
+  std::ostringstream subject, where;
   if (finite)
-    os << "particle id " << p.id[i] << " moves at speed " << p.v[i].norm()
-       << ", above the watchdog's limit " << vmax
-       << " (watchdog.speed_factor x the scene's velocity scale),";
+    subject << "particle id " << p.id[i] << " moves at speed " << p.v[i].norm()
+            << ", above the watchdog's limit " << vmax;
   else
-    os << "non-finite state: particle id " << p.id[i] << ",";
-  os << " after the " << names[k] << " stage of step " << steps + 1 << " (t = " << t << " to "
-     << t + prm.dt << ", dt = " << prm.dt << "), at (" << p.x[i].x() << ", " << p.x[i].y() << ", "
-     << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", " << p.v[i].y() << ", " << p.v[i].z()
-     << "); likely fix: " << fixes[k];
-  if (finite) os << " (or raise watchdog.speed_factor if such speeds are real)";
-  throw NumericalError(os.str(), steps + 1, t + prm.dt);
+    subject << "non-finite state: particle id " << p.id[i];
+  where << "after the " << names[static_cast<int>(stage)] << " stage of step " << steps + 1
+        << " (t = " << t << " to " << t + prm.dt << ", dt = " << prm.dt << "), at (" << p.x[i].x()
+        << ", " << p.x[i].y() << ", " << p.x[i].z() << ") with velocity (" << p.v[i].x() << ", "
+        << p.v[i].y() << ", " << p.v[i].z() << ")";
+  throw WatchdogError(stage, finite, prm.viscosity, subject.str(), where.str(), steps + 1,
+                      t + prm.dt);
 }
 
 }  // namespace glacier
