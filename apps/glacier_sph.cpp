@@ -23,6 +23,7 @@
 #include "glacier/app/restart.hpp"
 #include "glacier/app/run.hpp"
 #include "glacier/core/error.hpp"
+#include "glacier/core/kernel.hpp"
 #include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/timestep.hpp"
@@ -55,12 +56,12 @@ void install_stop_handlers() {
 void print_scene_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const real h = sp.h;
-  const real s = sp.h / cfg.real_value("kernel.h_factor");  // the spacing, after scene.resolution
+  const real s = sc.spacing;  // after scene.resolution
   const real u = sc.velocity_scale;
   const RunUnits units = run_units(cfg);
   os << "  particles        " << sc.particles.size() << " (" << sc.particles.count(Kind::Fluid)
      << " fluid, " << sc.particles.count(Kind::Boundary) << " boundary)\n";
-  os << "  h                " << h << " (support " << 2 * h << ")\n";
+  os << "  h                " << h << " (support " << CubicSpline(h).support() << ")\n";
   if (units.scaled()) {
     os << "  units            dimensionless: U = " << units.velocity << " m/s, L = " << units.length
        << " m, time unit L/U = " << units.length / units.velocity << " s ("

@@ -462,6 +462,17 @@ void Config::set(const std::string& key, const std::string& value, const std::st
   values_[key] = {v, origin};
 }
 
+void Config::unmatched_choice(const std::string& key,
+                              const std::vector<std::string>& allowed) const {
+  const ParamSpec* spec = find_spec(key);
+  const Setting& st = setting(key);
+  std::string names;
+  for (const std::string& a : allowed) names += (names.empty() ? "" : " | ") + a;
+  throw ConfigError(st.origin + ": " + key + " = \"" + st.value +
+                    "\" is not one of the choices; allowed: " + names +
+                    (spec ? " (" + spec->description + ")" : std::string()));
+}
+
 real Config::real_value(const std::string& key) const {
   return std::strtod(setting(key).value.c_str(), nullptr);
 }
@@ -605,17 +616,19 @@ const std::vector<AccuracyPreset>& accuracy_presets() {
 }
 
 void apply_accuracy_preset(Config& cfg) {
-  const std::string name = cfg.string_value("scene.accuracy");
-  if (name == "custom") return;
+  std::vector<std::pair<std::string, const AccuracyPreset*>> named = {{"custom", nullptr}};
+  for (const AccuracyPreset& p : accuracy_presets()) named.emplace_back(p.name, &p);
+  const AccuracyPreset* preset = cfg.choice("scene.accuracy", named);
+  if (!preset) return;  // custom
   const std::string origin =
-      "scene.accuracy = " + name + " (" + cfg.setting("scene.accuracy").origin + ")";
-  for (const AccuracyPreset& p : accuracy_presets()) {
-    if (p.name != name) continue;
-    for (const auto& [key, value] : p.values) {
-      // The slope counts its sizes in particles: a preset leaves its resolution.
-      if (key == "scene.resolution" && cfg.string_value("scene.type") == "obstacle_slope") continue;
-      if (cfg.setting(key).origin == "default") cfg.set(key, value, origin);
-    }
+      "scene.accuracy = " + preset->name + " (" + cfg.setting("scene.accuracy").origin + ")";
+  // The slope counts its sizes in particles: a preset leaves its resolution.
+  const bool slope = cfg.choice<bool>(
+      "scene.type",
+      {{"film", false}, {"column", false}, {"obstacle_slope", true}, {"dam_break", false}});
+  for (const auto& [key, value] : preset->values) {
+    if (key == "scene.resolution" && slope) continue;
+    if (cfg.setting(key).origin == "default") cfg.set(key, value, origin);
   }
 }
 

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <ostream>
 
+#include "glacier/core/kernel.hpp"
 #include "glacier/solver/watchdog.hpp"
 
 #if defined(__GLIBC__)
@@ -32,7 +33,7 @@ std::vector<DtLimit> exceeded_dt_limits(const Scene& sc) {
 real listed_neighbours(const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const real s = sc.spacing > 0 ? sc.spacing : sp.h;
-  return real(4.0 / 3.0 * M_PI) * std::pow(2 * sp.h * (1 + sp.skin) / s, 3);
+  return real(4.0 / 3.0 * M_PI) * std::pow(CubicSpline(sp.h).support() * (1 + sp.skin) / s, 3);
 }
 
 void configure_allocator() {

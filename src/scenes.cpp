@@ -7,42 +7,49 @@
 
 #include "glacier/app/config.hpp"
 #include "glacier/core/error.hpp"
+#include "glacier/core/kernel.hpp"
 #include "glacier/scene/lattice.hpp"
-#include "glacier/scene/slope.hpp"
+#include "glacier/scene/scene_params.hpp"
 
 namespace glacier {
 
-Scene make_film(const FilmSetup& f) {
+namespace {
+// Masses and densities of particles built at unit density, scaled to rho0.
+void scale_density(Particles& p, real rho0) {
+  for (Index i = 0; i < p.size(); ++i) {
+    p.mass[i] *= rho0;
+    p.rho[i] = rho0;
+  }
+}
+}  // namespace
+
+Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   Scene sc;
   sc.name = "film";
   const real s = f.spacing;
-  const real rho0 = 1;
   std::uint64_t id = 0;
   // Fluid layer centres at (k + 1/2) s, bed layer centres at -(k + 1/2) s: the
   // no-slip wall lies half a spacing below the first fluid layer, at z = 0.
   add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), f.width, f.width,
-              f.layers, s, rho0, id);
+              f.layers, s, 1, id);
   add_lattice(sc.particles, Kind::Boundary, Vec3(0.5 * s, 0.5 * s, (0.5 - f.bed_layers) * s),
-              f.width, f.width, f.bed_layers, s, rho0, id);
+              f.width, f.width, f.bed_layers, s, 1, id);
+  scale_density(sc.particles, params.rho0);
+  sc.solver = params;
   SolverParams& sp = sc.solver;
-  sp.h = f.h_factor * s;
-  sp.rho0 = rho0;
-  sp.gravity = f.gravity;
-  sp.viscosity = ViscosityMethod::Explicit;
-  sp.nu = f.nu;
-  sp.dt = f.dt;
   sp.periodic = {true, true, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(f.width * s, f.width * s, 0);
-  sc.end_time = f.end_time;
+  sc.end_time = end_time;
   // The analytic surface speed; without viscosity there is none, and the
   // free-fall speed over the depth stands in.
-  sc.velocity_scale =
-      f.nu > 0 ? std::abs(film_velocity(f, f.depth())) : std::sqrt(f.gravity.norm() * f.depth());
+  sc.velocity_scale = sp.nu > 0 ? std::abs(film_velocity(f, sp, f.depth()))
+                                : std::sqrt(sp.gravity.norm() * f.depth());
   sc.length_scale = f.depth();
+  sc.spacing = s;
   sc.next_id = id;
-  sc.epilogue = [f](const Particles& end, std::ostream& os, const std::string& profile_csv) {
-    const FilmProfile prof = measure_film(end, f);
+  sc.epilogue = [f, sp](const Particles& end, std::ostream& os, const std::string& profile_csv) {
+    const FilmProfile prof = measure_film(end, f, sp);
     os << std::defaultfloat << std::setprecision(5) << "film profile (z, u, u_exact):\n";
     for (std::size_t k = 0; k < prof.z.size(); ++k)
       os << "  " << prof.z[k] << "  " << prof.u[k] << "  " << prof.u_exact[k] << "\n";
@@ -58,11 +65,11 @@ Scene make_film(const FilmSetup& f) {
   return sc;
 }
 
-real film_velocity(const FilmSetup& f, real z) {
-  return f.gravity.x() / f.nu * (f.depth() * z - 0.5 * z * z);
+real film_velocity(const FilmSetup& f, const SolverParams& sp, real z) {
+  return sp.gravity.x() / sp.nu * (f.depth() * z - 0.5 * z * z);
 }
 
-FilmProfile measure_film(const Particles& p, const FilmSetup& f) {
+FilmProfile measure_film(const Particles& p, const FilmSetup& f, const SolverParams& sp) {
   const real s = f.spacing;
   std::vector<real> zsum(f.layers, 0), usum(f.layers, 0), cnt(f.layers, 0);
   for (Index i = 0; i < p.size(); ++i) {
@@ -79,7 +86,7 @@ FilmProfile measure_film(const Particles& p, const FilmSetup& f) {
     if (cnt[b] == 0) continue;
     const real z = zsum[b] / cnt[b];
     const real u = usum[b] / cnt[b];
-    const real ue = film_velocity(f, z);
+    const real ue = film_velocity(f, sp, z);
     prof.z.push_back(z);
     prof.u.push_back(u);
     prof.u_exact.push_back(ue);
@@ -90,47 +97,25 @@ FilmProfile measure_film(const Particles& p, const FilmSetup& f) {
   return prof;
 }
 
-Scene make_column(const ColumnSetup& c) {
+Scene make_column(const ColumnSetup& c, const SolverParams& params, real end_time) {
   Scene sc;
   sc.name = "column";
   const real s = c.spacing;
-  const real rho0 = 1;
   std::uint64_t id = 0;
-  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), c.nx, c.ny, c.nz, s, rho0,
+  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), c.nx, c.ny, c.nz, s, 1,
               id);
   // Open box: a floor under the whole footprint, side walls up to 1.5 x the
   // column height.
-  add_open_box(sc.particles, c.nx, c.ny, c.nz + c.nz / 2, c.wall_layers, s, rho0, id);
-  SolverParams& sp = sc.solver;
-  sp.h = c.h_factor * s;
-  sp.rho0 = rho0;
-  sp.gravity = Vec3(0, 0, -c.g);
-  sp.viscosity = ViscosityMethod::Explicit;
-  sp.nu = c.nu;
-  sp.dt = c.dt;
-  sc.end_time = c.dt * c.steps;
-  sc.velocity_scale = std::sqrt(c.g * c.nz * s);
+  add_open_box(sc.particles, c.nx, c.ny, c.nz + c.nz / 2, c.wall_layers, s, 1, id);
+  scale_density(sc.particles, params.rho0);
+  sc.solver = params;
+  sc.end_time = end_time;
+  sc.velocity_scale = std::sqrt(sc.solver.gravity.norm() * c.nz * s);
   sc.length_scale = c.nz * s;
+  sc.spacing = s;
   sc.next_id = id;
   return sc;
 }
-
-namespace {
-// scene.resolution r: spacing / r, particle counts x r, time.dt / r^2.
-real resolution(const Config& cfg) {
-  return cfg.real_value("scene.resolution");
-}
-real scaled_spacing(const Config& cfg) {
-  return cfg.real_value("scene.spacing") / resolution(cfg);
-}
-int scaled_count(const Config& cfg, const char* key) {
-  return std::max(1, static_cast<int>(std::lround(cfg.int_value(key) * resolution(cfg))));
-}
-real scaled_dt(const Config& cfg) {
-  const real r = resolution(cfg);
-  return cfg.real_value("time.dt") / (r * r);
-}
-}  // namespace
 
 std::array<int, 3> dam_break_counts(const DamBreakSetup& d) {
   std::array<int, 3> n{};
@@ -139,29 +124,24 @@ std::array<int, 3> dam_break_counts(const DamBreakSetup& d) {
   return n;
 }
 
-Scene make_dam_break(const DamBreakSetup& d) {
+Scene make_dam_break(const DamBreakSetup& d, const SolverParams& params, real end_time) {
   Scene sc;
   sc.name = "dam_break";
   const real s = d.spacing;
-  const real rho0 = 1;
   std::uint64_t id = 0;
   const std::array<int, 3> n = dam_break_counts(d);
-  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), n[0], n[1], n[2], s, rho0,
+  add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), n[0], n[1], n[2], s, 1,
               id);
   // The tank: its inside is [0, tank] on each axis, in whole spacings.
   std::array<int, 3> cells{};
   for (int k = 0; k < 3; ++k) cells[k] = static_cast<int>(std::lround(d.tank[k] / s));
-  add_open_box(sc.particles, cells[0], cells[1], cells[2], d.wall_layers, s, rho0, id);
-  SolverParams& sp = sc.solver;
-  sp.h = d.h_factor * s;
-  sp.rho0 = rho0;
-  sp.gravity = d.gravity;
-  sp.viscosity = ViscosityMethod::Explicit;
-  sp.nu = d.nu;
-  sp.dt = d.dt;
-  sc.end_time = d.end_time;
+  add_open_box(sc.particles, cells[0], cells[1], cells[2], d.wall_layers, s, 1, id);
+  scale_density(sc.particles, params.rho0);
+  sc.solver = params;
+  sc.end_time = end_time;
   sc.length_scale = d.dam.z();
-  sc.velocity_scale = std::sqrt(2 * d.gravity.norm() * d.dam.z());
+  sc.velocity_scale = std::sqrt(2 * sc.solver.gravity.norm() * d.dam.z());
+  sc.spacing = s;
   sc.next_id = id;
   const real front_height = 0.1 * d.dam.z();
   sc.epilogue = [front_height](const Particles& end, std::ostream& os, const std::string&) {
@@ -179,31 +159,6 @@ real surge_front(const Particles& p, real height) {
   return front;
 }
 
-DamBreakSetup dam_break_setup(const Config& cfg) {
-  const RunUnits units = run_units(cfg);
-  DamBreakSetup d;
-  d.tank = cfg.vec3_value("tank.size");
-  d.dam = cfg.vec3_value("dam.size");
-  d.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
-  d.spacing = scaled_spacing(cfg);
-  d.h_factor = cfg.real_value("kernel.h_factor");
-  d.nu = units.nu;
-  d.gravity = units.gravity;
-  d.dt = scaled_dt(cfg);
-  d.end_time = cfg.real_value("time.end");
-  auto origin = [&](const char* key) { return cfg.setting(key).origin; };
-  for (int k = 0; k < 3; ++k) {
-    if (!(d.tank[k] > 0) || !(d.dam[k] > 0))
-      throw ConfigError(origin(d.tank[k] > 0 ? "dam.size" : "tank.size") + ": " +
-                        (d.tank[k] > 0 ? "dam.size" : "tank.size") +
-                        " must be positive on every axis");
-    if (d.dam[k] > d.tank[k])
-      throw ConfigError(origin("dam.size") + ": dam.size = " + cfg.setting("dam.size").value +
-                        " does not fit in tank.size = " + cfg.setting("tank.size").value);
-  }
-  return d;
-}
-
 RunUnits run_units(const Config& cfg) {
   RunUnits u;
   u.velocity = cfg.real_value("scales.velocity");
@@ -217,22 +172,20 @@ RunUnits run_units(const Config& cfg) {
   return u;
 }
 
-FilmSetup film_setup(const Config& cfg) {
-  const RunUnits units = run_units(cfg);
-  FilmSetup f;
-  f.layers = scaled_count(cfg, "scene.layers");
-  f.width = scaled_count(cfg, "scene.width");
-  f.bed_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
-  f.spacing = scaled_spacing(cfg);
-  f.h_factor = cfg.real_value("kernel.h_factor");
-  f.nu = units.nu;
-  f.gravity = units.gravity;
-  f.dt = scaled_dt(cfg);
-  f.end_time = cfg.real_value("time.end");
-  return f;
+namespace {
+enum class SceneType { Film, Column, ObstacleSlope, DamBreak };
+
+// scene.resolution r: spacing / r, particle counts x r, time.dt / r^2.
+real resolution(const Config& cfg) {
+  return cfg.real_value("scene.resolution");
+}
+int scaled_count(const Config& cfg, const char* key) {
+  return std::max(1, static_cast<int>(std::lround(cfg.int_value(key) * resolution(cfg))));
+}
+int int_value(const Config& cfg, const char* key) {
+  return static_cast<int>(cfg.int_value(key));
 }
 
-namespace {
 // A key set in the file or on the command line that the scene does not use is
 // an error, like an unknown key: it would otherwise be silently ignored.
 void reject_unused(const Config& cfg, const std::vector<std::string>& prefixes,
@@ -245,130 +198,250 @@ void reject_unused(const Config& cfg, const std::vector<std::string>& prefixes,
                           "; remove it");
   }
 }
-}  // namespace
 
-Scene make_scene(const Config& cfg) {
-  Scene sc;
-  const std::string type = cfg.string_value("scene.type");
-  const std::vector<std::string> slope_keys = {"slope.", "walls.",  "pillar.",
-                                               "ice.",   "inflow.", "outflow."};
-  if (type == "obstacle_slope") {
-    reject_unused(cfg, {"tank.", "dam."}, "by scene.type = obstacle_slope");
-    if (resolution(cfg) != 1)
-      throw ConfigError(cfg.setting("scene.resolution").origin +
-                        ": scene.resolution = " + cfg.setting("scene.resolution").value +
-                        " is not allowed for scene.type = obstacle_slope (its sizes are counted "
-                        "in particles of diameter scene.spacing); the only value is 1");
-    reject_unused(cfg, {"scene.layers", "scene.width", "scene.wall_layers"},
-                  "by scene.type = obstacle_slope (its sizes are in [slope], [walls] and [ice])");
-    if (cfg.string_value("slope.gravity") == "balance")
-      reject_unused(cfg, {"physics.gravity"},
-                    "with slope.gravity = balance (set slope.gravity = vector to give g)");
-    if (cfg.string_value("slope.gravity") == "balance" && !(cfg.real_value("slope.angle") > 0))
-      throw ConfigError(cfg.setting("slope.angle").origin +
-                        ": slope.angle = " + cfg.setting("slope.angle").value +
-                        " with slope.gravity = balance: a flat bed has no balance speed to set |g| "
-                        "from; set slope.gravity = vector and give physics.gravity");
-    sc = make_obstacle_slope(slope_setup(cfg));
-  } else {
-    reject_unused(cfg, slope_keys, "by scene.type = " + type);
-    if (type != "dam_break") reject_unused(cfg, {"tank.", "dam."}, "by scene.type = " + type);
-    const RunUnits units = run_units(cfg);
-    if (type == "film") {
-      sc = make_film(film_setup(cfg));
-    } else if (type == "dam_break") {
-      reject_unused(cfg, {"scene.layers", "scene.width"},
-                    "by scene.type = dam_break (its sizes are tank.size and dam.size)");
-      sc = make_dam_break(dam_break_setup(cfg));
-    } else {
-      ColumnSetup c;
-      c.nx = c.ny = scaled_count(cfg, "scene.width");
-      c.nz = scaled_count(cfg, "scene.layers");
-      c.wall_layers = static_cast<int>(cfg.int_value("scene.wall_layers"));
-      c.spacing = scaled_spacing(cfg);
-      c.h_factor = cfg.real_value("kernel.h_factor");
-      c.nu = units.nu;
-      c.dt = scaled_dt(cfg);
-      sc = make_column(c);
-      sc.solver.gravity = units.gravity;
-      sc.end_time = cfg.real_value("time.end");
-      sc.velocity_scale = std::sqrt(sc.solver.gravity.norm() * c.nz * c.spacing);
-    }
-    // A wall thinner than the kernel support lets fluid see through it.
-    const real support = 2 * sc.solver.h;
-    const real wall = cfg.int_value("scene.wall_layers") * scaled_spacing(cfg);
-    if (wall < support)
-      throw ConfigError(
-          cfg.setting("scene.wall_layers").origin + ": scene.wall_layers = " +
-          cfg.setting("scene.wall_layers").value + " gives walls " + std::to_string(wall) +
-          " thick, thinner than the kernel support 2h = " + std::to_string(support) +
-          "; use at least " +
-          std::to_string(static_cast<int>(std::ceil(support / scaled_spacing(cfg) - 1e-9))));
-    // Particle masses follow rho0 (the slope scene builds them with it).
-    const real rho0 = cfg.real_value("physics.rho0");
-    for (Index i = 0; i < sc.particles.size(); ++i) {
-      sc.particles.mass[i] *= rho0;
-      sc.particles.rho[i] = rho0;
-    }
+// The keys the scene type rules out, and the values it cannot take.
+void check_scene_keys(const Config& cfg, SceneType type) {
+  const std::string by = "by scene.type = " + cfg.string_value("scene.type");
+  if (type != SceneType::ObstacleSlope)
+    reject_unused(cfg, {"slope.", "walls.", "pillar.", "ice.", "inflow.", "outflow."}, by);
+  if (type != SceneType::DamBreak) reject_unused(cfg, {"tank.", "dam."}, by);
+  if (type == SceneType::DamBreak)
+    reject_unused(cfg, {"scene.layers", "scene.width"},
+                  by + " (its sizes are tank.size and dam.size)");
+  if (type != SceneType::ObstacleSlope) return;
+  if (resolution(cfg) != 1)
+    throw ConfigError(cfg.setting("scene.resolution").origin +
+                      ": scene.resolution = " + cfg.setting("scene.resolution").value +
+                      " is not allowed for scene.type = obstacle_slope (its sizes are counted "
+                      "in particles of diameter scene.spacing); the only value is 1");
+  reject_unused(cfg, {"scene.layers", "scene.width", "scene.wall_layers"},
+                by + " (its sizes are in [slope], [walls] and [ice])");
+}
+
+// slope.gravity, checked: balance takes no physics.gravity and needs a tilted bed.
+SlopeGravity slope_gravity(const Config& cfg) {
+  const SlopeGravity g = cfg.choice<SlopeGravity>(
+      "slope.gravity", {{"balance", SlopeGravity::Balance}, {"vector", SlopeGravity::Vector}});
+  if (g == SlopeGravity::Balance)
+    reject_unused(cfg, {"physics.gravity"},
+                  "with slope.gravity = balance (set slope.gravity = vector to give g)");
+  if (g == SlopeGravity::Balance && !(cfg.real_value("slope.angle") > 0))
+    throw ConfigError(cfg.setting("slope.angle").origin +
+                      ": slope.angle = " + cfg.setting("slope.angle").value +
+                      " with slope.gravity = balance: a flat bed has no balance speed to set |g| "
+                      "from; set slope.gravity = vector and give physics.gravity");
+  return g;
+}
+
+// A wall of the film, the column or the dam break thinner than the kernel
+// support lets fluid see through it.
+void check_wall(const Config& cfg, real spacing, real h) {
+  const real support = CubicSpline(h).support();
+  const real wall = cfg.int_value("scene.wall_layers") * spacing;
+  if (wall < support)
+    throw ConfigError(cfg.setting("scene.wall_layers").origin +
+                      ": scene.wall_layers = " + cfg.setting("scene.wall_layers").value +
+                      " gives walls " + std::to_string(wall) +
+                      " thick, thinner than the kernel support 2h = " + std::to_string(support) +
+                      "; use at least " +
+                      std::to_string(static_cast<int>(std::ceil(support / spacing - 1e-9))));
+}
+
+DamBreakSetup dam_break_geometry(const Config& cfg, real spacing) {
+  DamBreakSetup d;
+  d.tank = cfg.vec3_value("tank.size");
+  d.dam = cfg.vec3_value("dam.size");
+  d.wall_layers = int_value(cfg, "scene.wall_layers");
+  d.spacing = spacing;
+  auto origin = [&](const char* key) { return cfg.setting(key).origin; };
+  for (int k = 0; k < 3; ++k) {
+    if (!(d.tank[k] > 0) || !(d.dam[k] > 0))
+      throw ConfigError(origin(d.tank[k] > 0 ? "dam.size" : "tank.size") + ": " +
+                        (d.tank[k] > 0 ? "dam.size" : "tank.size") +
+                        " must be positive on every axis");
+    if (d.dam[k] > d.tank[k])
+      throw ConfigError(origin("dam.size") + ": dam.size = " + cfg.setting("dam.size").value +
+                        " does not fit in tank.size = " + cfg.setting("tank.size").value);
   }
-  SolverParams& sp = sc.solver;
-  sp.rho0 = cfg.real_value("physics.rho0");
-  const std::string visc = cfg.string_value("viscosity.method");
-  sp.viscosity = visc == "explicit"   ? ViscosityMethod::Explicit
-                 : visc == "implicit" ? ViscosityMethod::Implicit
-                                      : ViscosityMethod::Off;
-  sp.implicit.tolerance = cfg.real_value("viscosity.tolerance");
-  sp.implicit.max_iterations = static_cast<int>(cfg.int_value("viscosity.max_iterations"));
-  sp.implicit.warm_start = cfg.bool_value("viscosity.warm_start");
-  sp.wall_velocity = cfg.string_value("physics.wall_velocity") == "mirrored"
-                         ? WallVelocity::Mirrored
-                         : WallVelocity::Own;
-  sp.correction = cfg.bool_value("correction.enabled");
-  CorrectionParams& cp = sp.correction_params;
-  cp.method = cfg.string_value("correction.method") == "pbf" ? CorrectionMethod::PositionBased
-                                                             : CorrectionMethod::GradientShift;
+  return d;
+}
+
+SlopeSetup slope_geometry(const Config& cfg, real spacing) {
+  SlopeSetup s;
+  s.length = int_value(cfg, "slope.length");
+  s.width = int_value(cfg, "slope.width");
+  s.layers = int_value(cfg, "slope.layers");
+  s.spacing = spacing;
+  s.angle_deg = cfg.real_value("slope.angle");
+  s.periodic_y = cfg.bool_value("slope.periodic_y");
+  s.headwall = cfg.bool_value("walls.headwall");
+  s.side_walls = cfg.bool_value("walls.sides");
+  s.wall_layers = int_value(cfg, "walls.layers");
+  s.wall_height = int_value(cfg, "walls.height");
+  s.pillar = cfg.bool_value("pillar.enabled");
+  s.pillar_shape = cfg.choice<PillarShape>(
+      "pillar.shape", {{"cylinder", PillarShape::Cylinder}, {"square", PillarShape::Square}});
+  s.pillar_x = cfg.real_value("pillar.x");
+  s.pillar_y = cfg.real_value("pillar.y");
+  s.pillar_size = cfg.real_value("pillar.size");
+  s.pillar_height = cfg.real_value("pillar.height");
+  s.ice_layers = int_value(cfg, "ice.layers");
+  s.ice_length = int_value(cfg, "ice.length");
+  s.inflow = cfg.bool_value("inflow.enabled");
+  s.outflow = cfg.bool_value("outflow.enabled");
+  s.outflow_depth = cfg.real_value("outflow.depth");
+  return s;
+}
+
+FilmSetup film_geometry(const Config& cfg, real spacing) {
+  FilmSetup f;
+  f.layers = scaled_count(cfg, "scene.layers");
+  f.width = scaled_count(cfg, "scene.width");
+  f.bed_layers = int_value(cfg, "scene.wall_layers");
+  f.spacing = spacing;
+  return f;
+}
+
+ColumnSetup column_geometry(const Config& cfg, real spacing) {
+  ColumnSetup c;
+  c.nx = c.ny = scaled_count(cfg, "scene.width");
+  c.nz = scaled_count(cfg, "scene.layers");
+  c.wall_layers = int_value(cfg, "scene.wall_layers");
+  c.spacing = spacing;
+  return c;
+}
+
+// The scene's geometry; the walls of the film, the column and the dam break
+// checked against the kernel support (the slope's builder checks its own).
+SceneGeometry geometry(const Config& cfg, SceneType type, real spacing, real h) {
+  if (type == SceneType::ObstacleSlope) return slope_geometry(cfg, spacing);
+  SceneGeometry g = type == SceneType::Film     ? SceneGeometry(film_geometry(cfg, spacing))
+                    : type == SceneType::Column ? SceneGeometry(column_geometry(cfg, spacing))
+                                                : SceneGeometry(dam_break_geometry(cfg, spacing));
+  check_wall(cfg, spacing, h);
+  return g;
+}
+
+void read_correction(const Config& cfg, CorrectionParams& cp) {
+  cp.method = cfg.choice<CorrectionMethod>("correction.method",
+                                           {{"pbf", CorrectionMethod::PositionBased},
+                                            {"gradient_shift", CorrectionMethod::GradientShift}});
   cp.tolerance = cfg.real_value("correction.tolerance");
-  cp.norm = cfg.string_value("correction.norm") == "max" ? ErrorNorm::Max : ErrorNorm::Mean;
+  cp.norm = cfg.choice<ErrorNorm>("correction.norm",
+                                  {{"max", ErrorNorm::Max}, {"mean", ErrorNorm::Mean}});
   cp.max_tolerance = cfg.real_value("correction.max_tolerance");
-  cp.min_iterations = static_cast<int>(cfg.int_value("correction.min_iterations"));
-  cp.max_iterations = static_cast<int>(cfg.int_value("correction.max_iterations"));
+  cp.min_iterations = int_value(cfg, "correction.min_iterations");
+  cp.max_iterations = int_value(cfg, "correction.max_iterations");
   cp.clamp = cfg.bool_value("correction.clamp");
   cp.omega = cfg.real_value("correction.omega");
   cp.relaxation = cfg.real_value("correction.relaxation");
   cp.shift_step = cfg.real_value("correction.shift_step");
   cp.chebyshev_rho = cfg.real_value("correction.chebyshev");
-  cp.denominator =
-      cfg.string_value("correction.denominator") == "each" ? Denominator::Each : Denominator::First;
+  cp.denominator = cfg.choice<Denominator>(
+      "correction.denominator", {{"each", Denominator::Each}, {"first", Denominator::First}});
   cp.linearize = cfg.bool_value("correction.linearize");
   cp.linear_target = cfg.real_value("correction.linear_target");
   cp.linear_forcing = cfg.real_value("correction.linear_forcing");
-  cp.linear_rounds = static_cast<int>(cfg.int_value("correction.linear_rounds"));
-  cp.linear_update = cfg.string_value("correction.linear_update") == "orthomin"
-                         ? LinearUpdate::Orthomin
-                         : LinearUpdate::Jacobi;
-  cp.shift_weight = cfg.string_value("correction.shift_weight") == "kernel" ? ShiftWeight::Kernel
-                                                                            : ShiftWeight::Paper;
+  cp.linear_rounds = int_value(cfg, "correction.linear_rounds");
+  cp.linear_update = cfg.choice<LinearUpdate>(
+      "correction.linear_update",
+      {{"jacobi", LinearUpdate::Jacobi}, {"orthomin", LinearUpdate::Orthomin}});
+  cp.shift_weight = cfg.choice<ShiftWeight>(
+      "correction.shift_weight", {{"kernel", ShiftWeight::Kernel}, {"paper", ShiftWeight::Paper}});
+}
+
+// The solver's switches: viscosity, walls, correction, clusters, the lists.
+void read_switches(const Config& cfg, SolverParams& sp) {
+  sp.viscosity =
+      cfg.choice<ViscosityMethod>("viscosity.method", {{"explicit", ViscosityMethod::Explicit},
+                                                       {"implicit", ViscosityMethod::Implicit},
+                                                       {"off", ViscosityMethod::Off}});
+  sp.implicit.tolerance = cfg.real_value("viscosity.tolerance");
+  sp.implicit.max_iterations = int_value(cfg, "viscosity.max_iterations");
+  sp.implicit.warm_start = cfg.bool_value("viscosity.warm_start");
+  sp.wall_velocity = cfg.choice<WallVelocity>(
+      "physics.wall_velocity", {{"mirrored", WallVelocity::Mirrored}, {"own", WallVelocity::Own}});
+  sp.correction = cfg.bool_value("correction.enabled");
+  read_correction(cfg, sp.correction_params);
   sp.clusters = cfg.bool_value("clusters.enabled");
   sp.cluster_epsilon = cfg.real_value("clusters.epsilon");
-  sp.fluidization = cfg.string_value("clusters.fluidization") == "any" ? FluidizationRule::Any
-                                                                       : FluidizationRule::All;
+  sp.fluidization = cfg.choice<FluidizationRule>(
+      "clusters.fluidization", {{"any", FluidizationRule::Any}, {"all", FluidizationRule::All}});
   sp.skin = cfg.real_value("grid.skin");
-  TimeStepping& ts = sc.time_stepping;
-  ts.policy =
-      cfg.string_value("time.dt_policy") == "adaptive" ? DtPolicy::Adaptive : DtPolicy::Fixed;
+}
+
+TimeStepping read_time_stepping(const Config& cfg, real dt) {
+  TimeStepping ts;
+  ts.policy = cfg.choice<DtPolicy>("time.dt_policy",
+                                   {{"fixed", DtPolicy::Fixed}, {"adaptive", DtPolicy::Adaptive}});
   ts.cfl = cfg.real_value("time.cfl");
   ts.safety = cfg.real_value("time.safety");
   ts.growth = cfg.real_value("time.dt_growth");
   ts.floor = cfg.real_value("time.dt_floor");
-  ts.dt_max = sp.dt;
-  sp.max_speed = cfg.real_value("watchdog.speed_factor") * sc.velocity_scale;
+  ts.dt_max = dt;
+  return ts;
+}
+}  // namespace
+
+SceneParams scene_params(const Config& cfg) {
+  const SceneType type =
+      cfg.choice<SceneType>("scene.type", {{"film", SceneType::Film},
+                                           {"column", SceneType::Column},
+                                           {"obstacle_slope", SceneType::ObstacleSlope},
+                                           {"dam_break", SceneType::DamBreak}});
+  check_scene_keys(cfg, type);
+  const bool balance =
+      type == SceneType::ObstacleSlope && slope_gravity(cfg) == SlopeGravity::Balance;
+  const real r = resolution(cfg);  // 1 for the slope (check_scene_keys)
+  const real spacing = cfg.real_value("scene.spacing") / r;
+  const RunUnits units = run_units(cfg);
+  SceneParams p;
+  SolverParams& sp = p.solver;
+  sp.h = cfg.real_value("kernel.h_factor") * spacing;
+  sp.rho0 = cfg.real_value("physics.rho0");
+  sp.nu = units.nu;
+  sp.gravity = units.gravity;
+  sp.dt = cfg.real_value("time.dt") / (r * r);
+  read_switches(cfg, sp);
+  p.geometry = geometry(cfg, type, spacing, sp.h);
+  if (balance)  // after the geometry: |g| follows from the ice thickness
+    sp.gravity = slope_balance_gravity(std::get<SlopeSetup>(p.geometry), sp.nu);
+  p.time_stepping = read_time_stepping(cfg, sp.dt);
+  p.end_time = cfg.real_value("time.end");
+  p.speed_factor = cfg.real_value("watchdog.speed_factor");
+  return p;
+}
+
+namespace {
+Scene make(const FilmSetup& g, const SceneParams& p) {
+  return make_film(g, p.solver, p.end_time);
+}
+Scene make(const ColumnSetup& g, const SceneParams& p) {
+  return make_column(g, p.solver, p.end_time);
+}
+Scene make(const DamBreakSetup& g, const SceneParams& p) {
+  return make_dam_break(g, p.solver, p.end_time);
+}
+Scene make(const SlopeSetup& g, const SceneParams& p) {
+  return make_obstacle_slope(g, p.solver, p.end_time);
+}
+}  // namespace
+
+Scene build_scene(const SceneParams& p) {
+  Scene sc = std::visit([&](const auto& g) { return make(g, p); }, p.geometry);
+  sc.time_stepping = p.time_stepping;
+  SolverParams& sp = sc.solver;
+  sp.max_speed = p.speed_factor * sc.velocity_scale;
   sc.escape = EscapeBound::around(sc.particles, sp.periodic);
-  sc.spacing = sp.h / cfg.real_value("kernel.h_factor");
   sc.particles.keep_v_prev(sp.clusters);  // only the clusters read it
   // The builders append particle by particle, which leaves up to half of every
   // field's capacity spare; the run does not need it.
   sc.particles.for_each_field([](auto& field) { field.shrink_to_fit(); });
   return sc;
+}
+
+Scene make_scene(const Config& cfg) {
+  return build_scene(scene_params(cfg));
 }
 
 }  // namespace glacier

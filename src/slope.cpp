@@ -4,8 +4,8 @@
 #include <cmath>
 #include <sstream>
 
-#include "glacier/app/config.hpp"
 #include "glacier/core/error.hpp"
+#include "glacier/core/kernel.hpp"
 #include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/scene/flow_boundaries.hpp"
 
@@ -76,21 +76,20 @@ const char* solid_part_name(SolidPart s) {
   return "solid";
 }
 
-Vec3 SlopeSetup::gravity_vector() const {
-  const real a = angle_deg * kPi / 180;
-  if (gravity_mode == SlopeGravity::Vector) return gravity;
-  const real H = ice_thickness();
+Vec3 slope_balance_gravity(const SlopeSetup& s, real nu) {
+  const real a = s.angle_deg * kPi / 180;
+  const real H = s.ice_thickness();
   const real sin_a = std::sin(a);
   if (!(sin_a > 0)) return Vec3::Zero();  // a flat bed has no balance velocity
   const real g = 3 * nu / (H * H * sin_a);
   return g * Vec3(sin_a, 0, -std::cos(a));
 }
 
-Scene make_obstacle_slope(const SlopeSetup& s) {
+Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real end_time) {
   Scene sc;
   sc.name = "obstacle_slope";
   const real d = s.spacing;
-  const real support = 2 * s.h_factor * d;
+  const real support = CubicSpline(params.h).support();
   auto thick_enough = [&](int layers, const char* what, const char* key) {
     if (layers * d < support * (1 - 1e-12))
       throw ConfigError(std::string(key) + " = " + std::to_string(layers) + ": the " + what +
@@ -114,9 +113,10 @@ Scene make_obstacle_slope(const SlopeSetup& s) {
   Particles& p = sc.particles;
   std::vector<SolidPart> part;
   std::uint64_t id = 0;
-  const real m = s.rho0 * d * d * d;
+  const real rho0 = params.rho0;
+  const real m = rho0 * d * d * d;
   auto solid = [&](SolidPart what, const Vec3& x) {
-    p.add(Kind::Boundary, x, m, s.rho0, id++);
+    p.add(Kind::Boundary, x, m, rho0, id++);
     part.push_back(what);
   };
   // Bed: top layer centres half a spacing below z = 0.
@@ -165,23 +165,18 @@ Scene make_obstacle_slope(const SlopeSetup& s) {
   in.nz = s.ice_layers;
   in.spacing = d;
   in.mass = m;
-  in.rho0 = s.rho0;
+  in.rho0 = rho0;
   in.periodic_y = s.periodic_y;
   std::vector<std::uint64_t> layer_first;
   for (int ix = s.ice_length - 1; ix >= 0; --ix) {
     layer_first.push_back(id);
     for (int iz = 0; iz < s.ice_layers; ++iz)
       for (int iy = 0; iy < s.width; ++iy)
-        p.add(Kind::Fluid, Vec3(in.x_insert + ix * d, in.y0 + iy * d, in.z0 + iz * d), m, s.rho0,
+        p.add(Kind::Fluid, Vec3(in.x_insert + ix * d, in.y0 + iy * d, in.z0 + iz * d), m, rho0,
               id++);
   }
+  sc.solver = params;
   SolverParams& sp = sc.solver;
-  sp.h = s.h_factor * d;
-  sp.rho0 = s.rho0;
-  sp.nu = s.nu;
-  sp.viscosity = ViscosityMethod::Explicit;
-  sp.gravity = s.gravity_vector();
-  sp.dt = s.dt;
   sp.periodic = {false, s.periodic_y, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(0, s.bed_width(), 0);
@@ -198,7 +193,7 @@ Scene make_obstacle_slope(const SlopeSetup& s) {
     sc.outflow = out;
   }
   sc.next_id = id;
-  sc.end_time = s.end_time;
+  sc.end_time = end_time;
   // The fastest the ice can go: no faster than sliding freely down the slope
   // until the end time, nor than the surface of a laminar film of its
   // thickness (1.5 with balance gravity). Used for the CFL estimate.
@@ -207,46 +202,11 @@ Scene make_obstacle_slope(const SlopeSetup& s) {
   // On a flat bed the ice only spreads under its weight, at most at the
   // gravity-wave speed sqrt(|g| H).
   sc.velocity_scale =
-      gx > 0 ? std::min(gx * s.end_time, s.nu > 0 ? gx * H * H / (2 * s.nu) : gx * s.end_time)
+      gx > 0 ? std::min(gx * end_time, sp.nu > 0 ? gx * H * H / (2 * sp.nu) : gx * end_time)
              : std::sqrt(sp.gravity.norm() * H);
   sc.length_scale = d;  // the reference length L: one particle diameter
+  sc.spacing = d;
   return sc;
-}
-
-SlopeSetup slope_setup(const Config& cfg) {
-  SlopeSetup s;
-  s.length = static_cast<int>(cfg.int_value("slope.length"));
-  s.width = static_cast<int>(cfg.int_value("slope.width"));
-  s.layers = static_cast<int>(cfg.int_value("slope.layers"));
-  s.spacing = cfg.real_value("scene.spacing");
-  s.angle_deg = cfg.real_value("slope.angle");
-  s.periodic_y = cfg.bool_value("slope.periodic_y");
-  s.headwall = cfg.bool_value("walls.headwall");
-  s.side_walls = cfg.bool_value("walls.sides");
-  s.wall_layers = static_cast<int>(cfg.int_value("walls.layers"));
-  s.wall_height = static_cast<int>(cfg.int_value("walls.height"));
-  s.pillar = cfg.bool_value("pillar.enabled");
-  s.pillar_shape =
-      cfg.string_value("pillar.shape") == "cylinder" ? PillarShape::Cylinder : PillarShape::Square;
-  s.pillar_x = cfg.real_value("pillar.x");
-  s.pillar_y = cfg.real_value("pillar.y");
-  s.pillar_size = cfg.real_value("pillar.size");
-  s.pillar_height = cfg.real_value("pillar.height");
-  s.ice_layers = static_cast<int>(cfg.int_value("ice.layers"));
-  s.ice_length = static_cast<int>(cfg.int_value("ice.length"));
-  s.inflow = cfg.bool_value("inflow.enabled");
-  s.outflow = cfg.bool_value("outflow.enabled");
-  s.outflow_depth = cfg.real_value("outflow.depth");
-  s.h_factor = cfg.real_value("kernel.h_factor");
-  s.rho0 = cfg.real_value("physics.rho0");
-  const RunUnits units = run_units(cfg);
-  s.nu = units.nu;
-  s.gravity_mode =
-      cfg.string_value("slope.gravity") == "balance" ? SlopeGravity::Balance : SlopeGravity::Vector;
-  s.gravity = units.gravity;
-  s.dt = cfg.real_value("time.dt");
-  s.end_time = cfg.real_value("time.end");
-  return s;
 }
 
 }  // namespace glacier

@@ -10,6 +10,7 @@
 #include "glacier/app/config.hpp"
 #include "glacier/app/output.hpp"
 #include "glacier/core/error.hpp"
+#include "glacier/scene/scene_params.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "support/run_app.hpp"
 
@@ -120,6 +121,50 @@ TEST_CASE("vectors, booleans, enums, quoted strings and comments parse", "[confi
   CHECK(sc.solver.gravity == Vec3(0.5, 0, -9.81));
 }
 
+TEST_CASE("a choice value the code does not map names the allowed values and file:line",
+          "[config][choice]") {
+  const std::string path =
+      write_temp("choice.ini", "[scene]\ntype = film\n[correction]\nmethod = gradient_shift\n");
+  const Config cfg = load_config(path, {});
+  CHECK(cfg.choice<int>("correction.method", {{"pbf", 1}, {"gradient_shift", 2}}) == 2);
+  try {
+    cfg.choice<int>("correction.method", {{"pbf", 1}});
+    FAIL("no error");
+  } catch (const ConfigError& e) {
+    CHECK_THAT(e.what(), Catch::StartsWith(path + ":4: correction.method = \"gradient_shift\" "
+                                                  "is not one of the choices; allowed: pbf"));
+    CHECK(e.exit_code() == kExitConfig);
+  }
+  // A default names its origin too.
+  CHECK_THROWS_WITH(cfg.choice<int>("viscosity.method", {{"implicit", 1}, {"off", 2}}),
+                    Catch::StartsWith("default: viscosity.method = \"explicit\" is not one of the "
+                                      "choices; allowed: implicit | off"));
+}
+
+TEST_CASE("every declared choice of every choice key maps, in every scene", "[config][choice]") {
+  const ParamSpec* type = nullptr;
+  for (const ParamSpec& p : parameter_specs())
+    if (p.key == "scene.type") type = &p;
+  REQUIRE(type);
+  int mapped = 0;
+  for (const std::string& scene : type->choices) {
+    for (const ParamSpec& p : parameter_specs()) {
+      if (p.type != ParamType::Choice || p.key == "scene.type") continue;
+      for (const std::string& value : p.choices) {
+        INFO("scene.type = " << scene << ", " << p.key << " = " << value);
+        // Set as defaults, so that no key counts as set where the scene has no use for it.
+        Config cfg;
+        cfg.set("scene.type", scene, "default");
+        cfg.set(p.key, value, "default");
+        if (p.key == "scene.accuracy") apply_accuracy_preset(cfg);
+        CHECK_NOTHROW(scene_params(cfg));
+        ++mapped;
+      }
+    }
+  }
+  CHECK(mapped > 4 * 20);
+}
+
 TEST_CASE("command-line overrides win and are recorded", "[config]") {
   const std::string path = write_temp("ovr.ini", "[physics]\nnu = 1\n");
   const Config cfg = load_config(path, {"physics.nu=0.25", "time.end = 3"});
@@ -205,15 +250,21 @@ TEST_CASE("scene.resolution refines the film, the column and the dam break", "[c
   const std::string path = write_temp("res.ini",
                                       "[scene]\ntype = film\nlayers = 10\nwidth = 6\n"
                                       "spacing = 0.1\n[time]\ndt = 0.001\n");
-  const FilmSetup f = film_setup(load_config(path, {"scene.resolution=2"}));
+  const SceneParams film = scene_params(load_config(path, {"scene.resolution=2"}));
+  const FilmSetup& f = std::get<FilmSetup>(film.geometry);
   CHECK(f.layers == 20);
   CHECK(f.width == 12);
   CHECK(f.spacing == Approx(0.05));
-  CHECK(f.dt == Approx(0.00025));
+  CHECK(film.solver.dt == Approx(0.00025));
   CHECK(f.depth() == Approx(1.0));  // the same film, twice as fine
+  // The spacing is kept as worked out, and h derived from it once.
+  const Scene sc =
+      build_scene(scene_params(load_config(path, {"scene.resolution=2", "kernel.h_factor=1.3"})));
+  CHECK(sc.spacing == 0.1 / 2.0);
+  CHECK(sc.solver.h == 1.3 * (0.1 / 2.0));
   const Config dam =
       load_config(GLACIER_SOURCE_DIR "/configs/dam_break_coarse.ini", {"scene.resolution=2"});
-  CHECK(dam_break_setup(dam).spacing == Approx(0.025));
+  CHECK(std::get<DamBreakSetup>(scene_params(dam).geometry).spacing == Approx(0.025));
   // The slope counts its sizes in particles: only 1 is allowed, and a preset leaves it.
   const std::string slope = GLACIER_SOURCE_DIR "/configs/obstacle_slope.ini";
   CHECK_THROWS_WITH(make_scene(load_config(slope, {"scene.resolution=2"})),

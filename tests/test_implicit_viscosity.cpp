@@ -10,6 +10,7 @@
 #include "glacier/physics/density.hpp"
 #include "glacier/physics/implicit_viscosity.hpp"
 #include "glacier/scene/lattice.hpp"
+#include "glacier/scene/scene_params.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "support/run_app.hpp"
 
@@ -175,7 +176,8 @@ TEST_CASE("the film 100x and 1e4x above the explicit viscous limit reaches the a
     CHECK(sc.solver.dt == Approx(ratio * explicit_viscous_dt_limit(sc.solver.h, nu)));
     CHECK(exceeded_dt_limits(sc).empty());
     const RunSummary sum = run_scene(sc, nullptr);
-    const FilmProfile prof = measure_film(sc.particles, film_setup(cfg));
+    const FilmProfile prof =
+        measure_film(sc.particles, std::get<FilmSetup>(scene_params(cfg).geometry), sc.solver);
     INFO("dt / limit " << ratio << ": relative L2 error " << prof.rel_l2 << ", CG iterations "
                        << sum.viscosity_iterations << " in " << sum.steps << " steps");
     CHECK(prof.rel_l2 < 0.05);

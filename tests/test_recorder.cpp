@@ -23,10 +23,14 @@ std::vector<std::string> record(RecorderOptions opt, real end_time) {
   FilmSetup f;
   f.width = 5;  // periodic length 1.25 >= twice the search radius 0.55
   f.layers = 4;
+  f.bed_layers = 3;
   f.spacing = 0.25;
-  f.dt = 0.01;
-  f.end_time = end_time;
-  Scene sc = make_film(f);
+  SolverParams sp;
+  sp.h = f.spacing;
+  sp.nu = 1;
+  sp.gravity = Vec3(2, 0, -11.3426);
+  sp.dt = 0.01;
+  Scene sc = make_film(f, sp, end_time);
   Recorder rec(std::move(opt));
   rec.start(sc.particles);
   const Solver* last = nullptr;

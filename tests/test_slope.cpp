@@ -52,19 +52,36 @@ SlopeSetup small_slope() {
   s.length = 40;
   s.width = 20;
   s.layers = 3;
+  s.spacing = 1;
+  s.angle_deg = 10;
+  s.periodic_y = true;
+  s.headwall = true;
+  s.side_walls = false;
+  s.wall_layers = 3;
   s.wall_height = 8;
+  s.pillar = true;
+  s.pillar_shape = PillarShape::Cylinder;
   s.pillar_x = 15;
   s.pillar_y = 10;
   s.pillar_size = 3;
   s.pillar_height = 10;
   s.ice_layers = 4;
   s.ice_length = 10;
-  s.nu = 0.05;
-  s.gravity_mode = SlopeGravity::Vector;
-  s.gravity = Vec3(0.002, 0, -0.01);
-  s.dt = 0.5;
-  s.end_time = 80;
+  s.inflow = true;
+  s.outflow = true;
+  s.outflow_depth = 5;
   return s;
+}
+
+// The small slope built with h = the spacing 1, nu = 0.05, gravity
+// (0.002, 0, -0.01) in the slope frame, dt = 0.5, to t = 80.
+Scene make_small_slope(const SlopeSetup& s) {
+  SolverParams sp;
+  sp.h = s.spacing;
+  sp.nu = 0.05;
+  sp.gravity = Vec3(0.002, 0, -0.01);
+  sp.dt = 0.5;
+  return make_obstacle_slope(s, sp, 80);
 }
 
 }  // namespace
@@ -158,21 +175,21 @@ TEST_CASE("ice overlapping a solid at the start is refused, naming the solid and
           "[slope][config]") {
   SlopeSetup s = small_slope();
   s.pillar_x = 4;  // inside the initial ice block (x from 0.5 to 9.5)
-  CHECK_THROWS_AS(make_obstacle_slope(s), ConfigError);
-  CHECK_THROWS_WITH(make_obstacle_slope(s), Catch::Contains("overlap") &&
-                                                Catch::Contains("pillar particle at (") &&
-                                                Catch::Contains("pillar.x"));
+  CHECK_THROWS_AS(make_small_slope(s), ConfigError);
+  CHECK_THROWS_WITH(make_small_slope(s), Catch::Contains("overlap") &&
+                                             Catch::Contains("pillar particle at (") &&
+                                             Catch::Contains("pillar.x"));
   s = small_slope();
   s.pillar_x = 39;  // pillar reaching past the end of the bed
-  CHECK_THROWS_WITH(make_obstacle_slope(s), Catch::Contains("off the bed"));
+  CHECK_THROWS_WITH(make_small_slope(s), Catch::Contains("off the bed"));
   s = small_slope();
   s.layers = 1;  // a bed thinner than the kernel support
-  CHECK_THROWS_WITH(make_obstacle_slope(s), Catch::Contains("slope.layers"));
+  CHECK_THROWS_WITH(make_small_slope(s), Catch::Contains("slope.layers"));
 }
 
 TEST_CASE("the slope scene's geometry", "[slope]") {
   const SlopeSetup s = small_slope();
-  const Scene sc = make_obstacle_slope(s);
+  const Scene sc = make_small_slope(s);
   const Particles& p = sc.particles;
   Index bed = 0, pillar = 0;
   for (Index i = 0; i < p.size(); ++i) {
@@ -198,12 +215,13 @@ TEST_CASE("the slope scene's geometry", "[slope]") {
 
 TEST_CASE("balance gravity drives a laminar film of the ice thickness at mean speed 1", "[slope]") {
   SlopeSetup s;
-  s.nu = 1.0 / 1585;
+  const real nu = 1.0 / 1585;
+  s.spacing = 1;
   s.ice_layers = 6;
   s.angle_deg = 10;
-  const Vec3 g = s.gravity_vector();
+  const Vec3 g = slope_balance_gravity(s, nu);
   const real H = 6;
-  CHECK(g.x() * H * H / (3 * s.nu) == Approx(1).epsilon(1e-12));  // mean film speed
+  CHECK(g.x() * H * H / (3 * nu) == Approx(1).epsilon(1e-12));  // mean film speed
   CHECK(std::atan2(g.x(), -g.z()) * 180 / 3.14159265358979323846 == Approx(10).epsilon(1e-12));
 }
 
@@ -231,7 +249,7 @@ real closest_converged_approach(const Particles& p, const Vec3& at, const Vec3& 
 TEST_CASE("the pillar deflects the ice around it and no ice enters it", "[slope][pillar]") {
   SlopeSetup s = small_slope();
   s.outflow = false;
-  Scene sc = make_obstacle_slope(s);
+  Scene sc = make_small_slope(s);
   sc.solver.exec = Exec::Parallel;
   // The approach bound in front of the pillar's upstream face and off its
   // corner (a corner offers the fewest solid neighbours, so the least), at

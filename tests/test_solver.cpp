@@ -24,6 +24,51 @@
 using namespace glacier;
 namespace fs = std::filesystem;
 
+namespace {
+// The column: 8 x 8 x 20 fluid particles of spacing 1 in an open box with
+// walls 3 layers thick, g = 1, nu = 1, dt = 0.05, 200 steps, h = the spacing.
+constexpr real kColumnG = 1, kColumnNu = 1, kColumnDt = 0.05;
+constexpr int kColumnSteps = 200;
+
+ColumnSetup column_setup() {
+  ColumnSetup c;
+  c.nx = c.ny = 8;
+  c.nz = 20;
+  c.wall_layers = 3;
+  c.spacing = 1;
+  return c;
+}
+
+Scene make_test_column(const ColumnSetup& c) {
+  SolverParams sp;
+  sp.h = c.spacing;
+  sp.gravity = Vec3(0, 0, -kColumnG);
+  sp.nu = kColumnNu;
+  sp.dt = kColumnDt;
+  return make_column(c, sp, kColumnDt * kColumnSteps);
+}
+
+// The film: 10 layers of spacing 0.1 across the depth 1, 6 x 6 across, a bed
+// 3 layers thick; nu = 1, g = (2, 0, -11.3426), dt = 1.125e-3, to t = 2.5.
+FilmSetup film_setup() {
+  FilmSetup f;
+  f.layers = 10;
+  f.width = 6;
+  f.bed_layers = 3;
+  f.spacing = 0.1;
+  return f;
+}
+
+SolverParams film_solver(const FilmSetup& f) {
+  SolverParams sp;
+  sp.h = f.spacing;
+  sp.nu = 1;
+  sp.gravity = Vec3(2, 0, -11.3426);
+  sp.dt = 1.125e-3;
+  return sp;
+}
+}  // namespace
+
 TEST_CASE("one particle falls exactly as the integrator says", "[solver]") {
   // No neighbours: the density correction finds nothing to do, viscosity has no
   // pairs, so the step is symplectic Euler: v_n = n g dt, x_n = x_0 + g dt^2 n(n+1)/2.
@@ -143,10 +188,10 @@ TEST_CASE("a watchdog stop writes the failing state beside the last good snapsho
 }
 
 TEST_CASE("stages that are off leave their state untouched", "[solver]") {
-  ColumnSetup c;
+  ColumnSetup c = column_setup();
   c.nx = c.ny = 4;
   c.nz = 4;
-  Scene sc = make_column(c);
+  Scene sc = make_test_column(c);
   sc.solver.correction = false;
   sc.solver.viscosity = ViscosityMethod::Off;
   Solver s(sc.solver);
@@ -156,16 +201,16 @@ TEST_CASE("stages that are off leave their state untouched", "[solver]") {
   for (Index i = 0; i < sc.particles.size(); ++i) {
     CHECK(sc.particles.cluster[i] == kNoCluster);
     if (sc.particles.kind[i] == Kind::Fluid)  // free fall, no correction
-      CHECK(sc.particles.v[i].z() == Approx(-c.g * c.dt));
+      CHECK(sc.particles.v[i].z() == Approx(-kColumnG * kColumnDt));
   }
 }
 
 TEST_CASE("a stage that is off holds no memory", "[solver]") {
-  ColumnSetup c;
+  ColumnSetup c = column_setup();
   c.nx = c.ny = 4;
   c.nz = 4;
   for (int mask = 0; mask < 8; ++mask) {
-    Scene sc = make_column(c);
+    Scene sc = make_test_column(c);
     sc.solver.viscosity = (mask & 1) ? ViscosityMethod::Explicit : ViscosityMethod::Off;
     sc.solver.correction = (mask & 2) != 0;
     sc.solver.clusters = (mask & 4) != 0;
@@ -589,20 +634,20 @@ ColumnResult run_column(Scene& sc, const ColumnSetup& c, bool side_walls) {
 TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][physics][slow]") {
   // 8 x 8 x 20 fluid on a three-layer floor, periodic sideways, g = 1, nu = 1,
   // dt = 0.05, 200 steps.
-  ColumnSetup c;
+  const ColumnSetup c = column_setup();
   Scene sc;
   std::uint64_t id = 0;
   add_lattice(sc.particles, Kind::Fluid, Vec3(0.5, 0.5, 0.5), c.nx, c.ny, c.nz, 1, 1, id);
   add_lattice(sc.particles, Kind::Boundary, Vec3(0.5, 0.5, -2.5), c.nx, c.ny, 3, 1, 1, id);
   sc.solver.h = 1;
-  sc.solver.nu = c.nu;
-  sc.solver.dt = c.dt;
-  sc.solver.gravity = Vec3(0, 0, -c.g);
+  sc.solver.nu = kColumnNu;
+  sc.solver.dt = kColumnDt;
+  sc.solver.gravity = Vec3(0, 0, -kColumnG);
   sc.solver.periodic = {true, true, false};
   sc.solver.domain_hi = Vec3(c.nx, c.ny, 0);
-  sc.end_time = c.dt * c.steps;
+  sc.end_time = kColumnDt * kColumnSteps;
   const ColumnResult r = run_column(sc, c, false);
-  const real scale = std::sqrt(c.g * c.nz);
+  const real scale = std::sqrt(kColumnG * c.nz);
   INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH)");
   CHECK(r.max_speed < 1e-3 * scale);
   CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
@@ -615,10 +660,10 @@ TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics][slow]")
   // measured 0.50e-2 at step 200. The fluid along the walls must not sink (a
   // wall that gives it too little support lowers it by 0.24 spacings in 200
   // steps; measured here 0.017).
-  ColumnSetup c;
-  Scene sc = make_column(c);
+  const ColumnSetup c = column_setup();
+  Scene sc = make_test_column(c);
   const ColumnResult r = run_column(sc, c, true);
-  const real scale = std::sqrt(c.g * c.nz);
+  const real scale = std::sqrt(kColumnG * c.nz);
   INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH); wall band sank "
                     << r.wall_sink);
   CHECK(r.max_speed < 1e-2 * scale);
@@ -632,14 +677,14 @@ TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver]
   // g sin(alpha) = 2 with alpha = 10 deg, nu = 1 (u_s = 1), dt = 0.9 x the
   // explicit limit, t = 2.5 (~6 decay times of the slowest mode). Measured
   // relative L2 error 0.38%; the issue's bound is 5%.
-  FilmSetup f;
-  Scene sc = make_film(f);
+  const FilmSetup f = film_setup();
+  Scene sc = make_film(f, film_solver(f), 2.5);
   const RunSummary sum = run_scene(sc, nullptr);
-  const FilmProfile prof = measure_film(sc.particles, f);
+  const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
   INFO("relative L2 error " << prof.rel_l2 << " after " << sum.steps << " steps");
   CHECK(prof.rel_l2 < 0.02);
   CHECK(prof.z.size() == 10u);
   CHECK(sum.worst_density_error <= sc.solver.correction_params.tolerance);
   // Surface speed within 2% of u_s.
-  CHECK(prof.u.back() == Approx(film_velocity(f, prof.z.back())).epsilon(0.02));
+  CHECK(prof.u.back() == Approx(film_velocity(f, sc.solver, prof.z.back())).epsilon(0.02));
 }

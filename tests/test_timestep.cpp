@@ -79,12 +79,34 @@ TEST_CASE("a collapsing step stops the run with the numerical-failure error", "[
   }
 }
 
-TEST_CASE("the benchmark's dam break has 39^3 and 19^3 fluid particles", "[timestep][dam]") {
+namespace {
+// The benchmark's dam break: a 1 m block of water in the corner of a tank
+// 4 x 3 x 1.5 m with walls 2 layers thick; nu = 0.01, g = 9.81 down, h = the
+// spacing.
+DamBreakSetup dam_setup(real spacing) {
   DamBreakSetup d;
-  d.spacing = 0.025;
+  d.tank = Vec3(4, 3, 1.5);
+  d.dam = Vec3(1, 1, 1);
+  d.wall_layers = 2;
+  d.spacing = spacing;
+  return d;
+}
+
+SolverParams dam_solver(const DamBreakSetup& d, real dt) {
+  SolverParams sp;
+  sp.h = d.spacing;
+  sp.nu = 0.01;
+  sp.gravity = Vec3(0, 0, -9.81);
+  sp.dt = dt;
+  return sp;
+}
+}  // namespace
+
+TEST_CASE("the benchmark's dam break has 39^3 and 19^3 fluid particles", "[timestep][dam]") {
+  DamBreakSetup d = dam_setup(0.025);
   CHECK(dam_break_counts(d) == std::array<int, 3>{39, 39, 39});
   d.spacing = 0.05;
-  const Scene sc = make_dam_break(d);
+  const Scene sc = make_dam_break(d, dam_solver(d, 0.005), 1);
   CHECK(sc.particles.count(Kind::Fluid) == 19 * 19 * 19);
   // The tank: floor and four walls, 2 layers thick, up to 1.5 m, open on top.
   const Index walls = (84 * 64) * 2 + (84 * 64 - 80 * 60) * 30;
@@ -97,16 +119,14 @@ TEST_CASE("the benchmark's dam break has 39^3 and 19^3 fluid particles", "[times
 // viscosity and the wall friction only take energy out; the position
 // correction may add a little, hence the 5 % allowance).
 TEST_CASE("an adaptive dam break obeys CFL and the energy budget", "[timestep][dam]") {
-  DamBreakSetup d;
+  DamBreakSetup d = dam_setup(0.04);
   d.tank = Vec3(1.2, 0.4, 0.8);
   d.dam = Vec3(0.4, 0.4, 0.4);
-  d.spacing = 0.04;
-  d.dt = 0.01;
-  d.end_time = 0.3;
-  Scene sc = make_dam_break(d);
+  const real dt = 0.01;
+  Scene sc = make_dam_break(d, dam_solver(d, dt), 0.3);
   sc.time_stepping.policy = DtPolicy::Adaptive;
   sc.time_stepping.cfl = 0.4;
-  sc.time_stepping.dt_max = d.dt;
+  sc.time_stepping.dt_max = dt;
   sc.solver.correction_params.tolerance = 1e-3;
   sc.solver.correction_params.norm = ErrorNorm::Mean;
   auto potential = [&](const Particles& p) {

@@ -6,6 +6,7 @@
 
 #include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "glacier/core/types.hpp"
@@ -47,6 +48,21 @@ class Config {
   std::string string_value(const std::string& key) const;
   Vec3 vec3_value(const std::string& key) const;
 
+  /// The value of a choice key mapped onto what the code takes: `values`
+  /// pairs each of the key's choices (as the declaration table spells them)
+  /// with its value. A value without a pair is a ConfigError naming the key,
+  /// the value, the values paired and where it was set (file:line).
+  template <class E>
+  E choice(const std::string& key, const std::vector<std::pair<std::string, E>>& values) const {
+    const std::string& v = setting(key).value;
+    std::vector<std::string> names;
+    for (const auto& [name, e] : values) {
+      if (name == v) return e;
+      names.push_back(name);
+    }
+    unmatched_choice(key, names);
+  }
+
   const Setting& setting(const std::string& key) const;
   /// Validates and stores a value; throws ConfigError naming key, value, range and origin.
   void set(const std::string& key, const std::string& value, const std::string& origin);
@@ -58,6 +74,9 @@ class Config {
   std::string source_file;  ///< the file it was read from, if any
 
  private:
+  [[noreturn]] void unmatched_choice(const std::string& key,
+                                     const std::vector<std::string>& allowed) const;
+
   std::map<std::string, Setting> values_;
 };
 

@@ -32,7 +32,7 @@ struct Scene {
   real end_time = 0;
   real velocity_scale = 1;       ///< expected flow speed (film: analytic u_s; column: sqrt(g H))
   real length_scale = 1;         ///< length of the Reynolds number (film depth, column height, ...)
-  real spacing = 0;              ///< particle spacing (set by make_scene; 0: take h)
+  real spacing = 0;              ///< particle spacing (set by the builders; 0: take h)
   std::optional<Inflow> inflow;  ///< ice fed in between steps, when the scene has an inflow
   std::optional<Outflow> outflow;     ///< ice removed between steps, when it has an outflow
   std::optional<EscapeBound> escape;  ///< fluid that leaves it is removed (set by make_scene)
@@ -40,26 +40,31 @@ struct Scene {
   SceneEpilogue epilogue;             ///< the scene's own closing lines, where it has any
 };
 
+// Each builder takes its scene's geometry, the spacing among it, and the
+// solver's parameters `sp` (the smoothing length, density, viscosity, gravity
+// and time step among them, and every switch), which the scene keeps, adding
+// the periodic box its geometry has; and the end time. The particles are built
+// at unit density and their masses and densities then scaled by sp.rho0.
+// A config is mapped onto these in one place: scene_params (scene_params.hpp).
+// The setups' members start at zero: their values come from the config's
+// declaration table (or from a test that spells them out).
+
 /// A Newtonian film on an incline, in the slope's frame: periodic in x and y,
 /// a no-slip bed of boundary particles below z = 0, a free surface at
 /// z = depth = layers x spacing; gravity's x component drives it down the slope.
 struct FilmSetup {
-  int layers = 10;     ///< fluid particles across the depth
-  int width = 6;       ///< particles across the periodic x and y extent
-  int bed_layers = 3;  ///< boundary layers of the bed (support 2h = 2 spacings)
-  real spacing = 0.1;
-  real h_factor = 1;                    ///< h / spacing
-  real nu = 1;                          ///< kinematic viscosity
-  Vec3 gravity = Vec3(2, 0, -11.3426);  ///< g sin(10 deg) = 2: u_s = 1 for depth 1, nu 1
-  real dt = 1.125e-3;                   ///< 0.9 x the explicit viscous limit at spacing 0.1
-  real end_time = 2.5;  ///< ~ 6 decay times 4 depth^2 / (pi^2 nu) of the slowest mode
+  int layers = 0;      ///< fluid particles across the depth
+  int width = 0;       ///< particles across the periodic x and y extent
+  int bed_layers = 0;  ///< boundary layers of the bed (at least the kernel support)
+  real spacing = 0;
   real depth() const { return layers * spacing; }
 };
 
-Scene make_film(const FilmSetup& f);
+Scene make_film(const FilmSetup& f, const SolverParams& sp, real end_time);
 
-/// u(z) = (g_x / nu) (delta z - z^2 / 2) (docs/model.md §2.1, g_x = g sin alpha).
-real film_velocity(const FilmSetup& f, real z);
+/// u(z) = (g_x / nu) (delta z - z^2 / 2) (docs/model.md §2.1, g_x = g sin alpha),
+/// with the viscosity and gravity of `sp`.
+real film_velocity(const FilmSetup& f, const SolverParams& sp, real z);
 
 struct FilmProfile {
   std::vector<real> z;        ///< layer mean height
@@ -70,38 +75,28 @@ struct FilmProfile {
 
 /// Bins fluid particles into `layers` slabs of the film and compares the mean x
 /// velocity of each slab with the analytic profile at its mean height.
-FilmProfile measure_film(const Particles& p, const FilmSetup& f);
+FilmProfile measure_film(const Particles& p, const FilmSetup& f, const SolverParams& sp);
 
 /// A column of fluid at rest in an open box of boundary particles.
 struct ColumnSetup {
-  int nx = 8, ny = 8, nz = 20;  ///< fluid particles
-  int wall_layers = 3;
-  real spacing = 1;
-  real h_factor = 1;
-  real g = 1;
-  real nu = 1;
-  real dt = 0.05;
-  int steps = 200;
+  int nx = 0, ny = 0, nz = 0;  ///< fluid particles
+  int wall_layers = 0;
+  real spacing = 0;
 };
 
-Scene make_column(const ColumnSetup& c);
+Scene make_column(const ColumnSetup& c, const SolverParams& sp, real end_time);
 
 /// A block of water released in a corner of an open tank (the dam break of
 /// the benchmark). The tank's inside is [0, tank] on each axis; walls and the
 /// floor lie outside it, wall_layers thick, up to the tank's height.
 struct DamBreakSetup {
-  Vec3 tank = Vec3(4, 3, 1.5);
-  Vec3 dam = Vec3(1, 1, 1);
-  int wall_layers = 2;
-  real spacing = 0.025;
-  real h_factor = 1;
-  real nu = 0.01;
-  Vec3 gravity = Vec3(0, 0, -9.81);
-  real dt = 0.005;
-  real end_time = 1;
+  Vec3 tank = Vec3::Zero();
+  Vec3 dam = Vec3::Zero();
+  int wall_layers = 0;
+  real spacing = 0;
 };
 
-Scene make_dam_break(const DamBreakSetup& d);
+Scene make_dam_break(const DamBreakSetup& d, const SolverParams& sp, real end_time);
 
 /// Fluid particles along each axis of the block: round(size / spacing) - 1.
 std::array<int, 3> dam_break_counts(const DamBreakSetup& d);
@@ -122,9 +117,8 @@ struct RunUnits {
 };
 RunUnits run_units(const Config& cfg);
 
-/// The scene a config describes, with every solver switch set from it.
+/// The scene a config describes, with every solver switch set from it:
+/// build_scene(scene_params(cfg)) (scene_params.hpp).
 Scene make_scene(const Config& cfg);
-FilmSetup film_setup(const Config& cfg);
-DamBreakSetup dam_break_setup(const Config& cfg);
 
 }  // namespace glacier

@@ -16,61 +16,55 @@
 namespace glacier {
 
 enum class PillarShape { Cylinder, Square };
+/// Where the slope's gravity comes from (slope.gravity): the balance speed
+/// (slope_balance_gravity), or physics.gravity as given.
 enum class SlopeGravity { Balance, Vector };
 
+/// The slope's geometry (the members start at zero; see scenes.hpp).
 struct SlopeSetup {
   // Bed: a lattice of solid particles.
-  int length = 100;  ///< particles along x
-  int width = 26;    ///< particles across y
-  int layers = 4;    ///< particles through the bed thickness
-  real spacing = 1;
-  real angle_deg = 10;
-  bool periodic_y = true;
+  int length = 0;  ///< particles along x
+  int width = 0;   ///< particles across y
+  int layers = 0;  ///< particles through the bed thickness
+  real spacing = 0;
+  real angle_deg = 0;
+  bool periodic_y = false;
   // Walls above the bed.
-  bool headwall = true;     ///< a wall across the upstream end
+  bool headwall = false;    ///< a wall across the upstream end
   bool side_walls = false;  ///< walls along both sides (for a slope not periodic in y)
-  int wall_layers = 3;
-  int wall_height = 10;  ///< in spacings above the bed surface
+  int wall_layers = 0;
+  int wall_height = 0;  ///< in spacings above the bed surface
   // Pillar.
-  bool pillar = true;
+  bool pillar = false;
   PillarShape pillar_shape = PillarShape::Cylinder;
-  real pillar_x = 50, pillar_y = 13;  ///< axis position on the bed
-  real pillar_size = 4;               ///< diameter (cylinder) or side (square)
-  real pillar_height = 20;            ///< above the bed surface
+  real pillar_x = 0, pillar_y = 0;  ///< axis position on the bed
+  real pillar_size = 0;             ///< diameter (cylinder) or side (square)
+  real pillar_height = 0;           ///< above the bed surface
   // Ice.
-  int ice_layers = 6;   ///< thickness in particles
-  int ice_length = 10;  ///< initial block, in layers along x from the top
-  bool inflow = true;
-  bool outflow = true;
-  real outflow_depth = 5;  ///< ice below z = -depth is removed too
-  // Physics.
-  real h_factor = 1;
-  real rho0 = 1;
-  real nu = 1.0 / 1585;  ///< dimensionless 1 / Re
-  SlopeGravity gravity_mode = SlopeGravity::Balance;
-  Vec3 gravity = Vec3(0, 0, -1);  ///< with SlopeGravity::Vector, in the slope frame
-  real dt = 1;
-  real end_time = 4000;
+  int ice_layers = 0;  ///< thickness in particles
+  int ice_length = 0;  ///< initial block, in layers along x from the top
+  bool inflow = false;
+  bool outflow = false;
+  real outflow_depth = 0;  ///< ice below z = -depth is removed too
 
   real ice_thickness() const { return ice_layers * spacing; }
   real bed_length() const { return length * spacing; }
   real bed_width() const { return width * spacing; }
-  /// Gravity in the slope frame. Balance: |g| such that a laminar film of the
-  /// ice thickness H moves at mean speed 1 (the reference velocity),
-  /// g sin a H^2 / (3 nu) = 1.
-  Vec3 gravity_vector() const;
 };
+
+/// Gravity in the slope frame such that a laminar film of the ice thickness H
+/// moves at mean speed 1 (the reference velocity) at viscosity nu,
+/// g sin a H^2 / (3 nu) = 1; zero on a flat bed, which has no balance speed.
+Vec3 slope_balance_gravity(const SlopeSetup& s, real nu);
 
 /// Which solid a boundary particle of the slope scene belongs to.
 enum class SolidPart : std::uint8_t { Bed, Headwall, SideWall, Pillar };
 const char* solid_part_name(SolidPart s);
 
-/// Builds the scene. Throws ConfigError when an ice particle overlaps a solid
-/// one at the start (naming the solid and the place), when the pillar is off
-/// the bed, or when a wall is thinner than the kernel support.
-Scene make_obstacle_slope(const SlopeSetup& s);
-
-/// The slope scene a config describes (scene.type = obstacle_slope).
-SlopeSetup slope_setup(const Config& cfg);
+/// Builds the scene (scenes.hpp says what `sp` brings). Throws ConfigError
+/// when an ice particle overlaps a solid one at the start (naming the solid
+/// and the place), when the pillar is off the bed, or when a wall is thinner
+/// than the kernel support.
+Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& sp, real end_time);
 
 }  // namespace glacier
