@@ -410,8 +410,12 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
   if (!data.meta.restart)
     throw IoError("snapshot '" + path + "' holds no restart state (written by glacier_sph " +
                   data.meta.version + ", before snapshots were restart points)");
-  const std::vector<ConfigDifference> diffs =
-      physics_differences(data.meta.config_text, s.cfg.to_ini());
+  std::vector<ConfigDifference> diffs;
+  try {
+    diffs = physics_differences(data.meta.config_text, s.cfg.to_ini());
+  } catch (const ConfigError& e) {  // a damaged file
+    throw IoError("snapshot '" + path + "': its config cannot be read: " + e.what());
+  }
   if (!diffs.empty()) {
     std::ostringstream os;
     os << "the config differs from the one snapshot '" << path

@@ -54,6 +54,11 @@ ParamSpec choice_param(std::string key, std::vector<std::string> choices, std::s
 ParamSpec string_param(std::string key, std::string def, std::string desc) {
   return make_spec(std::move(key), ParamType::String, std::move(def), "", std::move(desc));
 }
+// A key a restart may change: it says what to write or how far to go.
+ParamSpec free_on_restart(ParamSpec p) {
+  p.changes_physics = false;
+  return p;
+}
 ParamSpec vec3_param(std::string key, std::string def, std::string unit, std::string desc) {
   ParamSpec p =
       make_spec(std::move(key), ParamType::Vec3, std::move(def), std::move(unit), std::move(desc));
@@ -102,12 +107,6 @@ std::size_t edit_distance(const std::string& a, const std::string& b) {
     std::swap(prev, cur);
   }
   return prev[b.size()];
-}
-
-const ParamSpec* find_spec(const std::string& key) {
-  for (const ParamSpec& p : parameter_specs())
-    if (p.key == key) return &p;
-  return nullptr;
 }
 
 const char* type_name(ParamType t) {
@@ -324,8 +323,9 @@ const std::vector<ParamSpec>& parameter_specs() {
       real_param("time.dt_floor", "1e-4", "", 0, 1,
                  "adaptive: a step below dt_floor x time.dt stops the run as a numerical failure "
                  "(exit code 4)"),
-      real_param("time.end", "2.5", "s", 0, kInf,
-                 "simulated end time (with scales.velocity: in units of L / U)", true),
+      free_on_restart(real_param("time.end", "2.5", "s", 0, kInf,
+                                 "simulated end time (with scales.velocity: in units of L / U)",
+                                 true)),
       real_param("watchdog.speed_factor", "50", "", 0, kInf,
                  "a fluid speed above this multiple of the scene's velocity scale (printed by "
                  "--dry-run), or any non-finite value, stops the run with exit code 4 and a "
@@ -392,16 +392,27 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "by epsilon or more"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
-      string_param("output.dir", "out",
-                   "output folder (created if missing; relative to the working directory)"),
-      string_param("output.prefix", "snapshot",
-                   "file-name prefix of snapshots (PREFIX_000000.h5) and the series (PREFIX.xmf)"),
-      real_param("output.interval", "0", "s", 0, kInf,
-                 "simulated time between snapshots; 0 writes only the first and last state"),
-      bool_param("output.snapshots", "true", "write HDF5 snapshots and their XDMF series"),
-      bool_param("output.diagnostics", "true", "write diagnostics.csv, one row per step"),
+      free_on_restart(
+          string_param("output.dir", "out",
+                       "output folder (created if missing; relative to the working directory)")),
+      free_on_restart(string_param(
+          "output.prefix", "snapshot",
+          "file-name prefix of snapshots (PREFIX_000000.h5) and the series (PREFIX.xmf)")),
+      free_on_restart(
+          real_param("output.interval", "0", "s", 0, kInf,
+                     "simulated time between snapshots; 0 writes only the first and last state")),
+      free_on_restart(
+          bool_param("output.snapshots", "true", "write HDF5 snapshots and their XDMF series")),
+      free_on_restart(
+          bool_param("output.diagnostics", "true", "write diagnostics.csv, one row per step")),
   };
   return specs;
+}
+
+const ParamSpec* find_param(const std::string& key) {
+  for (const ParamSpec& p : parameter_specs())
+    if (p.key == key) return &p;
+  return nullptr;
 }
 
 Config::Config() {
@@ -415,7 +426,7 @@ const Setting& Config::setting(const std::string& key) const {
 }
 
 void Config::set(const std::string& key, const std::string& value, const std::string& origin) {
-  const ParamSpec* spec = find_spec(key);
+  const ParamSpec* spec = find_param(key);
   if (!spec)
     throw ConfigError(origin + ": unknown key '" + key + "' (did you mean '" + nearest_key(key) +
                       "'?)");
@@ -464,7 +475,7 @@ void Config::set(const std::string& key, const std::string& value, const std::st
 
 void Config::unmatched_choice(const std::string& key,
                               const std::vector<std::string>& allowed) const {
-  const ParamSpec* spec = find_spec(key);
+  const ParamSpec* spec = find_param(key);
   const Setting& st = setting(key);
   std::string names;
   for (const std::string& a : allowed) names += (names.empty() ? "" : " | ") + a;
@@ -513,7 +524,11 @@ std::string Config::to_ini() const {
 std::vector<IniEntry> read_ini(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw IoError("cannot read the config file '" + path + "'");
-  IniFormatter fmt(path);
+  return parse_ini(in, path);
+}
+
+std::vector<IniEntry> parse_ini(std::istream& in, const std::string& name) {
+  IniFormatter fmt(name);
   const std::vector<CLI::ConfigItem> items = fmt.from_config(in);
   std::vector<IniEntry> out;
   for (std::size_t k = 0; k < items.size(); ++k)
@@ -563,7 +578,7 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
   std::map<std::string, int> seen;
   for (const IniEntry& e : entries) {
     const std::string where = path + ":" + std::to_string(e.line);
-    if (!find_spec(e.key)) {
+    if (!find_param(e.key)) {
       add_unknown(where, e.key);
       continue;
     }
@@ -577,7 +592,7 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
     const auto eq = o.find('=');
     if (eq == std::string::npos) throw ConfigError("--set " + o + ": expected section.key=value");
     const std::string key = trim(o.substr(0, eq));
-    if (!find_spec(key)) add_unknown("command line", key);
+    if (!find_param(key)) add_unknown("command line", key);
     sets.emplace_back(key, o.substr(eq + 1));
   }
   if (unknown_count > kListed)
@@ -640,6 +655,13 @@ std::string config_reference_markdown() {
      << "A scene file is INI: `[section]` headers, `key = value` lines, `#` or `;` comments. "
         "Every key below may also be set on the command line with `--set section.key=value` "
         "(repeatable), which wins over the file. Unknown keys are errors.\n";
+  std::string free;
+  for (const ParamSpec& p : parameter_specs())
+    if (!p.changes_physics) free += std::string(free.empty() ? "" : ", ") + "`" + p.key + "`";
+  os << "\nA restart (`--restart`, `--resume`) refuses a config that differs from the snapshot's "
+        "in a key that changes the physics, unless `--force` is given; the keys it may change "
+        "say what to write and how far to go: "
+     << free << ".\n";
   std::string section;
   for (const ParamSpec& p : parameter_specs()) {
     const std::string sec = p.key.substr(0, p.key.find('.'));

@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "glacier/app/config.hpp"
 #include "glacier/app/output.hpp"
@@ -160,6 +161,72 @@ TEST_CASE("only keys that change the physics count as a difference", "[restart][
   CHECK(d[0].current_value == "1e-4");
 }
 
+namespace {
+// A value of `p` other than its default that passes its own check.
+std::string other_value(const ParamSpec& p) {
+  switch (p.type) {
+    case ParamType::Bool:
+      return p.default_value == "true" ? "false" : "true";
+    case ParamType::Choice:
+      return p.choices.back() == p.default_value ? p.choices.front() : p.choices.back();
+    case ParamType::Vec3:
+      return "0.5 0.25 -2";
+    case ParamType::String:
+      return p.default_value + "_other";
+    case ParamType::Real:
+    case ParamType::Int:
+      break;
+  }
+  const double d = std::stod(p.default_value);
+  for (const double v : {d + 1, d / 2, 0.5 * (p.min + p.max), p.max, p.min}) {
+    std::ostringstream os;
+    os << v;
+    Config c;
+    try {
+      c.set(p.key, os.str(), "test");
+    } catch (const ConfigError&) {
+      continue;
+    }
+    if (c.real_value(p.key) != d) return os.str();
+  }
+  return p.default_value;
+}
+}  // namespace
+
+TEST_CASE("a key flagged as changing the physics is a difference, any other is not",
+          "[restart][config]") {
+  const Config base;
+  int physics = 0, free = 0;
+  for (const ParamSpec& p : parameter_specs()) {
+    INFO(p.key);
+    Config changed;
+    const std::string value = other_value(p);
+    REQUIRE(value != p.default_value);
+    changed.set(p.key, value, "test");
+    const std::vector<ConfigDifference> d = physics_differences(base.to_ini(), changed.to_ini());
+    if (p.changes_physics) {
+      ++physics;
+      REQUIRE(d.size() == 1u);
+      CHECK(d[0].key == p.key);
+      CHECK(d[0].snapshot_value == p.default_value);
+      CHECK(d[0].current_value == value);
+    } else {
+      ++free;
+      CHECK(d.empty());
+    }
+  }
+  CHECK(free == 6);  // time.end and the five output keys
+  CHECK(physics > 60);
+  // A key the snapshot has and no declaration knows counts as changing the physics.
+  const auto gone =
+      physics_differences(base.to_ini() + "\n[old]\nkey = 1  # default\n", base.to_ini());
+  REQUIRE(gone.size() == 1u);
+  CHECK(gone[0].key == "old.key");
+  CHECK(gone[0].current_value == "(no such key now)");
+  // The resolved text is read by the config's parser: a malformed one is refused.
+  CHECK_THROWS_AS(physics_differences("[physics\nnu = 1\n", base.to_ini()), ConfigError);
+}
+
 TEST_CASE("the executable restarts, refuses a changed physics without --force, and a bad file",
           "[restart][app]") {
   const fs::path dir = fs::temp_directory_path() / "glacier_restart_app";
@@ -194,7 +261,14 @@ TEST_CASE("the executable restarts, refuses a changed physics without --force, a
     std::ofstream(cut, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
     std::ofstream(junk, std::ios::binary) << "not an HDF5 file at all\n";
   }
-  for (const fs::path& bad : {cut, junk, fs::path(dir / "missing.h5")}) {
+  // A snapshot whose stored config does not read as INI.
+  const fs::path garbled = dir.string() + "_garbled.h5";
+  {
+    SnapshotData data = read_snapshot(mid.string());
+    data.meta.config_text = "[physics\nnu = 1\n";
+    write_snapshot(garbled.string(), data.particles, data.meta);
+  }
+  for (const fs::path& bad : {cut, junk, garbled, fs::path(dir / "missing.h5")}) {
     INFO(bad);
     const test::AppRun r = test::run_app(film + " --restart " + bad.string());
     CHECK(r.exit_code == kExitIo);

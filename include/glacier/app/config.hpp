@@ -4,6 +4,7 @@
 // messages that name the key, the value, the allowed range and file:line.
 #pragma once
 
+#include <iosfwd>
 #include <map>
 #include <string>
 #include <utility>
@@ -24,12 +25,19 @@ struct ParamSpec {
   double min = 0, max = 0;           ///< inclusive bounds for Real / Int (and each Vec3 component)
   bool min_open = false;             ///< min itself excluded
   std::vector<std::string> choices;  ///< for Choice
+  /// Whether the key changes the physics, how a step is taken: a restart
+  /// refuses a config that changes it (without --force). Output keys and
+  /// time.end say what to write and how far to go: false.
+  bool changes_physics = true;
 
   std::string range_text() const;  ///< "[0, 1]", "(0, inf)", "pbf | gradient_shift", ...
 };
 
 /// The declaration table: the only place a key is defined.
 const std::vector<ParamSpec>& parameter_specs();
+
+/// The declaration of `key`; nullptr when no key of that name is declared.
+const ParamSpec* find_param(const std::string& key);
 
 /// A resolved value and where it came from ("file.ini:12", "--set", "default").
 struct Setting {
@@ -91,6 +99,10 @@ struct IniEntry {
 /// `[section] key = value` onto "section.key" and keeps line numbers). Throws
 /// IoError when the file cannot be read and ConfigError on a malformed line.
 std::vector<IniEntry> read_ini(const std::string& path);
+
+/// The same from a stream: an INI text such as Config::to_ini writes. `name`
+/// stands for the file in messages ("name:line: ...").
+std::vector<IniEntry> parse_ini(std::istream& in, const std::string& name);
 
 /// Loads `path`, then applies `overrides` ("section.key=value"). Every unknown
 /// key in the file or the overrides is reported in one ConfigError, each with

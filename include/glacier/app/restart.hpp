@@ -29,9 +29,11 @@ struct ConfigDifference {
   std::string key, snapshot_value, current_value;
 };
 
-/// The keys that change the physics and differ between two resolved configs
-/// (Config::to_ini text). Output keys and time.end may differ freely: they say
-/// what to write and how far to go, not how a step is taken.
+/// The keys that change the physics (ParamSpec::changes_physics, and any key
+/// no longer declared) and differ between two resolved configs
+/// (Config::to_ini text, read by the config's INI parser: a malformed text is
+/// a ConfigError). Output keys and time.end may differ freely: they say what
+/// to write and how far to go, not how a step is taken.
 std::vector<ConfigDifference> physics_differences(const std::string& snapshot_config,
                                                   const std::string& current_config);
 
