@@ -212,9 +212,10 @@ std::string ParamSpec::range_text() const {
   return "";
 }
 
-const std::vector<ParamSpec>& parameter_specs() {
-  // Immutable after first use: the one declaration of every key.
-  static const std::vector<ParamSpec> specs = {
+namespace {
+// The declarations of the scene and its sizes.
+std::vector<ParamSpec> scene_specs() {
+  return {
       choice_param("scene.type", {"film", "column", "obstacle_slope", "dam_break"},
                    "built-in scene: a Newtonian film on an incline (periodic in x and y), a "
                    "hydrostatic column in an open box, the paper's slope with a pillar and "
@@ -243,6 +244,12 @@ const std::vector<ParamSpec>& parameter_specs() {
       vec3_param("dam.size", "1 1 1", "m",
                  "dam_break: the water block in the tank's corner at the origin; round(size / "
                  "spacing) - 1 particles along each axis (39 at 1 m and 0.025 m)"),
+  };
+}
+
+// The declarations of the obstacle slope.
+std::vector<ParamSpec> slope_specs() {
+  return {
       int_param("slope.length", "100", 4, 100000, "bed particles along the slope (x)"),
       int_param("slope.width", "26", 1, 100000, "bed particles across the slope (y)"),
       int_param("slope.layers", "4", 1, 50,
@@ -278,6 +285,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "remove ice that passes the end of the slope or falls below outflow.depth"),
       real_param("outflow.depth", "5", "spacing", 0, kInf,
                  "ice below this distance under the bed surface is removed", true),
+  };
+}
+
+// The declarations of the units, the kernel, the physics and the viscosity.
+std::vector<ParamSpec> physics_specs() {
+  return {
       real_param("scales.velocity", "0", "m/s", 0, kInf,
                  "reference velocity U; when positive the run is dimensionless: nu is read in "
                  "m^2/s and divided by U L, gravity (vector) multiplied by L / U^2, times are in "
@@ -306,6 +319,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                 "and reported)"),
       bool_param("viscosity.warm_start", "true",
                  "implicit: start each solve from the last step's viscous increment"),
+  };
+}
+
+// The declarations of the time stepping and the watchdog.
+std::vector<ParamSpec> time_specs() {
+  return {
       real_param("time.dt", "0.001125", "s", 0, kInf,
                  "the time step of dt_policy = fixed; with adaptive, the largest step (with "
                  "scales.velocity: in units of L / U)",
@@ -330,6 +349,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "a fluid speed above this multiple of the scene's velocity scale (printed by "
                  "--dry-run), or any non-finite value, stops the run with exit code 4 and a "
                  "snapshot of the failing state; 0 checks non-finite values only"),
+  };
+}
+
+// The declarations of the density correction.
+std::vector<ParamSpec> correction_specs() {
+  return {
       bool_param("correction.enabled", "true", "density uniformization on or off"),
       choice_param("correction.method", {"pbf", "gradient_shift"},
                    "position-based density constraint, or the paper's density-gradient shift"),
@@ -384,6 +409,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},
                    "gradient-shift weight: kernel gradient (convergent) or the paper's sqrt(r)"),
+  };
+}
+
+// The declarations of the clusters and the neighbour grid.
+std::vector<ParamSpec> cluster_specs() {
+  return {
       bool_param("clusters.enabled", "false", "group formation and fluidization on or off"),
       real_param("clusters.epsilon", "0", "m/s", 0, kInf,
                  "velocity tolerance of group formation and fluidization"),
@@ -392,6 +423,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "by epsilon or more"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
+  };
+}
+
+// The declarations of the output.
+std::vector<ParamSpec> output_specs() {
+  return {
       free_on_restart(
           string_param("output.dir", "out",
                        "output folder (created if missing; relative to the working directory)")),
@@ -406,6 +443,21 @@ const std::vector<ParamSpec>& parameter_specs() {
       free_on_restart(
           bool_param("output.diagnostics", "true", "write diagnostics.csv, one row per step")),
   };
+}
+
+}  // namespace
+
+const std::vector<ParamSpec>& parameter_specs() {
+  // Immutable after first use: the one declaration of every key, section by section.
+  static const std::vector<ParamSpec> specs = [] {
+    std::vector<ParamSpec> all;
+    for (auto part : {scene_specs, slope_specs, physics_specs, time_specs, correction_specs,
+                      cluster_specs, output_specs}) {
+      const std::vector<ParamSpec> section = part();
+      all.insert(all.end(), section.begin(), section.end());
+    }
+    return all;
+  }();
   return specs;
 }
 

@@ -114,6 +114,33 @@ void restore_scene(Scene& sc, Particles particles, const RestartState& r) {
   if (sc.escape) sc.escape->removed = r.escaped;
 }
 
+namespace {
+// A step's statistics added to the run's.
+void add_step(RunSummary& sum, const StepStats& st, const Particles& p) {
+  sum.particle_steps += p.size();
+  sum.fluid_particle_steps += p.count(Kind::Fluid);
+  sum.inserted += st.inserted;
+  sum.removed += st.removed;
+  sum.escaped += st.escaped;
+  sum.last = st;
+  sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
+  sum.mean_of_mean_density_error += st.mean_density_error;
+  sum.most_iterations = std::max(sum.most_iterations, st.iterations);
+  sum.peak_speed = std::max(sum.peak_speed, st.max_speed);
+  sum.total_iterations += st.iterations;
+  sum.unconverged_steps += st.converged ? 0 : 1;
+  sum.viscosity_iterations += st.viscosity_iterations;
+  sum.most_viscosity_iterations = std::max(sum.most_viscosity_iterations, st.viscosity_iterations);
+  sum.worst_viscosity_residual = std::max(sum.worst_viscosity_residual, st.viscosity_residual);
+  sum.viscosity_unconverged_steps += st.viscosity_converged ? 0 : 1;
+  sum.times.grid += st.times.grid;
+  sum.times.viscosity += st.times.viscosity;
+  sum.times.correction += st.times.correction;
+  sum.times.clusters += st.times.clusters;
+  sum.times.other += st.times.other;
+}
+}  // namespace
+
 RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const StepObserver& on_step,
                      long max_steps, const RestartState* resume) {
   RunSummary sum;
@@ -156,28 +183,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     st.dt_limit = reason;
     st.last = (adaptive ? solver.time() >= sc.end_time - tiny : k + 1 == nsteps) ||
               (max_steps > 0 && k + 1 - first == max_steps);
-    sum.particle_steps += sc.particles.size();
-    sum.fluid_particle_steps += sc.particles.count(Kind::Fluid);
-    sum.inserted += st.inserted;
-    sum.removed += st.removed;
-    sum.escaped += st.escaped;
-    sum.last = st;
-    sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
-    sum.mean_of_mean_density_error += st.mean_density_error;
-    sum.most_iterations = std::max(sum.most_iterations, st.iterations);
-    sum.peak_speed = std::max(sum.peak_speed, st.max_speed);
-    sum.total_iterations += st.iterations;
-    sum.unconverged_steps += st.converged ? 0 : 1;
-    sum.viscosity_iterations += st.viscosity_iterations;
-    sum.most_viscosity_iterations =
-        std::max(sum.most_viscosity_iterations, st.viscosity_iterations);
-    sum.worst_viscosity_residual = std::max(sum.worst_viscosity_residual, st.viscosity_residual);
-    sum.viscosity_unconverged_steps += st.viscosity_converged ? 0 : 1;
-    sum.times.grid += st.times.grid;
-    sum.times.viscosity += st.times.viscosity;
-    sum.times.correction += st.times.correction;
-    sum.times.clusters += st.times.clusters;
-    sum.times.other += st.times.other;
+    add_step(sum, st, sc.particles);
     if (on_step) on_step(solver, sc.particles, st);
     if (log && report_every > 0 && (k % report_every == 0 || st.last)) {
       *log << "step " << solver.step_count() << "  t " << solver.time() << "  dt " << st.dt

@@ -85,11 +85,11 @@ Vec3 slope_balance_gravity(const SlopeSetup& s, real nu) {
   return g * Vec3(sin_a, 0, -std::cos(a));
 }
 
-Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real end_time) {
-  Scene sc;
-  sc.name = "obstacle_slope";
+namespace {
+// The bed and walls at least as thick as the kernel support, the pillar on the bed.
+void check_slope(const SlopeSetup& s, real h) {
   const real d = s.spacing;
-  const real support = CubicSpline(params.h).support();
+  const real support = CubicSpline(h).support();
   auto thick_enough = [&](int layers, const char* what, const char* key) {
     if (layers * d < support * (1 - 1e-12))
       throw ConfigError(std::string(key) + " = " + std::to_string(layers) + ": the " + what +
@@ -98,23 +98,24 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
   };
   thick_enough(s.layers, "bed", "slope.layers");
   if (s.headwall || s.side_walls) thick_enough(s.wall_layers, "wall", "walls.layers");
-  if (s.pillar) {
-    const real r = 0.5 * s.pillar_size;
-    if (s.pillar_x - r < 0 || s.pillar_x + r > s.bed_length())
-      throw ConfigError("pillar.x = " + fmt(s.pillar_x) + " with pillar.size = " +
-                        fmt(s.pillar_size) + " puts the pillar off the bed; allowed: [" + fmt(r) +
-                        ", " + fmt(s.bed_length() - r) + "]");
-    if (!s.periodic_y && (s.pillar_y - r < 0 || s.pillar_y + r > s.bed_width()))
-      throw ConfigError("pillar.y = " + fmt(s.pillar_y) + " with pillar.size = " +
-                        fmt(s.pillar_size) + " puts the pillar off the bed; allowed: [" + fmt(r) +
-                        ", " + fmt(s.bed_width() - r) + "]");
-  }
+  if (!s.pillar) return;
+  const real r = 0.5 * s.pillar_size;
+  if (s.pillar_x - r < 0 || s.pillar_x + r > s.bed_length())
+    throw ConfigError(
+        "pillar.x = " + fmt(s.pillar_x) + " with pillar.size = " + fmt(s.pillar_size) +
+        " puts the pillar off the bed; allowed: [" + fmt(r) + ", " + fmt(s.bed_length() - r) + "]");
+  if (!s.periodic_y && (s.pillar_y - r < 0 || s.pillar_y + r > s.bed_width()))
+    throw ConfigError(
+        "pillar.y = " + fmt(s.pillar_y) + " with pillar.size = " + fmt(s.pillar_size) +
+        " puts the pillar off the bed; allowed: [" + fmt(r) + ", " + fmt(s.bed_width() - r) + "]");
+}
 
-  Particles& p = sc.particles;
+// The solid particles, of mass m and density rho0 (ids from `id` on): bed,
+// headwall, side walls, pillar. Returns which solid each belongs to.
+std::vector<SolidPart> add_solids(Particles& p, const SlopeSetup& s, real m, real rho0,
+                                  std::uint64_t& id) {
+  const real d = s.spacing;
   std::vector<SolidPart> part;
-  std::uint64_t id = 0;
-  const real rho0 = params.rho0;
-  const real m = rho0 * d * d * d;
   auto solid = [&](SolidPart what, const Vec3& x) {
     p.add(Kind::Boundary, x, m, rho0, id++);
     part.push_back(what);
@@ -153,10 +154,12 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
         for (int iz = 0; iz < nz; ++iz) solid(SolidPart::Pillar, Vec3(x, y, (iz + 0.5) * d));
       }
   }
+  return part;
+}
 
-  // Ice: the initial block, built one x-layer at a time from downstream up, so
-  // that each layer's ids are contiguous; the inflow continues its upstream
-  // layer.
+// The inflow's layer at the top of the slope.
+InflowSpec inflow_spec(const SlopeSetup& s, real m, real rho0) {
+  const real d = s.spacing;
   InflowSpec in;
   in.x_insert = 0.5 * d;
   in.y0 = 0.5 * d;
@@ -167,21 +170,44 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
   in.mass = m;
   in.rho0 = rho0;
   in.periodic_y = s.periodic_y;
+  return in;
+}
+
+// The initial ice block, built one x-layer at a time from downstream up, so
+// that each layer's ids are contiguous; returns each layer's first id (the
+// inflow continues the upstream one, the last).
+std::vector<std::uint64_t> add_initial_ice(Particles& p, const SlopeSetup& s, const InflowSpec& in,
+                                           std::uint64_t& id) {
+  const real d = s.spacing;
   std::vector<std::uint64_t> layer_first;
   for (int ix = s.ice_length - 1; ix >= 0; --ix) {
     layer_first.push_back(id);
     for (int iz = 0; iz < s.ice_layers; ++iz)
       for (int iy = 0; iy < s.width; ++iy)
-        p.add(Kind::Fluid, Vec3(in.x_insert + ix * d, in.y0 + iy * d, in.z0 + iz * d), m, rho0,
-              id++);
+        p.add(Kind::Fluid, Vec3(in.x_insert + ix * d, in.y0 + iy * d, in.z0 + iz * d), in.mass,
+              in.rho0, id++);
   }
+  return layer_first;
+}
+}  // namespace
+
+Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real end_time) {
+  check_slope(s, params.h);
+  Scene sc;
+  sc.name = "obstacle_slope";
+  const real d = s.spacing;
+  const real rho0 = params.rho0;
+  const real m = rho0 * d * d * d;
+  std::uint64_t id = 0;
+  const std::vector<SolidPart> part = add_solids(sc.particles, s, m, rho0, id);
+  const InflowSpec in = inflow_spec(s, m, rho0);
+  const std::vector<std::uint64_t> layer_first = add_initial_ice(sc.particles, s, in, id);
   sc.solver = params;
   SolverParams& sp = sc.solver;
   sp.periodic = {false, s.periodic_y, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(0, s.bed_width(), 0);
-  check_overlaps(p, part, s, sp);
-
+  check_overlaps(sc.particles, part, s, sp);
   if (s.inflow) {
     sc.inflow.emplace(in);
     if (!layer_first.empty()) sc.inflow->track_layer(layer_first.back());
