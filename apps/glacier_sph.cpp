@@ -23,6 +23,7 @@
 #include "glacier/app/restart.hpp"
 #include "glacier/app/run.hpp"
 #include "glacier/core/error.hpp"
+#include "glacier/core/kernel.hpp"
 #include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/timestep.hpp"
@@ -55,12 +56,12 @@ void install_stop_handlers() {
 void print_scene_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const real h = sp.h;
-  const real s = sp.h / cfg.real_value("kernel.h_factor");  // the spacing, after scene.resolution
+  const real s = sc.spacing;  // after scene.resolution
   const real u = sc.velocity_scale;
   const RunUnits units = run_units(cfg);
   os << "  particles        " << sc.particles.size() << " (" << sc.particles.count(Kind::Fluid)
      << " fluid, " << sc.particles.count(Kind::Boundary) << " boundary)\n";
-  os << "  h                " << h << " (support " << 2 * h << ")\n";
+  os << "  h                " << h << " (support " << CubicSpline(h).support() << ")\n";
   if (units.scaled()) {
     os << "  units            dimensionless: U = " << units.velocity << " m/s, L = " << units.length
        << " m, time unit L/U = " << units.length / units.velocity << " s ("
@@ -409,8 +410,12 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
   if (!data.meta.restart)
     throw IoError("snapshot '" + path + "' holds no restart state (written by glacier_sph " +
                   data.meta.version + ", before snapshots were restart points)");
-  const std::vector<ConfigDifference> diffs =
-      physics_differences(data.meta.config_text, s.cfg.to_ini());
+  std::vector<ConfigDifference> diffs;
+  try {
+    diffs = physics_differences(data.meta.config_text, s.cfg.to_ini());
+  } catch (const ConfigError& e) {  // a damaged file
+    throw IoError("snapshot '" + path + "': its config cannot be read: " + e.what());
+  }
   if (!diffs.empty()) {
     std::ostringstream os;
     os << "the config differs from the one snapshot '" << path
@@ -435,7 +440,7 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
 // failing state beside the snapshots already written.
 std::string with_failure_state(const NumericalError& e, Recorder& rec, const Scene& sc,
                                long last_step, double last_time) {
-  std::string what = e.what();
+  std::string what = explain_failure(e);
   try {
     // An error that does not know its step failed in the step after the last one seen.
     const long step = e.step() >= 0 ? e.step() : last_step + 1;

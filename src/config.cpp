@@ -54,6 +54,11 @@ ParamSpec choice_param(std::string key, std::vector<std::string> choices, std::s
 ParamSpec string_param(std::string key, std::string def, std::string desc) {
   return make_spec(std::move(key), ParamType::String, std::move(def), "", std::move(desc));
 }
+// A key a restart may change: it says what to write or how far to go.
+ParamSpec free_on_restart(ParamSpec p) {
+  p.changes_physics = false;
+  return p;
+}
 ParamSpec vec3_param(std::string key, std::string def, std::string unit, std::string desc) {
   ParamSpec p =
       make_spec(std::move(key), ParamType::Vec3, std::move(def), std::move(unit), std::move(desc));
@@ -102,12 +107,6 @@ std::size_t edit_distance(const std::string& a, const std::string& b) {
     std::swap(prev, cur);
   }
   return prev[b.size()];
-}
-
-const ParamSpec* find_spec(const std::string& key) {
-  for (const ParamSpec& p : parameter_specs())
-    if (p.key == key) return &p;
-  return nullptr;
 }
 
 const char* type_name(ParamType t) {
@@ -213,9 +212,10 @@ std::string ParamSpec::range_text() const {
   return "";
 }
 
-const std::vector<ParamSpec>& parameter_specs() {
-  // Immutable after first use: the one declaration of every key.
-  static const std::vector<ParamSpec> specs = {
+namespace {
+// The declarations of the scene and its sizes.
+std::vector<ParamSpec> scene_specs() {
+  return {
       choice_param("scene.type", {"film", "column", "obstacle_slope", "dam_break"},
                    "built-in scene: a Newtonian film on an incline (periodic in x and y), a "
                    "hydrostatic column in an open box, the paper's slope with a pillar and "
@@ -244,6 +244,12 @@ const std::vector<ParamSpec>& parameter_specs() {
       vec3_param("dam.size", "1 1 1", "m",
                  "dam_break: the water block in the tank's corner at the origin; round(size / "
                  "spacing) - 1 particles along each axis (39 at 1 m and 0.025 m)"),
+  };
+}
+
+// The declarations of the obstacle slope.
+std::vector<ParamSpec> slope_specs() {
+  return {
       int_param("slope.length", "100", 4, 100000, "bed particles along the slope (x)"),
       int_param("slope.width", "26", 1, 100000, "bed particles across the slope (y)"),
       int_param("slope.layers", "4", 1, 50,
@@ -279,6 +285,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "remove ice that passes the end of the slope or falls below outflow.depth"),
       real_param("outflow.depth", "5", "spacing", 0, kInf,
                  "ice below this distance under the bed surface is removed", true),
+  };
+}
+
+// The declarations of the units, the kernel, the physics and the viscosity.
+std::vector<ParamSpec> physics_specs() {
+  return {
       real_param("scales.velocity", "0", "m/s", 0, kInf,
                  "reference velocity U; when positive the run is dimensionless: nu is read in "
                  "m^2/s and divided by U L, gravity (vector) multiplied by L / U^2, times are in "
@@ -307,6 +319,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                 "and reported)"),
       bool_param("viscosity.warm_start", "true",
                  "implicit: start each solve from the last step's viscous increment"),
+  };
+}
+
+// The declarations of the time stepping and the watchdog.
+std::vector<ParamSpec> time_specs() {
+  return {
       real_param("time.dt", "0.001125", "s", 0, kInf,
                  "the time step of dt_policy = fixed; with adaptive, the largest step (with "
                  "scales.velocity: in units of L / U)",
@@ -324,12 +342,19 @@ const std::vector<ParamSpec>& parameter_specs() {
       real_param("time.dt_floor", "1e-4", "", 0, 1,
                  "adaptive: a step below dt_floor x time.dt stops the run as a numerical failure "
                  "(exit code 4)"),
-      real_param("time.end", "2.5", "s", 0, kInf,
-                 "simulated end time (with scales.velocity: in units of L / U)", true),
+      free_on_restart(real_param("time.end", "2.5", "s", 0, kInf,
+                                 "simulated end time (with scales.velocity: in units of L / U)",
+                                 true)),
       real_param("watchdog.speed_factor", "50", "", 0, kInf,
                  "a fluid speed above this multiple of the scene's velocity scale (printed by "
                  "--dry-run), or any non-finite value, stops the run with exit code 4 and a "
                  "snapshot of the failing state; 0 checks non-finite values only"),
+  };
+}
+
+// The declarations of the density correction.
+std::vector<ParamSpec> correction_specs() {
+  return {
       bool_param("correction.enabled", "true", "density uniformization on or off"),
       choice_param("correction.method", {"pbf", "gradient_shift"},
                    "position-based density constraint, or the paper's density-gradient shift"),
@@ -384,6 +409,12 @@ const std::vector<ParamSpec>& parameter_specs() {
                  "step alpha of the gradient shift, in units of h^2", true),
       choice_param("correction.shift_weight", {"kernel", "paper"},
                    "gradient-shift weight: kernel gradient (convergent) or the paper's sqrt(r)"),
+  };
+}
+
+// The declarations of the clusters and the neighbour grid.
+std::vector<ParamSpec> cluster_specs() {
+  return {
       bool_param("clusters.enabled", "false", "group formation and fluidization on or off"),
       real_param("clusters.epsilon", "0", "m/s", 0, kInf,
                  "velocity tolerance of group formation and fluidization"),
@@ -392,16 +423,48 @@ const std::vector<ParamSpec>& parameter_specs() {
                    "by epsilon or more"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
-      string_param("output.dir", "out",
-                   "output folder (created if missing; relative to the working directory)"),
-      string_param("output.prefix", "snapshot",
-                   "file-name prefix of snapshots (PREFIX_000000.h5) and the series (PREFIX.xmf)"),
-      real_param("output.interval", "0", "s", 0, kInf,
-                 "simulated time between snapshots; 0 writes only the first and last state"),
-      bool_param("output.snapshots", "true", "write HDF5 snapshots and their XDMF series"),
-      bool_param("output.diagnostics", "true", "write diagnostics.csv, one row per step"),
   };
+}
+
+// The declarations of the output.
+std::vector<ParamSpec> output_specs() {
+  return {
+      free_on_restart(
+          string_param("output.dir", "out",
+                       "output folder (created if missing; relative to the working directory)")),
+      free_on_restart(string_param(
+          "output.prefix", "snapshot",
+          "file-name prefix of snapshots (PREFIX_000000.h5) and the series (PREFIX.xmf)")),
+      free_on_restart(
+          real_param("output.interval", "0", "s", 0, kInf,
+                     "simulated time between snapshots; 0 writes only the first and last state")),
+      free_on_restart(
+          bool_param("output.snapshots", "true", "write HDF5 snapshots and their XDMF series")),
+      free_on_restart(
+          bool_param("output.diagnostics", "true", "write diagnostics.csv, one row per step")),
+  };
+}
+
+}  // namespace
+
+const std::vector<ParamSpec>& parameter_specs() {
+  // Immutable after first use: the one declaration of every key, section by section.
+  static const std::vector<ParamSpec> specs = [] {
+    std::vector<ParamSpec> all;
+    for (auto part : {scene_specs, slope_specs, physics_specs, time_specs, correction_specs,
+                      cluster_specs, output_specs}) {
+      const std::vector<ParamSpec> section = part();
+      all.insert(all.end(), section.begin(), section.end());
+    }
+    return all;
+  }();
   return specs;
+}
+
+const ParamSpec* find_param(const std::string& key) {
+  for (const ParamSpec& p : parameter_specs())
+    if (p.key == key) return &p;
+  return nullptr;
 }
 
 Config::Config() {
@@ -415,7 +478,7 @@ const Setting& Config::setting(const std::string& key) const {
 }
 
 void Config::set(const std::string& key, const std::string& value, const std::string& origin) {
-  const ParamSpec* spec = find_spec(key);
+  const ParamSpec* spec = find_param(key);
   if (!spec)
     throw ConfigError(origin + ": unknown key '" + key + "' (did you mean '" + nearest_key(key) +
                       "'?)");
@@ -462,6 +525,17 @@ void Config::set(const std::string& key, const std::string& value, const std::st
   values_[key] = {v, origin};
 }
 
+void Config::unmatched_choice(const std::string& key,
+                              const std::vector<std::string>& allowed) const {
+  const ParamSpec* spec = find_param(key);
+  const Setting& st = setting(key);
+  std::string names;
+  for (const std::string& a : allowed) names += (names.empty() ? "" : " | ") + a;
+  throw ConfigError(st.origin + ": " + key + " = \"" + st.value +
+                    "\" is not one of the choices; allowed: " + names +
+                    (spec ? " (" + spec->description + ")" : std::string()));
+}
+
 real Config::real_value(const std::string& key) const {
   return std::strtod(setting(key).value.c_str(), nullptr);
 }
@@ -502,7 +576,11 @@ std::string Config::to_ini() const {
 std::vector<IniEntry> read_ini(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw IoError("cannot read the config file '" + path + "'");
-  IniFormatter fmt(path);
+  return parse_ini(in, path);
+}
+
+std::vector<IniEntry> parse_ini(std::istream& in, const std::string& name) {
+  IniFormatter fmt(name);
   const std::vector<CLI::ConfigItem> items = fmt.from_config(in);
   std::vector<IniEntry> out;
   for (std::size_t k = 0; k < items.size(); ++k)
@@ -552,7 +630,7 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
   std::map<std::string, int> seen;
   for (const IniEntry& e : entries) {
     const std::string where = path + ":" + std::to_string(e.line);
-    if (!find_spec(e.key)) {
+    if (!find_param(e.key)) {
       add_unknown(where, e.key);
       continue;
     }
@@ -566,7 +644,7 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
     const auto eq = o.find('=');
     if (eq == std::string::npos) throw ConfigError("--set " + o + ": expected section.key=value");
     const std::string key = trim(o.substr(0, eq));
-    if (!find_spec(key)) add_unknown("command line", key);
+    if (!find_param(key)) add_unknown("command line", key);
     sets.emplace_back(key, o.substr(eq + 1));
   }
   if (unknown_count > kListed)
@@ -605,17 +683,19 @@ const std::vector<AccuracyPreset>& accuracy_presets() {
 }
 
 void apply_accuracy_preset(Config& cfg) {
-  const std::string name = cfg.string_value("scene.accuracy");
-  if (name == "custom") return;
+  std::vector<std::pair<std::string, const AccuracyPreset*>> named = {{"custom", nullptr}};
+  for (const AccuracyPreset& p : accuracy_presets()) named.emplace_back(p.name, &p);
+  const AccuracyPreset* preset = cfg.choice("scene.accuracy", named);
+  if (!preset) return;  // custom
   const std::string origin =
-      "scene.accuracy = " + name + " (" + cfg.setting("scene.accuracy").origin + ")";
-  for (const AccuracyPreset& p : accuracy_presets()) {
-    if (p.name != name) continue;
-    for (const auto& [key, value] : p.values) {
-      // The slope counts its sizes in particles: a preset leaves its resolution.
-      if (key == "scene.resolution" && cfg.string_value("scene.type") == "obstacle_slope") continue;
-      if (cfg.setting(key).origin == "default") cfg.set(key, value, origin);
-    }
+      "scene.accuracy = " + preset->name + " (" + cfg.setting("scene.accuracy").origin + ")";
+  // The slope counts its sizes in particles: a preset leaves its resolution.
+  const bool slope = cfg.choice<bool>(
+      "scene.type",
+      {{"film", false}, {"column", false}, {"obstacle_slope", true}, {"dam_break", false}});
+  for (const auto& [key, value] : preset->values) {
+    if (key == "scene.resolution" && slope) continue;
+    if (cfg.setting(key).origin == "default") cfg.set(key, value, origin);
   }
 }
 
@@ -627,6 +707,13 @@ std::string config_reference_markdown() {
      << "A scene file is INI: `[section]` headers, `key = value` lines, `#` or `;` comments. "
         "Every key below may also be set on the command line with `--set section.key=value` "
         "(repeatable), which wins over the file. Unknown keys are errors.\n";
+  std::string free;
+  for (const ParamSpec& p : parameter_specs())
+    if (!p.changes_physics) free += std::string(free.empty() ? "" : ", ") + "`" + p.key + "`";
+  os << "\nA restart (`--restart`, `--resume`) refuses a config that differs from the snapshot's "
+        "in a key that changes the physics, unless `--force` is given; the keys it may change "
+        "say what to write and how far to go: "
+     << free << ".\n";
   std::string section;
   for (const ParamSpec& p : parameter_specs()) {
     const std::string sec = p.key.substr(0, p.key.find('.'));

@@ -5,6 +5,9 @@
 #include <cmath>
 #include <ostream>
 
+#include "glacier/core/kernel.hpp"
+#include "glacier/solver/watchdog.hpp"
+
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
@@ -30,7 +33,7 @@ std::vector<DtLimit> exceeded_dt_limits(const Scene& sc) {
 real listed_neighbours(const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const real s = sc.spacing > 0 ? sc.spacing : sp.h;
-  return real(4.0 / 3.0 * M_PI) * std::pow(2 * sp.h * (1 + sp.skin) / s, 3);
+  return real(4.0 / 3.0 * M_PI) * std::pow(CubicSpline(sp.h).support() * (1 + sp.skin) / s, 3);
 }
 
 void configure_allocator() {
@@ -62,6 +65,25 @@ double memory_estimate_bytes(const Scene& sc) {
                 listed * 8.0 * listed_neighbours(sc));
 }
 
+std::string explain_failure(const NumericalError& e) {
+  const auto* w = dynamic_cast<const WatchdogError*>(&e);
+  if (!w) return e.what();
+  const char* const fixes[] = {
+      w->viscosity() == ViscosityMethod::Explicit
+          ? "lower time.dt, set time.dt_policy = adaptive, or set viscosity.method = implicit "
+            "(no viscous limit)"
+          : "lower time.dt or set time.dt_policy = adaptive",
+      "the correction moved the particle too far in one step: lower time.dt or time.cfl, "
+      "raise correction.max_iterations, or lower correction.omega or correction.chebyshev",
+      "lower time.dt or set time.dt_policy = adaptive",
+      "a cluster's mean velocity ran away: lower time.dt, or raise clusters.epsilon"};
+  std::string m = "watchdog: " + w->subject();
+  if (w->speeding()) m += " (watchdog.speed_factor x the scene's velocity scale)";
+  m += ", " + w->where() + "; likely fix: " + fixes[static_cast<int>(w->stage())];
+  if (w->speeding()) m += " (or raise watchdog.speed_factor if such speeds are real)";
+  return m;
+}
+
 long fixed_step_count(const Scene& sc) {
   return static_cast<long>(std::ceil(sc.end_time / sc.solver.dt - 1e-9));
 }
@@ -91,6 +113,33 @@ void restore_scene(Scene& sc, Particles particles, const RestartState& r) {
   if (sc.outflow) sc.outflow->removed = r.outflow_removed;
   if (sc.escape) sc.escape->removed = r.escaped;
 }
+
+namespace {
+// A step's statistics added to the run's.
+void add_step(RunSummary& sum, const StepStats& st, const Particles& p) {
+  sum.particle_steps += p.size();
+  sum.fluid_particle_steps += p.count(Kind::Fluid);
+  sum.inserted += st.inserted;
+  sum.removed += st.removed;
+  sum.escaped += st.escaped;
+  sum.last = st;
+  sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
+  sum.mean_of_mean_density_error += st.mean_density_error;
+  sum.most_iterations = std::max(sum.most_iterations, st.iterations);
+  sum.peak_speed = std::max(sum.peak_speed, st.max_speed);
+  sum.total_iterations += st.iterations;
+  sum.unconverged_steps += st.converged ? 0 : 1;
+  sum.viscosity_iterations += st.viscosity_iterations;
+  sum.most_viscosity_iterations = std::max(sum.most_viscosity_iterations, st.viscosity_iterations);
+  sum.worst_viscosity_residual = std::max(sum.worst_viscosity_residual, st.viscosity_residual);
+  sum.viscosity_unconverged_steps += st.viscosity_converged ? 0 : 1;
+  sum.times.grid += st.times.grid;
+  sum.times.viscosity += st.times.viscosity;
+  sum.times.correction += st.times.correction;
+  sum.times.clusters += st.times.clusters;
+  sum.times.other += st.times.other;
+}
+}  // namespace
 
 RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const StepObserver& on_step,
                      long max_steps, const RestartState* resume) {
@@ -134,28 +183,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     st.dt_limit = reason;
     st.last = (adaptive ? solver.time() >= sc.end_time - tiny : k + 1 == nsteps) ||
               (max_steps > 0 && k + 1 - first == max_steps);
-    sum.particle_steps += sc.particles.size();
-    sum.fluid_particle_steps += sc.particles.count(Kind::Fluid);
-    sum.inserted += st.inserted;
-    sum.removed += st.removed;
-    sum.escaped += st.escaped;
-    sum.last = st;
-    sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
-    sum.mean_of_mean_density_error += st.mean_density_error;
-    sum.most_iterations = std::max(sum.most_iterations, st.iterations);
-    sum.peak_speed = std::max(sum.peak_speed, st.max_speed);
-    sum.total_iterations += st.iterations;
-    sum.unconverged_steps += st.converged ? 0 : 1;
-    sum.viscosity_iterations += st.viscosity_iterations;
-    sum.most_viscosity_iterations =
-        std::max(sum.most_viscosity_iterations, st.viscosity_iterations);
-    sum.worst_viscosity_residual = std::max(sum.worst_viscosity_residual, st.viscosity_residual);
-    sum.viscosity_unconverged_steps += st.viscosity_converged ? 0 : 1;
-    sum.times.grid += st.times.grid;
-    sum.times.viscosity += st.times.viscosity;
-    sum.times.correction += st.times.correction;
-    sum.times.clusters += st.times.clusters;
-    sum.times.other += st.times.other;
+    add_step(sum, st, sc.particles);
     if (on_step) on_step(solver, sc.particles, st);
     if (log && report_every > 0 && (k % report_every == 0 || st.last)) {
       *log << "step " << solver.step_count() << "  t " << solver.time() << "  dt " << st.dt
