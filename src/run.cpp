@@ -66,6 +66,10 @@ double memory_estimate_bytes(const Scene& sc) {
 }
 
 std::string explain_failure(const NumericalError& e) {
+  if (dynamic_cast<const DtCollapseError*>(&e))
+    return std::string(e.what()) +
+           " = time.dt_floor x time.dt; the flow is blowing up: check the scene, or lower "
+           "time.dt_floor to go on";
   const auto* w = dynamic_cast<const WatchdogError*>(&e);
   if (!w) return e.what();
   const char* const fixes[] = {

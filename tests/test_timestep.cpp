@@ -75,7 +75,9 @@ TEST_CASE("a collapsing step stops the run with the numerical-failure error", "[
     DtController d(ts);
     d.next(sp, 1e4, 0, 1);
   } catch (const NumericalError& err) {
-    CHECK_THAT(err.what(), Catch::Contains("time.dt_floor") && Catch::Contains("cfl"));
+    // The core names the limit; the app's explanation adds the keys.
+    CHECK_THAT(err.what(), Catch::Contains("cfl") && !Catch::Contains("time.dt_floor"));
+    CHECK_THAT(explain_failure(err), Catch::Contains("time.dt_floor") && Catch::Contains("cfl"));
   }
 }
 

@@ -312,7 +312,7 @@ class Solver {
 
   static GridSpec grid_spec(const SolverParams& prm) {
     GridSpec g;
-    g.radius = 2 * prm.h * (1 + prm.skin);
+    g.radius = CubicSpline(prm.h).support() * (1 + prm.skin);
     g.periodic = prm.periodic;
     g.lo = prm.domain_lo;
     g.hi = prm.domain_hi;

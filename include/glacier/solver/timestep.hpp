@@ -1,5 +1,5 @@
 // Time-step limits (docs/model.md §3) and the adaptive step controller.
-//   CFL          C h / v_max          (C = time.cfl, 0.25 by default)
+//   CFL          C h / v_max          (C the CFL number, 0.25 by default)
 //   body force   0.25 sqrt(h / |g|)
 //   viscosity    0.125 h^2 / nu       (explicit viscosity only)
 #pragma once
@@ -47,12 +47,20 @@ inline DtLimits dt_limits(const SolverParams& sp, real speed, real cfl = real(0.
 
 enum class DtPolicy { Fixed, Adaptive };
 
+/// The adaptive step fell below its floor. what() gives the step, the limit
+/// that set it and the floor; the app adds which settings these are
+/// (explain_failure, app/run.hpp).
+class DtCollapseError : public NumericalError {
+ public:
+  using NumericalError::NumericalError;
+};
+
 struct TimeStepping {
   DtPolicy policy = DtPolicy::Fixed;
   real cfl = 0.25;    ///< C of the CFL limit C h / v_max
   real safety = 1;    ///< adaptive: dt = safety x the smallest limit
   real growth = 1.2;  ///< adaptive: dt may grow by at most this factor per step
-  real dt_max = 0;    ///< adaptive: largest dt (time.dt); also the first step's bound
+  real dt_max = 0;    ///< adaptive: largest dt; also the first step's bound
   real floor = 1e-4;  ///< adaptive: a dt below floor x dt_max stops the run
 };
 
@@ -81,9 +89,8 @@ class DtController {
       std::ostringstream os;
       os << "the adaptive time step collapsed to " << dt << " at t = " << time << " (the " << a.name
          << " limit at maximum speed " << max_speed << "), below the floor "
-         << ts_.floor * ts_.dt_max << " = time.dt_floor x time.dt; the flow is blowing up: "
-         << "check the scene, or lower time.dt_floor to go on";
-      throw NumericalError(os.str(), steps_ + 1, time);
+         << ts_.floor * ts_.dt_max;
+      throw DtCollapseError(os.str(), steps_ + 1, time);
     }
     const real left = end - time;
     if (left < dt * (1 + 1e-9)) {
