@@ -24,6 +24,8 @@
 #include "glacier/physics/explicit_viscosity.hpp"
 #include "glacier/physics/implicit_viscosity.hpp"
 #include "glacier/physics/wall_velocity.hpp"
+#include "glacier/solver/cluster_stage.hpp"
+#include "glacier/solver/fingerprint.hpp"
 #include "glacier/solver/params.hpp"
 #include "glacier/solver/state.hpp"
 #include "glacier/solver/stats.hpp"
@@ -58,8 +60,7 @@ class Solver {
     const bool explicit_visc = prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0;
     m.viscosity = (explicit_visc ? shared : 0) + implicit_.bytes();
     m.correction = corrector_.bytes() + (explicit_visc ? 0 : shared);
-    m.clusters = uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
-                 rigid_momentum_.capacity() * sizeof(Vec3) + rigid_mass_.capacity() * sizeof(real);
+    m.clusters = clusters_.bytes();
     return m;
   }
 
@@ -181,7 +182,7 @@ class Solver {
     // of their provisional velocities (the cluster's momentum after the summed
     // forces). The correction then sees the cluster where it would go; after
     // it, form_clusters moves cluster particles rigidly again.
-    if (prm_.clusters) rigid_cluster_velocities(p);
+    if (prm_.clusters) clusters_.rigid_velocities(p);
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
     });
@@ -267,44 +268,13 @@ class Solver {
   }
 
   void mark_density_current(const Particles& p) {
-    density_fingerprint_ = fingerprint(p);
+    density_fingerprint_ = state_fingerprint(p, prm_.exec);
     density_list_ = list_version_;
   }
 
   bool density_current(const Particles& p) const {
     return density_fingerprint_ != 0 && density_list_ == list_version_ &&
-           fingerprint(p) == density_fingerprint_;
-  }
-
-  // A 64-bit fingerprint of what the density depends on besides the list:
-  // the sum over particles of a hash of (i, x, rho, mass, kind), which any
-  // number of threads adds up to the same value. Each word enters as
-  // h = (h ^ w) K with K odd, a bijection of w, so a change to one particle
-  // always changes the sum; changes to several collide with odds of 2^-64.
-  // Never 0.
-  std::uint64_t fingerprint(const Particles& p) const {
-    constexpr std::uint64_t K = 0x9e3779b97f4a7c15ULL;
-    auto bits = [](real v) {
-      std::uint64_t u;
-      std::memcpy(&u, &v, sizeof u);
-      return u;
-    };
-    auto one = [&](Index i) {
-      std::uint64_t h = (static_cast<std::uint64_t>(i) + 1) * K;
-      h = (h ^ bits(p.x[i].x())) * K;
-      h = (h ^ bits(p.x[i].y())) * K;
-      h = (h ^ bits(p.x[i].z())) * K;
-      h = (h ^ bits(p.rho[i])) * K;
-      h = (h ^ bits(p.mass[i]) ^ static_cast<std::uint64_t>(p.kind[i])) * K;
-      h ^= h >> 31;  // splitmix64's finalizer, a bijection too
-      h *= 0xbf58476d1ce4e5b9ULL;
-      h ^= h >> 27;
-      h *= 0x94d049bb133111ebULL;
-      return h ^ (h >> 31);
-    };
-    const Index n = p.size();
-    const std::uint64_t sum = static_cast<std::uint64_t>(n) + parallel_sum_exact(prm_.exec, n, one);
-    return sum == 0 ? 1 : sum;
+           state_fingerprint(p, prm_.exec) == density_fingerprint_;
   }
 
   // The provisional position, computed the same way wherever it is needed.
@@ -399,61 +369,11 @@ class Solver {
     ++builds_;
   }
 
-  // The clusters of the previous step (compact ids in p.cluster; particles
-  // removed since only leave gaps) each get their members' mean velocity.
-  void rigid_cluster_velocities(Particles& p) {
-    const Index n = p.size();
-    std::int32_t count = 0;
-    for (Index i = 0; i < n; ++i) count = std::max(count, p.cluster[i] + 1);
-    if (count == 0) return;
-    rigid_momentum_.assign(static_cast<std::size_t>(count), Vec3::Zero());
-    rigid_mass_.assign(static_cast<std::size_t>(count), 0);
-    for (Index i = 0; i < n; ++i) {
-      const std::int32_t c = p.cluster[i];
-      if (c == kNoCluster || p.kind[i] != Kind::Fluid) continue;
-      rigid_momentum_[c] += p.mass[i] * p.v[i];
-      rigid_mass_[c] += p.mass[i];
-    }
-    for (Index i = 0; i < n; ++i) {
-      const std::int32_t c = p.cluster[i];
-      if (c != kNoCluster && p.kind[i] == Kind::Fluid) p.v[i] = rigid_momentum_[c] / rigid_mass_[c];
-    }
-  }
-
-  // Fluidization of cluster particles whose velocity (after the correction)
-  // changed by epsilon or more, then group formation among the rest; every
-  // cluster particle takes its cluster's mean velocity and moves rigidly with
-  // it over the step (the correction's small moves of cluster particles are
-  // discarded: they are what the cluster's rigidity resists).
+  // Group formation over a list that holds every pair within the support.
   void form_clusters(Particles& p, StepStats& st) {
-    const Index n = p.size();
-    const real eps = prm_.cluster_epsilon;
     refresh_list(p);
-    eligible_.assign(static_cast<std::size_t>(n), 0);
-    Index fluidized = 0;
-    for (Index i = 0; i < n; ++i) {
-      if (p.kind[i] != Kind::Fluid) continue;
-      const bool was_in_cluster = p.cluster[i] != kNoCluster;
-      if (was_in_cluster && fluidizes(p.v[i], p.v_prev[i], eps, prm_.fluidization)) {
-        ++fluidized;
-        continue;
-      }
-      eligible_[i] = 1;
-    }
-    build_clusters(p, p.v, eligible_, list_, grid_, kernel_.support(), eps, uf_, clusters_);
-    const real dt = prm_.dt;
-    for (Index i = 0; i < n; ++i) {
-      const std::int32_t c = clusters_.id[i];
-      p.cluster[i] = c;
-      p.cluster_size[i] = c == kNoCluster ? 1 : clusters_.size[c];
-      if (c == kNoCluster) continue;
-      p.v[i] = clusters_.mean_velocity[c];
-      p.x[i] = x_old_[i] + dt * p.v[i];
-    }
-    st.clusters = clusters_.count();
-    st.largest_cluster = clusters_.largest();
-    st.cluster_particles = clusters_.members();
-    st.fluidized = fluidized;
+    clusters_.form(p, list_, grid_, kernel_.support(), prm_.cluster_epsilon, prm_.fluidization,
+                   x_old_, prm_.dt, st);
   }
 
   void check_state(const Particles& p, WatchdogStage stage) const {
@@ -466,14 +386,10 @@ class Solver {
   NeighborList list_;
   DensityCorrector corrector_;
   ImplicitViscosity implicit_;
-  UnionFind uf_;
-  ClusterSet clusters_;
+  ClusterStage clusters_;
   std::vector<Vec3> x_old_, x_list_, u_visc_;
   std::vector<Vec3> visc_sums_;  ///< empty but during the viscous step (the corrector's sums)
-  std::vector<std::uint8_t> eligible_;
-  std::vector<Index> moved_;  ///< refresh_list: the fluid particles that moved far
-  std::vector<Vec3> rigid_momentum_;
-  std::vector<real> rigid_mass_;
+  std::vector<Index> moved_;     ///< refresh_list: the fluid particles that moved far
   real time_ = 0;
   long steps_ = 0;
   int builds_ = 0;

@@ -1,0 +1,89 @@
+// The group-formation stage of a step (docs/model.md §1.12-1.13): before
+// the correction, each cluster's particles take its mean provisional
+// velocity; after it, cluster particles whose velocity changed by epsilon or
+// more return to fluid, the rest join clusters (physics/clusters.hpp), and
+// each cluster moves rigidly over the step. Its buffers are its own.
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <vector>
+
+#include "glacier/core/particles.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/physics/clusters.hpp"
+#include "glacier/solver/stats.hpp"
+
+namespace glacier {
+
+class ClusterStage {
+ public:
+  // The clusters of the previous step (compact ids in p.cluster; particles
+  // removed since only leave gaps) each get their members' mean velocity.
+  void rigid_velocities(Particles& p) {
+    const Index n = p.size();
+    std::int32_t count = 0;
+    for (Index i = 0; i < n; ++i) count = std::max(count, p.cluster[i] + 1);
+    if (count == 0) return;
+    rigid_momentum_.assign(static_cast<std::size_t>(count), Vec3::Zero());
+    rigid_mass_.assign(static_cast<std::size_t>(count), 0);
+    for (Index i = 0; i < n; ++i) {
+      const std::int32_t c = p.cluster[i];
+      if (c == kNoCluster || p.kind[i] != Kind::Fluid) continue;
+      rigid_momentum_[c] += p.mass[i] * p.v[i];
+      rigid_mass_[c] += p.mass[i];
+    }
+    for (Index i = 0; i < n; ++i) {
+      const std::int32_t c = p.cluster[i];
+      if (c != kNoCluster && p.kind[i] == Kind::Fluid) p.v[i] = rigid_momentum_[c] / rigid_mass_[c];
+    }
+  }
+
+  // Fluidization of cluster particles whose velocity (after the correction)
+  // changed by epsilon or more, then group formation among the rest; every
+  // cluster particle takes its cluster's mean velocity and moves rigidly with
+  // it over the step (the correction's small moves of cluster particles are
+  // discarded: they are what the cluster's rigidity resists).
+  void form(Particles& p, const NeighborList& list, const NeighborGrid& grid, real reach, real eps,
+            FluidizationRule rule, const std::vector<Vec3>& x_old, real dt, StepStats& st) {
+    const Index n = p.size();
+    eligible_.assign(static_cast<std::size_t>(n), 0);
+    Index fluidized = 0;
+    for (Index i = 0; i < n; ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      const bool was_in_cluster = p.cluster[i] != kNoCluster;
+      if (was_in_cluster && fluidizes(p.v[i], p.v_prev[i], eps, rule)) {
+        ++fluidized;
+        continue;
+      }
+      eligible_[i] = 1;
+    }
+    build_clusters(p, p.v, eligible_, list, grid, reach, eps, uf_, clusters_);
+    for (Index i = 0; i < n; ++i) {
+      const std::int32_t c = clusters_.id[i];
+      p.cluster[i] = c;
+      p.cluster_size[i] = c == kNoCluster ? 1 : clusters_.size[c];
+      if (c == kNoCluster) continue;
+      p.v[i] = clusters_.mean_velocity[c];
+      p.x[i] = x_old[i] + dt * p.v[i];
+    }
+    st.clusters = clusters_.count();
+    st.largest_cluster = clusters_.largest();
+    st.cluster_particles = clusters_.members();
+    st.fluidized = fluidized;
+  }
+
+  std::size_t bytes() const {
+    return uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
+           rigid_momentum_.capacity() * sizeof(Vec3) + rigid_mass_.capacity() * sizeof(real);
+  }
+
+ private:
+  UnionFind uf_;
+  ClusterSet clusters_;
+  std::vector<std::uint8_t> eligible_;
+  std::vector<Vec3> rigid_momentum_;
+  std::vector<real> rigid_mass_;
+};
+
+}  // namespace glacier
