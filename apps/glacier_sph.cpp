@@ -225,19 +225,23 @@ class Progress {
         log_(log),
         end_(end_time) {}
 
-  void update(const Solver& s, const StepStats& st, Index n, double wall, bool last) {
+  // The throughput counts the moving (fluid) particles alone: the fixed
+  // boundary costs little and would inflate it.
+  void update(const Solver& s, const StepStats& st, const Particles& p, double wall, bool last) {
     const bool plain_due = wall - last_plain_ >= every_s_ || last;
     const bool bar_due = tty_ && (wall - last_bar_ >= 0.2 || last);
     if (!plain_due && !bar_due) return;
+    const Index n = p.size(), fluid = p.count(Kind::Fluid);
     const double frac = end_ > 0 ? std::min(1.0, double(s.time() / end_)) : 1.0;
     const double sps = wall > 0 ? s.step_count() / wall : 0;
     const double eta = frac > 0 ? wall * (1 - frac) / frac : 0;
     std::ostringstream os;
     os << std::setprecision(4) << "t " << s.time() << " (" << std::fixed << std::setprecision(1)
        << 100 * frac << "%)  " << std::setprecision(0) << sps << " steps/s  " << std::scientific
-       << std::setprecision(2) << sps * n << " particle-steps/s  ETA " << std::fixed
-       << std::setprecision(0) << eta << " s  particles " << n << "  clusters " << st.clusters
-       << "  density error " << std::scientific << std::setprecision(2) << st.max_density_error;
+       << std::setprecision(2) << sps * fluid << " moving particle-steps/s  ETA " << std::fixed
+       << std::setprecision(0) << eta << " s  particles " << fluid << " moving + " << n - fluid
+       << " fixed  clusters " << st.clusters << "  density error " << std::scientific
+       << std::setprecision(2) << st.max_density_error;
     if (bar_due) {
       const int width = 24, filled = static_cast<int>(frac * width);
       std::cout << "\r[" << std::string(filled, '#') << std::string(width - filled, '.') << "] "
@@ -487,7 +491,7 @@ RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOption
     rec.after_step(solver, p, st, st.dt_limit, wall);
     last_step = solver.step_count();
     last_time = solver.time();
-    progress.update(solver, st, p.size(), wall, st.last);
+    progress.update(solver, st, p, wall, st.last);
     if (st.last) {
       rec.finish(solver, p);
       out.memory = solver.memory();
@@ -521,8 +525,10 @@ void report_run(std::ostream& done, const Scene& sc, const RunOutcome& out, cons
   const SolverMemory& memory = out.memory;
   done << "done: " << sum.steps << " steps in " << std::fixed << std::setprecision(2)
        << sum.wall_seconds << " s (" << std::setprecision(0)
+       << (sum.wall_seconds > 0 ? sum.fluid_particle_steps / sum.wall_seconds : 0)
+       << " moving particle-steps/s; with the fixed boundary "
        << (sum.wall_seconds > 0 ? sum.particle_steps / sum.wall_seconds : 0)
-       << " particle-steps/s), worst density error " << std::scientific << std::setprecision(3)
+       << "), worst density error " << std::scientific << std::setprecision(3)
        << sum.worst_density_error << ", most iterations " << sum.most_iterations
        << ", steps at the iteration cap " << sum.unconverged_steps << "\n"
        << "mean iterations per step " << std::defaultfloat << std::setprecision(4)

@@ -5,6 +5,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <memory>
@@ -574,8 +575,27 @@ std::string Config::to_ini() const {
 }
 
 std::vector<IniEntry> read_ini(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw IoError("cannot read the config file '" + path + "'");
+  // A folder opens as a stream that reads as empty: it would run the default
+  // scene with every default. Anything but a readable regular file is
+  // refused, naming what the path is.
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::file_status st = fs::status(path, ec);
+  std::string what;
+  if (!fs::exists(st))
+    what = "does not exist";
+  else if (fs::is_directory(st))
+    what = "is a directory";
+  else if (!fs::is_regular_file(st))
+    what = "is not a regular file";
+  std::ifstream in;
+  if (what.empty()) {
+    in.open(path);
+    if (!in) what = "cannot be read";
+  }
+  if (!what.empty())
+    throw ConfigError("the config file '" + path + "' " + what +
+                      " (give the path of a scene file, e.g. configs/obstacle_slope.ini)");
   return parse_ini(in, path);
 }
 

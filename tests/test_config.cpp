@@ -98,7 +98,7 @@ TEST_CASE("a bad value names the key, the value, the range and file:line", "[con
     CHECK_THROWS_WITH(load_config(path, {}), Catch::Contains(c.expect));
     CHECK_THROWS_AS(load_config(path, {}), ConfigError);
   }
-  CHECK_THROWS_AS(load_config("/nonexistent/glacier.ini", {}), IoError);
+  CHECK_THROWS_AS(load_config("/nonexistent/glacier.ini", {}), ConfigError);
 }
 
 TEST_CASE("vectors, booleans, enums, quoted strings and comments parse", "[config]") {
@@ -211,7 +211,7 @@ TEST_CASE("the executable's exit codes", "[config][app]") {
   CHECK(run(cfg + " --dry-run --set physics.nu=-1") == kExitConfig);
   CHECK(run(cfg + " --dry-run --physics.nuu 1") == kExitUsage);  // unknown option
   CHECK(run(cfg + " --dry-run --set physics.nuu=1") == kExitConfig);
-  CHECK(run("/nonexistent.ini --dry-run") == kExitIo);
+  CHECK(run("/nonexistent.ini --dry-run") == kExitConfig);
   const fs::path out = fs::temp_directory_path() / "glacier_exit codes";
   fs::remove_all(out);
   const std::string run_args =
@@ -220,6 +220,24 @@ TEST_CASE("the executable's exit codes", "[config][app]") {
   CHECK(run(run_args) == kExitIo);  // refuses to overwrite the first run's snapshots
   CHECK(run(run_args + " --overwrite") == kExitOk);
   CHECK(run(cfg + " --dry-run --log /nonexistent/dir/log.txt") == kExitIo);
+}
+
+TEST_CASE("a config path that is not a readable regular file is a config error naming it",
+          "[config][app]") {
+  const fs::path dir = fs::temp_directory_path() / "glacier_config_is_a_folder";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  // A folder read as a stream is empty: before this check it ran the default
+  // scene with every default and wrote output.
+  const test::AppRun r = test::run_app(
+      dir.string() + " --quiet --set time.end=0.01 --set output.dir=" + (dir / "out").string());
+  CHECK(r.exit_code == kExitConfig);
+  CHECK_THAT(r.err, Catch::Contains(dir.string()) && Catch::Contains("is a directory"));
+  CHECK_FALSE(fs::exists(dir / "out"));
+  CHECK_THROWS_WITH(load_config((dir / "missing.ini").string(), {}),
+                    Catch::Contains("missing.ini") && Catch::Contains("does not exist"));
+  CHECK_THROWS_AS(load_config("/dev/null", {}), ConfigError);  // not a regular file
+  fs::remove_all(dir);
 }
 
 TEST_CASE("an accuracy preset fills the keys left at their defaults, and explicit keys win",
