@@ -26,6 +26,7 @@
 #include "glacier/core/kernel.hpp"
 #include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
 #include "glacier/scene/scenes.hpp"
+#include "glacier/scene/slope.hpp"
 #include "glacier/solver/timestep.hpp"
 
 using namespace glacier;
@@ -52,6 +53,28 @@ void install_stop_handlers() {
   std::signal(SIGXFSZ, SIG_IGN);
 }
 
+// The friction law, the steady sliding speed it gives a slab of the scene's
+// thickness, and the Froude number at the speed the ice is expected to move.
+void print_sliding_summary(std::ostream& os, const Scene& sc) {
+  const SolverParams& sp = sc.solver;
+  const FrictionParams& f = sp.friction;
+  const real H = sc.thickness;
+  if (!(H > 0)) return;
+  const real gx = std::abs(sp.gravity.x());
+  if (f.on()) {
+    os << "  friction         " << (f.law == FrictionLaw::Linear ? "linear" : "weertman")
+       << ", tau_b = beta2 |u_b|^(m-1) u_b, beta2 = " << f.beta2 << ", m = " << f.m << "\n";
+    if (gx > 0)
+      os << "  sliding speed    " << steady_sliding_speed(f, sp.rho0, gx, H)
+         << " steady, for a slab of thickness H = " << H << " (rho0 g_x H = beta2 u_b^m)\n";
+  }
+  // The speed the ice moves at: the steady sliding speed, else the reference one.
+  const real u = f.on() && gx > 0 ? steady_sliding_speed(f, sp.rho0, gx, H) : sc.velocity_scale;
+  os << "  Froude number    " << froude_number(u, sp.gravity, H)
+     << " = U / sqrt(g_n H) at U = " << u << ", H = " << H
+     << (froude_number(u, sp.gravity, H) < 1 ? " (subcritical)" : " (supercritical)") << "\n";
+}
+
 // The particles, the kernel, the units and the flow boundaries.
 void print_scene_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const SolverParams& sp = sc.solver;
@@ -76,6 +99,7 @@ void print_scene_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   }
   os << "  gravity          (" << sp.gravity.x() << ", " << sp.gravity.y() << ", " << sp.gravity.z()
      << "), |g| = " << sp.gravity.norm() << "\n";
+  print_sliding_summary(os, sc);
   if (sc.inflow)
     os << "  inflow           a layer of " << sc.inflow->layer_size()
        << " particles at x = " << sc.inflow->spec().x_insert

@@ -258,10 +258,15 @@ std::vector<ParamSpec> slope_specs() {
       real_param("slope.angle", "10", "deg", 0, 89.9,
                  "tilt of the bed; gravity is (sin a, 0, -cos a) |g| in the slope frame"),
       bool_param("slope.periodic_y", "true", "periodic across the slope (y)"),
-      choice_param("slope.gravity", {"balance", "vector"},
+      choice_param("slope.gravity", {"balance", "froude", "vector"},
                    "balance: |g| such that a laminar film of the ice thickness H moves at mean "
-                   "speed 1, g sin a H^2 / (3 nu) = 1; vector: physics.gravity as given, in the "
-                   "slope frame"),
+                   "speed 1, g sin a H^2 / (3 nu) = 1; froude: |g| such that the Froude number "
+                   "U / sqrt(g cos a H) at the reference speed U = 1 is slope.froude; vector: "
+                   "physics.gravity as given, in the slope frame"),
+      real_param("slope.froude", "0.3", "", 0, 10,
+                 "slope.gravity = froude: the Froude number the gravity is set for (a glacier "
+                 "is subcritical, well below 1)",
+                 true),
       bool_param("walls.headwall", "true", "a wall across the top (upstream) end of the slope"),
       bool_param("walls.sides", "false",
                  "walls along both sides of the slope (for a slope not periodic in y)"),
@@ -413,6 +418,29 @@ std::vector<ParamSpec> correction_specs() {
   };
 }
 
+// The declarations of the basal friction (docs/model.md §1.14).
+std::vector<ParamSpec> friction_specs() {
+  return {
+      choice_param("friction.law", {"off", "linear", "weertman"},
+                   "sliding law at the bed, tau_b = beta2 |u_b|^(m-1) u_b: off (a no-slip bed), "
+                   "linear (m = 1) or weertman (m = friction.m); the film's and the obstacle "
+                   "slope's bed"),
+      real_param("friction.beta2", "0", "Pa (s/m)^m", 0, kInf,
+                 "the friction coefficient beta^2 (in the run's units; with scales.velocity, "
+                 "tau_b / (rho0 U^2) over (u_b / U)^m); 0: derived from friction.speed"),
+      real_param("friction.speed", "0", "m/s", 0, kInf,
+                 "the steady sliding speed beta2 is derived for, beta2 = rho0 g_x H / speed^m "
+                 "(g_x the down-slope gravity, H the ice or film thickness; in units of U with "
+                 "scales.velocity); 0: beta2 is given"),
+      real_param("friction.m", "0.333333333333", "", 0, 1,
+                 "weertman: the exponent m of the sliding law", true),
+      real_param("friction.regularization", "1e-3", "m/s", 0, kInf,
+                 "weertman: |u_b| is taken as sqrt(|u_b|^2 + u0^2), u0 this, so that the drag "
+                 "stays finite at rest",
+                 true),
+  };
+}
+
 // The declarations of the clusters and the neighbour grid.
 std::vector<ParamSpec> cluster_specs() {
   return {
@@ -453,7 +481,7 @@ const std::vector<ParamSpec>& parameter_specs() {
   static const std::vector<ParamSpec> specs = [] {
     std::vector<ParamSpec> all;
     for (auto part : {scene_specs, slope_specs, physics_specs, time_specs, correction_specs,
-                      cluster_specs, output_specs}) {
+                      friction_specs, cluster_specs, output_specs}) {
       const std::vector<ParamSpec> section = part();
       all.insert(all.end(), section.begin(), section.end());
     }

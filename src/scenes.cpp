@@ -32,6 +32,7 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   // no-slip wall lies half a spacing below the first fluid layer, at z = 0.
   add_lattice(sc.particles, Kind::Fluid, Vec3(0.5 * s, 0.5 * s, 0.5 * s), f.width, f.width,
               f.layers, s, 1, id);
+  const std::uint64_t bed_first = id;
   add_lattice(sc.particles, Kind::Boundary, Vec3(0.5 * s, 0.5 * s, (0.5 - f.bed_layers) * s),
               f.width, f.width, f.bed_layers, s, 1, id);
   scale_density(sc.particles, params.rho0);
@@ -40,12 +41,16 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   sp.periodic = {true, true, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(f.width * s, f.width * s, 0);
+  sp.friction.bed_id_begin = bed_first;
+  sp.friction.bed_id_end = id;
+  sp.friction.spacing = s;
   sc.end_time = end_time;
   // The analytic surface speed; without viscosity there is none, and the
   // free-fall speed over the depth stands in.
-  sc.velocity_scale = sp.nu > 0 ? std::abs(film_velocity(f, sp, f.depth()))
-                                : std::sqrt(sp.gravity.norm() * f.depth());
+  sc.velocity_scale = sp.nu > 0 || sp.friction.on() ? std::abs(film_velocity(f, sp, f.depth()))
+                                                    : std::sqrt(sp.gravity.norm() * f.depth());
   sc.length_scale = f.depth();
+  sc.thickness = f.depth();
   sc.spacing = s;
   sc.next_id = id;
   sc.epilogue = [f, sp](const Particles& end, std::ostream& os, const std::string& profile_csv) {
@@ -66,7 +71,20 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
 }
 
 real film_velocity(const FilmSetup& f, const SolverParams& sp, real z) {
-  return sp.gravity.x() / sp.nu * (f.depth() * z - 0.5 * z * z);
+  auto deformation = [&](real zz) {
+    return sp.nu > 0 ? sp.gravity.x() / sp.nu * (f.depth() * zz - 0.5 * zz * zz) : real(0);
+  };
+  if (!sp.friction.on()) return deformation(z);
+  // The law grips the basal layer, half a spacing above the bed surface: it
+  // moves at the sliding speed, and the deformation profile is counted from it.
+  return film_sliding_speed(f, sp) + deformation(z) - deformation(real(0.5) * f.spacing);
+}
+
+real film_sliding_speed(const FilmSetup& f, const SolverParams& sp) {
+  const real gx = sp.gravity.x();
+  if (!sp.friction.on() || gx == 0) return 0;
+  const real u = steady_sliding_speed(sp.friction, sp.rho0, std::abs(gx), f.depth());
+  return gx > 0 ? u : -u;
 }
 
 FilmProfile measure_film(const Particles& p, const FilmSetup& f, const SolverParams& sp) {
@@ -218,13 +236,19 @@ void check_scene_keys(const Config& cfg, SceneType type) {
                 by + " (its sizes are in [slope], [walls] and [ice])");
 }
 
-// slope.gravity, checked: balance takes no physics.gravity and needs a tilted bed.
+// slope.gravity, checked: balance and froude take no physics.gravity, only
+// froude takes slope.froude, and balance needs a tilted bed.
 SlopeGravity slope_gravity(const Config& cfg) {
-  const SlopeGravity g = cfg.choice<SlopeGravity>(
-      "slope.gravity", {{"balance", SlopeGravity::Balance}, {"vector", SlopeGravity::Vector}});
-  if (g == SlopeGravity::Balance)
+  const SlopeGravity g =
+      cfg.choice<SlopeGravity>("slope.gravity", {{"balance", SlopeGravity::Balance},
+                                                 {"froude", SlopeGravity::Froude},
+                                                 {"vector", SlopeGravity::Vector}});
+  if (g != SlopeGravity::Vector)
     reject_unused(cfg, {"physics.gravity"},
-                  "with slope.gravity = balance (set slope.gravity = vector to give g)");
+                  "with slope.gravity = " + cfg.string_value("slope.gravity") +
+                      " (set slope.gravity = vector to give g)");
+  if (g != SlopeGravity::Froude)
+    reject_unused(cfg, {"slope.froude"}, "without slope.gravity = froude");
   if (g == SlopeGravity::Balance && !(cfg.real_value("slope.angle") > 0))
     throw ConfigError(cfg.setting("slope.angle").origin +
                       ": slope.angle = " + cfg.setting("slope.angle").value +
@@ -350,6 +374,59 @@ void read_correction(const Config& cfg, CorrectionParams& cp) {
       "correction.shift_weight", {{"kernel", ShiftWeight::Kernel}, {"paper", ShiftWeight::Paper}});
 }
 
+// The friction keys but the law.
+const std::vector<std::string> kFrictionValues = {"friction.beta2", "friction.speed", "friction.m",
+                                                  "friction.regularization"};
+
+// The friction law's keys (docs/model.md §1.14), checked; beta2 itself where
+// given (friction.speed derives it once the geometry is known).
+void read_friction(const Config& cfg, SolverParams& sp) {
+  FrictionParams& f = sp.friction;
+  f.law = cfg.choice<FrictionLaw>("friction.law", {{"off", FrictionLaw::Off},
+                                                   {"linear", FrictionLaw::Linear},
+                                                   {"weertman", FrictionLaw::Weertman}});
+  if (f.law == FrictionLaw::Off) {
+    reject_unused(cfg, kFrictionValues, "with friction.law = off");
+    return;
+  }
+  if (f.law == FrictionLaw::Linear)
+    reject_unused(cfg, {"friction.m", "friction.regularization"},
+                  "with friction.law = linear (m = 1)");
+  f.m = f.law == FrictionLaw::Linear ? real(1) : cfg.real_value("friction.m");
+  f.u0 = f.law == FrictionLaw::Weertman ? cfg.real_value("friction.regularization") : real(0);
+  f.beta2 = cfg.real_value("friction.beta2");
+  const real speed = cfg.real_value("friction.speed");
+  const std::string where = cfg.setting("friction.law").origin;
+  if ((f.beta2 > 0) == (speed > 0))
+    throw ConfigError(where + ": friction.law = " + cfg.string_value("friction.law") +
+                      " needs exactly one of friction.beta2 (the coefficient) and "
+                      "friction.speed (the steady sliding speed it is derived for) positive; "
+                      "friction.beta2 = " +
+                      cfg.setting("friction.beta2").value +
+                      ", friction.speed = " + cfg.setting("friction.speed").value);
+  if (sp.viscosity == ViscosityMethod::Implicit)
+    throw ConfigError(where + ": friction.law = " + cfg.string_value("friction.law") +
+                      " with viscosity.method = implicit is not supported yet (the implicit "
+                      "solve holds the bed no-slip); use viscosity.method = explicit or off");
+}
+
+// friction.speed: beta2 = rho0 g_x H / speed^m for the scene's thickness H.
+void derive_friction(const Config& cfg, const SceneGeometry& geo, SolverParams& sp) {
+  FrictionParams& f = sp.friction;
+  const real speed = f.law == FrictionLaw::Off ? real(0) : cfg.real_value("friction.speed");
+  if (!(speed > 0)) return;
+  real H = 0;
+  if (const auto* slope = std::get_if<SlopeSetup>(&geo)) H = slope->ice_thickness();
+  if (const auto* film = std::get_if<FilmSetup>(&geo)) H = film->depth();
+  const real gx = std::abs(sp.gravity.x());
+  if (!(H > 0) || !(gx > 0))
+    throw ConfigError(cfg.setting("friction.speed").origin +
+                      ": friction.speed = " + cfg.setting("friction.speed").value +
+                      " needs a down-slope gravity (physics.gravity x, or a tilted slope) to "
+                      "derive beta2 from; give friction.beta2 instead");
+  f.beta2 = beta2_for_speed(f.m, sp.rho0, gx, H, speed);
+}
+
 // The solver's switches: viscosity, walls, correction, clusters, the lists.
 void read_switches(const Config& cfg, SolverParams& sp) {
   sp.viscosity =
@@ -368,6 +445,7 @@ void read_switches(const Config& cfg, SolverParams& sp) {
   sp.fluidization = cfg.choice<FluidizationRule>(
       "clusters.fluidization", {{"any", FluidizationRule::Any}, {"all", FluidizationRule::All}});
   sp.skin = cfg.real_value("grid.skin");
+  read_friction(cfg, sp);
 }
 
 TimeStepping read_time_stepping(const Config& cfg, real dt) {
@@ -390,8 +468,16 @@ SceneParams scene_params(const Config& cfg) {
                                            {"obstacle_slope", SceneType::ObstacleSlope},
                                            {"dam_break", SceneType::DamBreak}});
   check_scene_keys(cfg, type);
-  const bool balance =
-      type == SceneType::ObstacleSlope && slope_gravity(cfg) == SlopeGravity::Balance;
+  const SlopeGravity slope_g =
+      type == SceneType::ObstacleSlope ? slope_gravity(cfg) : SlopeGravity::Vector;
+  const bool bed_scene = type == SceneType::ObstacleSlope || type == SceneType::Film;
+  if (!bed_scene && cfg.string_value("friction.law") != "off" &&
+      cfg.setting("friction.law").origin != "default")
+    throw ConfigError(cfg.setting("friction.law").origin +
+                      ": friction.law = " + cfg.string_value("friction.law") +
+                      " is not used by scene.type = " + cfg.string_value("scene.type") +
+                      " (friction acts on the bed of the film and of the obstacle slope); "
+                      "allowed there: off");
   const real r = resolution(cfg);  // 1 for the slope (check_scene_keys)
   const real spacing = cfg.real_value("scene.spacing") / r;
   const RunUnits units = run_units(cfg);
@@ -403,9 +489,15 @@ SceneParams scene_params(const Config& cfg) {
   sp.gravity = units.gravity;
   sp.dt = cfg.real_value("time.dt") / (r * r);
   read_switches(cfg, sp);
+  if (!bed_scene) sp.friction = FrictionParams{};  // no bed to slide on
   p.geometry = geometry(cfg, type, spacing, sp.h);
-  if (balance)  // after the geometry: |g| follows from the ice thickness
+  // After the geometry: |g| follows from the ice thickness, and beta2 from |g|.
+  if (slope_g == SlopeGravity::Balance)
     sp.gravity = slope_balance_gravity(std::get<SlopeSetup>(p.geometry), sp.nu);
+  if (slope_g == SlopeGravity::Froude)
+    sp.gravity =
+        slope_froude_gravity(std::get<SlopeSetup>(p.geometry), cfg.real_value("slope.froude"));
+  derive_friction(cfg, p.geometry, sp);
   p.time_stepping = read_time_stepping(cfg, sp.dt);
   p.end_time = cfg.real_value("time.end");
   p.speed_factor = cfg.real_value("watchdog.speed_factor");

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <sstream>
 
 #include "glacier/core/error.hpp"
@@ -83,6 +84,17 @@ Vec3 slope_balance_gravity(const SlopeSetup& s, real nu) {
   if (!(sin_a > 0)) return Vec3::Zero();  // a flat bed has no balance velocity
   const real g = 3 * nu / (H * H * sin_a);
   return g * Vec3(sin_a, 0, -std::cos(a));
+}
+
+Vec3 slope_froude_gravity(const SlopeSetup& s, real froude) {
+  const real a = s.angle_deg * kPi / 180;
+  const real g = 1 / (froude * froude * std::cos(a) * s.ice_thickness());
+  return g * Vec3(std::sin(a), 0, -std::cos(a));
+}
+
+real froude_number(real speed, const Vec3& gravity, real H) {
+  const real gn = std::abs(gravity.z());
+  return gn > 0 && H > 0 ? speed / std::sqrt(gn * H) : std::numeric_limits<real>::infinity();
 }
 
 namespace {
@@ -200,10 +212,14 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
   const real m = rho0 * d * d * d;
   std::uint64_t id = 0;
   const std::vector<SolidPart> part = add_solids(sc.particles, s, m, rho0, id);
+  // The bed comes first: its ids are [0, length x width x layers).
   const InflowSpec in = inflow_spec(s, m, rho0);
   const std::vector<std::uint64_t> layer_first = add_initial_ice(sc.particles, s, in, id);
   sc.solver = params;
   SolverParams& sp = sc.solver;
+  sp.friction.bed_id_begin = 0;
+  sp.friction.bed_id_end = static_cast<std::uint64_t>(s.length) * s.width * s.layers;
+  sp.friction.spacing = d;
   sp.periodic = {false, s.periodic_y, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(0, s.bed_width(), 0);
@@ -222,7 +238,8 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
   sc.end_time = end_time;
   // The fastest the ice can go: no faster than sliding freely down the slope
   // until the end time, nor than the surface of a laminar film of its
-  // thickness (1.5 with balance gravity). Used for the CFL estimate.
+  // thickness (1.5 with balance gravity). Used for the CFL estimate and the
+  // watchdog.
   const real gx = std::abs(sp.gravity.x());
   const real H = s.ice_thickness();
   // On a flat bed the ice only spreads under its weight, at most at the
@@ -230,7 +247,13 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
   sc.velocity_scale =
       gx > 0 ? std::min(gx * end_time, sp.nu > 0 ? gx * H * H / (2 * sp.nu) : gx * end_time)
              : std::sqrt(sp.gravity.norm() * H);
+  // A sliding bed holds the ice at its steady sliding speed; the scale allows
+  // 25 % above it (the band docs/seed_scene.md asks the flow to stay in).
+  if (sp.friction.on() && gx > 0)
+    sc.velocity_scale =
+        std::min(sc.velocity_scale, real(1.25) * steady_sliding_speed(sp.friction, sp.rho0, gx, H));
   sc.length_scale = d;  // the reference length L: one particle diameter
+  sc.thickness = H;
   sc.spacing = d;
   return sc;
 }

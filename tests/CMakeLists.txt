@@ -17,6 +17,7 @@ set(GLACIER_TESTS
   test_implicit_viscosity
   test_extremes
   test_restart
+  test_friction
 )
 foreach(t IN LISTS GLACIER_TESTS)
   # catch_discover_tests splits a test name at ';' (a CMake list separator):

@@ -157,6 +157,8 @@ TEST_CASE("every declared choice of every choice key maps, in every scene", "[co
         cfg.set("scene.type", scene, "default");
         cfg.set(p.key, value, "default");
         if (p.key == "scene.accuracy") apply_accuracy_preset(cfg);
+        // A sliding law needs its coefficient, here derived from a speed.
+        if (p.key == "friction.law" && value != "off") cfg.set("friction.speed", "1", "default");
         CHECK_NOTHROW(scene_params(cfg));
         ++mapped;
       }

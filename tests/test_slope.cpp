@@ -399,3 +399,64 @@ TEST_CASE("inflow leaves a site empty where a particle is in the way", "[slope][
   CHECK(ids == std::set<std::uint64_t>{6, 8, 9, 10, 11});
   CHECK(next_id == 12);
 }
+
+TEST_CASE("froude gravity and a steady-speed friction law set the glacier regime",
+          "[slope][friction]") {
+  // slope.gravity = froude: 1 / sqrt(g cos a H) = 0.3 at U = 1, H = 6;
+  // friction.speed = 1: beta2 = rho0 g sin a H (docs/model.md §4.2).
+  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const Scene sc = make_scene(load_config(
+      slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15"}));
+  const Vec3 g = sc.solver.gravity;
+  const real H = 6;
+  CHECK(froude_number(1, g, H) == Approx(0.3).epsilon(1e-12));
+  CHECK(std::atan2(g.x(), -g.z()) * 180 / 3.14159265358979323846 == Approx(10).epsilon(1e-12));
+  CHECK(sc.solver.friction.beta2 == Approx(g.x() * H).epsilon(1e-12));
+  CHECK(steady_sliding_speed(sc.solver.friction, 1, g.x(), H) == Approx(1).epsilon(1e-12));
+  // The bed is the first 100 x 26 x 4 particles; the pillar is not in it.
+  CHECK(sc.solver.friction.bed_id_end == 100u * 26u * 4u);
+  CHECK(sc.thickness == H);
+  // The dry run prints the regime.
+  const test::AppRun r =
+      test::run_app(slope +
+                    " --dry-run --set slope.gravity=froude --set friction.law=weertman "
+                    "--set friction.speed=1 --set time.dt=0.15");
+  CHECK(r.exit_code == 0);
+  CHECK_THAT(r.out, Catch::Contains("Froude number    0.3 = U / sqrt(g_n H) at U = 1, H = 6 "
+                                    "(subcritical)"));
+  CHECK_THAT(r.out, Catch::Contains("sliding speed    1 steady"));
+  CHECK_THAT(r.out, Catch::Contains("friction         weertman"));
+  // The shipped regime, for contrast, is supercritical at the speed it reaches.
+  CHECK_THAT(test::run_app(slope + " --dry-run").out, Catch::Contains("(supercritical)"));
+}
+
+TEST_CASE("friction keys are checked against the law and the scene", "[slope][friction][config]") {
+  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string dam = std::string(GLACIER_SOURCE_DIR) + "/configs/dam_break_coarse.ini";
+  auto fails = [&](const std::string& cfg, std::vector<std::string> sets) {
+    try {
+      make_scene(load_config(cfg, sets));
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  CHECK_THAT(fails(slope, {"friction.law=linear"}),
+             Catch::Contains("needs exactly one of friction.beta2") &&
+                 Catch::Contains("friction.speed = 0"));
+  CHECK_THAT(fails(slope, {"friction.law=linear", "friction.beta2=2", "friction.speed=1"}),
+             Catch::Contains("needs exactly one"));
+  CHECK_THAT(fails(slope, {"friction.law=linear", "friction.speed=1", "friction.m=0.5"}),
+             Catch::Contains("friction.m = 0.5 is not used with friction.law = linear"));
+  CHECK_THAT(fails(slope, {"friction.beta2=2"}),
+             Catch::Contains("friction.beta2 = 2 is not used with friction.law = off"));
+  CHECK_THAT(fails(slope, {"friction.law=linear", "friction.speed=1", "viscosity.method=implicit"}),
+             Catch::Contains("not supported yet"));
+  CHECK_THAT(fails(dam, {"friction.law=linear", "friction.beta2=1"}),
+             Catch::Contains("friction.law = linear is not used by scene.type = dam_break") &&
+                 Catch::Contains("allowed there: off"));
+  CHECK_THAT(fails(slope, {"slope.froude=0.2"}),
+             Catch::Contains("slope.froude = 0.2 is not used without slope.gravity = froude"));
+  CHECK_THAT(fails(slope, {"slope.gravity=froude", "physics.gravity=0 0 -1"}),
+             Catch::Contains("slope.gravity = froude"));
+}

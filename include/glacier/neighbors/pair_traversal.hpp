@@ -299,6 +299,30 @@ inline void split_pass(const PairContext& c, Exec exec, const Term& term, Finish
   });
 }
 
+/// Over every fluid particle i: its boundary neighbours into a Sum from zero
+/// (Group::Wall over a split list's wall group; Group::Whole over a whole
+/// list, where the term itself passes over fluid neighbours), then
+/// finish(i, s). Each i writes only its own results.
+template <class Term, class Finish>
+inline void boundary_pass(const PairContext& c, const Particles& p, Exec exec, const Term& term,
+                          Finish&& finish) {
+  if (!c.nl.split.on) {
+    whole_list_pass(
+        c, p, exec, ParticleSet::fluid(p), term, [](Index) { return typename Term::Sum{}; },
+        finish);
+    return;
+  }
+  const ListSplit& sp = c.nl.split;
+  parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
+    if (p.kind[i] != Kind::Fluid) return;
+    const typename Term::Self me = term.self(i);
+    typename Term::Sum s{};
+    const Index nf = sp.forward[i];
+    detail::add_group<Group::Wall, Entries::Support>(c, term, i, nf, nf + sp.walls[i], s, me);
+    finish(i, s);
+  });
+}
+
 /// Where a linearized round keeps each fluid particle's kernel factors: entry
 /// k of fluid particle i's forward and wall groups at
 /// factor[offset[i - first] + k], and the bit mask of the entries within the

@@ -9,6 +9,7 @@
 #include "glacier/core/kernel.hpp"
 #include "glacier/core/particles.hpp"
 #include "glacier/neighbors/pair_traversal.hpp"
+#include "glacier/physics/friction.hpp"
 
 namespace glacier {
 
@@ -79,15 +80,24 @@ enum class WallVelocity {
 
 /// Velocity field seen by the viscous term: fluid particles their own velocity,
 /// boundary particles per `mode`. A boundary particle with no fluid neighbour
-/// takes its own velocity in either mode.
+/// takes its own velocity in either mode. Where `friction` is on, its bed
+/// particles take the Shepard average of the fluid around them in either
+/// mode: the bed is free-slip in the viscous term, and the friction law grips
+/// the ice instead (friction.hpp).
 inline void wall_velocity_field(const Particles& p, const NeighborList& nl,
                                 const NeighborGrid& grid, const CubicSpline& kernel,
-                                WallVelocity mode, std::vector<Vec3>& u, Exec exec) {
+                                WallVelocity mode, std::vector<Vec3>& u, Exec exec,
+                                const FrictionParams& friction = {}) {
   u.resize(p.v.size());
   parallel_for(exec, p.size(), [&](Index i) { u[i] = p.v[i]; });
-  if (mode != WallVelocity::Mirrored) return;
+  const bool sliding_bed = friction.on();
+  if (mode != WallVelocity::Mirrored && !sliding_bed) return;
   fluid_average_at_walls(p, nl, grid, kernel, p.v, exec, [&](Index i, const Vec3& s, real wsum) {
-    if (wsum > 0) u[i] = 2 * p.v[i] - s / wsum;
+    if (!(wsum > 0)) return;
+    if (sliding_bed && friction.is_bed(p.id[i]))
+      u[i] = s / wsum;
+    else if (mode == WallVelocity::Mirrored)
+      u[i] = 2 * p.v[i] - s / wsum;
   });
 }
 

@@ -33,6 +33,7 @@ struct Scene {
   real velocity_scale = 1;       ///< expected flow speed (film: analytic u_s; column: sqrt(g H))
   real length_scale = 1;         ///< length of the Reynolds number (film depth, column height, ...)
   real spacing = 0;              ///< particle spacing (set by the builders; 0: take h)
+  real thickness = 0;            ///< the ice's (film's) thickness H where the scene has one, else 0
   std::optional<Inflow> inflow;  ///< ice fed in between steps, when the scene has an inflow
   std::optional<Outflow> outflow;     ///< ice removed between steps, when it has an outflow
   std::optional<EscapeBound> escape;  ///< fluid that leaves it is removed (set by make_scene)
@@ -63,8 +64,15 @@ struct FilmSetup {
 Scene make_film(const FilmSetup& f, const SolverParams& sp, real end_time);
 
 /// u(z) = (g_x / nu) (delta z - z^2 / 2) (docs/model.md §2.1, g_x = g sin alpha),
-/// with the viscosity and gravity of `sp`.
+/// with the viscosity and gravity of `sp`. With friction (§2.3) the basal
+/// layer, at z = s/2, slides at u_b = film_sliding_speed and the profile is
+/// u(z) = u_b + (g_x / nu) [(delta z - z^2 / 2) - (delta s/2 - s^2/8)].
 real film_velocity(const FilmSetup& f, const SolverParams& sp, real z);
+
+/// The steady sliding speed of the film on its bed: 0 on a no-slip bed; with
+/// friction, the law's speed under the film's weight, rho0 g_x delta =
+/// beta^2 u_b^m (docs/model.md §2.3).
+real film_sliding_speed(const FilmSetup& f, const SolverParams& sp);
 
 struct FilmProfile {
   std::vector<real> z;        ///< layer mean height

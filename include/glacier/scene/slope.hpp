@@ -17,8 +17,9 @@ namespace glacier {
 
 enum class PillarShape { Cylinder, Square };
 /// Where the slope's gravity comes from (slope.gravity): the balance speed
-/// (slope_balance_gravity), or physics.gravity as given.
-enum class SlopeGravity { Balance, Vector };
+/// (slope_balance_gravity), a Froude number (slope_froude_gravity), or
+/// physics.gravity as given.
+enum class SlopeGravity { Balance, Froude, Vector };
 
 /// The slope's geometry (the members start at zero; see scenes.hpp).
 struct SlopeSetup {
@@ -56,6 +57,15 @@ struct SlopeSetup {
 /// moves at mean speed 1 (the reference velocity) at viscosity nu,
 /// g sin a H^2 / (3 nu) = 1; zero on a flat bed, which has no balance speed.
 Vec3 slope_balance_gravity(const SlopeSetup& s, real nu);
+
+/// Gravity in the slope frame such that the Froude number of ice of the
+/// thickness H at the reference speed 1 is `froude`: 1 / sqrt(g cos a H) =
+/// froude, g = 1 / (froude^2 cos a H) (docs/model.md §4.7).
+Vec3 slope_froude_gravity(const SlopeSetup& s, real froude);
+
+/// The Froude number U / sqrt(g_n H) of ice of thickness H moving at speed U
+/// under the gravity's component g_n normal to the bed.
+real froude_number(real speed, const Vec3& gravity, real H);
 
 /// Which solid a boundary particle of the slope scene belongs to.
 enum class SolidPart : std::uint8_t { Bed, Headwall, SideWall, Pillar };

@@ -9,6 +9,7 @@
 #include "glacier/core/types.hpp"
 #include "glacier/correction/params.hpp"
 #include "glacier/physics/clusters.hpp"
+#include "glacier/physics/friction.hpp"
 #include "glacier/physics/implicit_viscosity.hpp"
 #include "glacier/physics/wall_velocity.hpp"
 
@@ -25,7 +26,8 @@ struct SolverParams {
   real nu = 0;                       ///< kinematic viscosity [length^2/time]
   ImplicitViscosityParams implicit;  ///< conjugate-gradient settings of ViscosityMethod::Implicit
   WallVelocity wall_velocity = WallVelocity::Mirrored;
-  bool correction = true;  ///< density uniformization on/off
+  FrictionParams friction;  ///< basal sliding law (off by default)
+  bool correction = true;   ///< density uniformization on/off
   CorrectionParams correction_params;
   bool clusters = false;     ///< group formation and fluidization on/off
   real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]

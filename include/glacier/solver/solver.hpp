@@ -22,6 +22,7 @@
 #include "glacier/physics/clusters.hpp"
 #include "glacier/physics/density.hpp"
 #include "glacier/physics/explicit_viscosity.hpp"
+#include "glacier/physics/friction.hpp"
 #include "glacier/physics/implicit_viscosity.hpp"
 #include "glacier/physics/wall_velocity.hpp"
 #include "glacier/solver/cluster_stage.hpp"
@@ -35,7 +36,12 @@ namespace glacier {
 
 class Solver {
  public:
-  explicit Solver(const SolverParams& prm) : prm_(prm), kernel_(prm.h), grid_(grid_spec(prm)) {}
+  explicit Solver(const SolverParams& prm)
+      : prm_(prm),
+        kernel_(prm.h),
+        grid_(grid_spec(prm)),
+        bed_column_weight_(prm.friction.on() ? bed_column_weight(kernel_, prm.friction.spacing)
+                                             : real(0)) {}
 
   const SolverParams& params() const { return prm_; }
   const CubicSpline& kernel() const { return kernel_; }
@@ -158,7 +164,8 @@ class Solver {
       ++density_passes_;
     }
     if (prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0) {
-      wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec);
+      wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec,
+                          prm_.friction);
       // Over a split list the step sums into the correction's sums buffer,
       // dead until the correction.
       corrector_.lend_sums_buffer(visc_sums_);
@@ -178,6 +185,11 @@ class Solver {
       st.viscosity_residual = vs.residual;
       st.viscosity_converged = vs.converged;
     }
+    // The bed's grip on the ice near it (physics/friction.hpp), before the
+    // clusters: a cluster feels the summed drag of its members on the bed.
+    if (prm_.friction.on())
+      apply_basal_friction(p, list_, grid_, kernel_, prm_.friction, bed_column_weight_, dt,
+                           prm_.exec);
     // A cluster moves as one body: its particles share the mass-weighted mean
     // of their provisional velocities (the cluster's momentum after the summed
     // forces). The correction then sees the cluster where it would go; after
@@ -383,6 +395,7 @@ class Solver {
   SolverParams prm_;
   CubicSpline kernel_;
   NeighborGrid grid_;
+  real bed_column_weight_;  ///< friction: bed_column_weight (0 without friction)
   NeighborList list_;
   DensityCorrector corrector_;
   ImplicitViscosity implicit_;

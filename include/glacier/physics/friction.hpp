@@ -1,0 +1,160 @@
+// Basal friction (docs/model.md §1.14): a sliding law at the ice-bed
+// contact, tau_b = beta^2 |u_b|^(m-1) u_b against the bed's tangential
+// velocity; linear (m = 1) or power-law (Weertman, m = 1/3).
+//
+// The traction acts on the ice particles near the bed. Each carries a share of
+// the bed's area, A_i = s^2 gamma_i / Gamma, with gamma_i = sum_j V_j W_ij over
+// the bed particles j (the bed's volume fraction in i's kernel) and Gamma the
+// sum of gamma over one column of a perfect ice lattice on a perfect bed
+// lattice, so that the shares of a column add up to its bed area s^2 exactly.
+// The bed's normal at i is n_i = -sum_j V_j grad_i W_ij / |...| (from the bed
+// into the ice). The bed particles are free-slip in the viscous term (the wall
+// velocity is the fluid's own average there, wall_velocity.hpp): the
+// friction law alone grips the ice.
+//
+// The update is backward Euler in the tangential speed: the new speed u
+// solves u + dt (A_i / m_i) beta^2 |u|^(m-1) u = |u_t*| (u_t* the provisional
+// tangential velocity), in closed form for the linear law and by Newton's
+// method for Weertman's; stable at any dt, and its steady state is the law's
+// exactly (a drag taken at the provisional speed would not be: for m < 1 it
+// is too weak by the factor (1 + dt g / u)^(m-1)).
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "glacier/core/kernel.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/core/particles.hpp"
+#include "glacier/neighbors/pair_traversal.hpp"
+
+namespace glacier {
+
+enum class FrictionLaw { Off, Linear, Weertman };
+
+struct FrictionParams {
+  FrictionLaw law = FrictionLaw::Off;
+  real beta2 = 0;  ///< beta^2 [stress (time/length)^m]
+  real m = 1;      ///< the law's exponent (1 for Linear)
+  /// Weertman: |u| is regularized as sqrt(|u|^2 + u0^2), so that the drag
+  /// coefficient stays finite at rest [length/time].
+  real u0 = 0;
+  /// The bed: the boundary particles whose persistent id lies in
+  /// [bed_id_begin, bed_id_end) (the scene's builder sets them).
+  std::uint64_t bed_id_begin = 0, bed_id_end = 0;
+  real spacing = 0;  ///< the lattice spacing s of the ice and the bed (the builder sets it)
+  bool on() const { return law != FrictionLaw::Off && beta2 > 0; }
+  bool is_bed(std::uint64_t id) const { return id >= bed_id_begin && id < bed_id_end; }
+};
+
+/// The backward-Euler tangential speed: u >= 0 with u + dt c drag(u) u / beta2
+/// = V, for the coefficient c = beta^2 A_i / m_i. f(u) = u + dt c phi(u) u - V
+/// is increasing (f' >= 1) and, for m <= 1, concave, so Newton's method from
+/// u = V overshoots the root once, to the left, and then climbs to it.
+inline real sliding_speed_after(const FrictionParams& f, real V, real dtc) {
+  if (f.law == FrictionLaw::Linear) return V / (1 + dtc);
+  const real u02 = f.u0 * f.u0;
+  real u = V;
+  for (int it = 0; it < 50; ++it) {
+    const real s2 = u * u + u02;
+    const real phi = std::pow(s2, real(0.5) * (f.m - 1));
+    const real fu = u + dtc * phi * u - V;
+    const real dfu = 1 + dtc * phi * (1 + (f.m - 1) * u * u / s2);
+    const real next = std::max(real(0), u - fu / dfu);
+    if (std::abs(next - u) <= real(1e-14) * V) return next;
+    u = next;
+  }
+  return u;
+}
+
+/// The steady sliding speed of a slab of thickness H, density rho on a slope
+/// with down-slope gravity g_t: rho g_t H = beta^2 u^m, so
+/// u = (rho g_t H / beta^2)^(1/m) (unregularized).
+inline real steady_sliding_speed(const FrictionParams& f, real rho, real g_t, real H) {
+  return std::pow(rho * g_t * H / f.beta2, 1 / f.m);
+}
+
+/// beta^2 for a steady sliding speed u: rho g_t H / u^m.
+inline real beta2_for_speed(real m, real rho, real g_t, real H, real u) {
+  return rho * g_t * H / std::pow(u, m);
+}
+
+/// Gamma: the bed's volume fraction gamma summed over a column of ice lattice
+/// sites at heights (k + 1/2) s above a bed of lattice sites at depths
+/// (c + 1/2) s below it, the two lattices aligned across the bed.
+inline real bed_column_weight(const CubicSpline& kernel, real s) {
+  const real support = kernel.support();
+  const int reach = static_cast<int>(std::ceil(support / s)) + 1;
+  real sum = 0;
+  for (int k = 0; k <= reach; ++k)
+    for (int c = 0; c <= reach; ++c)
+      for (int a = -reach; a <= reach; ++a)
+        for (int b = -reach; b <= reach; ++b) {
+          const real dz = (k + real(0.5)) * s + (c + real(0.5)) * s;
+          const real r = std::sqrt(real(a * a + b * b) * s * s + dz * dz);
+          sum += s * s * s * kernel.W(r);
+        }
+  return sum;
+}
+
+/// The bed contact as a pair term: over i's boundary neighbours in the bed,
+/// gamma_i = sum V_j W_ij and the sum V_j grad_i W_ij (V_j = m_j / rho_j).
+struct BedContactTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::Both;
+  const Kind* kind;
+  const std::uint64_t* id;
+  const real* mass;
+  const real* rho;
+  FrictionParams law;
+
+  struct Self {};
+  struct Sum {
+    real gamma, gx, gy, gz;
+  };
+  Self self(Index) const { return {}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self&, const Pair& q) const {
+    if constexpr (G == Group::Forward) {
+      return;  // fluid pairs: no bed here
+    } else {
+      const Index j = q.j;
+      if (kind[j] != Kind::Boundary || !law.is_bed(id[j])) return;
+      const real V = mass[j] / rho[j];
+      s.gamma += V * q.w;
+      s.gx += V * q.f * q.dx;
+      s.gy += V * q.f * q.dy;
+      s.gz += V * q.f * q.dz;
+    }
+  }
+};
+
+/// Applies the friction law to the provisional velocity of every fluid
+/// particle near the bed (docs/model.md §1.14). `column_weight` is
+/// bed_column_weight(kernel, law.spacing).
+inline void apply_basal_friction(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                                 const CubicSpline& kernel, const FrictionParams& law,
+                                 real column_weight, real dt, Exec exec) {
+  const BedContactTerm term{p.kind.data(), p.id.data(), p.mass.data(), p.rho.data(), law};
+  const real area_per_gamma = law.spacing * law.spacing / column_weight;
+  boundary_pass(PairContext{nl, grid, p.x, &kernel}, p, exec, term,
+                [&](Index i, const BedContactTerm::Sum& s) {
+                  if (!(s.gamma > 0)) return;
+                  const Vec3 g(s.gx, s.gy, s.gz);
+                  const real gn = g.norm();
+                  Vec3 v = p.v[i];
+                  Vec3 vn = Vec3::Zero();
+                  if (gn > 0) {
+                    const Vec3 n = -g / gn;  // from the bed into the ice
+                    vn = v.dot(n) * n;
+                  }
+                  const Vec3 vt = v - vn;
+                  const real speed = vt.norm();
+                  if (!(speed > 0)) return;
+                  const real dtc = dt * law.beta2 * area_per_gamma * s.gamma / p.mass[i];
+                  p.v[i] = vn + vt * (sliding_speed_after(law, speed, dtc) / speed);
+                });
+}
+
+}  // namespace glacier

@@ -1,0 +1,191 @@
+// Basal friction (docs/model.md §1.14, §2.3): the backward-Euler sliding
+// speed, the bed's area shares, and a periodic sliding slab that reaches the
+// analytic steady sliding speed under the linear and the Weertman law.
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <random>
+
+#include "glacier/app/run.hpp"
+#include "glacier/physics/friction.hpp"
+#include "glacier/scene/lattice.hpp"
+#include "glacier/scene/scenes.hpp"
+#include "glacier/solver/solver.hpp"
+
+using namespace glacier;
+
+namespace {
+FrictionParams law(FrictionLaw l, real beta2, real m, real u0 = 0) {
+  FrictionParams f;
+  f.law = l;
+  f.beta2 = beta2;
+  f.m = m;
+  f.u0 = u0;
+  return f;
+}
+
+// The film of test_solver (10 layers of 0.1 across the depth 1, 6 x 6
+// across, g sin(alpha) = 2, nu = 1, dt 0.9 x the explicit limit) on a
+// sliding bed.
+FilmSetup film() {
+  FilmSetup f;
+  f.layers = 10;
+  f.width = 6;
+  f.bed_layers = 3;
+  f.spacing = 0.1;
+  return f;
+}
+SolverParams film_solver(const FrictionParams& fr) {
+  SolverParams sp;
+  sp.h = 0.1;
+  sp.nu = 1;
+  sp.gravity = Vec3(2, 0, -11.3426);
+  sp.dt = 1.125e-3;
+  sp.friction = fr;
+  return sp;
+}
+}  // namespace
+
+TEST_CASE("the backward-Euler sliding speed solves its equation", "[friction]") {
+  // u + dt c phi(u) u = V: the linear law in closed form, Weertman's by Newton.
+  const FrictionParams lin = law(FrictionLaw::Linear, 2, 1);
+  CHECK(sliding_speed_after(lin, 3, 0.5) == Approx(2.0));
+  const FrictionParams weert = law(FrictionLaw::Weertman, 2, 1.0 / 3, 1e-3);
+  for (real V : {1e-6, 1e-3, 0.1, 1.0, 7.0})
+    for (real dtc : {1e-4, 0.02, 1.0, 50.0}) {
+      const real u = sliding_speed_after(weert, V, dtc);
+      const real phi = std::pow(u * u + 1e-6, (1.0 / 3 - 1) / 2);
+      INFO("V " << V << " dt c " << dtc << " u " << u);
+      CHECK(u >= 0);
+      CHECK(u <= V);
+      CHECK(u + dtc * phi * u == Approx(V).epsilon(1e-10));
+    }
+  CHECK(sliding_speed_after(weert, 0, 1) == 0);
+}
+
+TEST_CASE("the steady sliding speed and beta2 invert each other", "[friction]") {
+  // rho g_t H = beta2 u^m; e.g. rho = 917, g_t = 9.81 sin 10 deg, H = 100,
+  // m = 1/3, u = 1e-6.
+  const real g = 9.81 * std::sin(10 * 3.14159265358979323846 / 180);
+  const real b2 = beta2_for_speed(1.0 / 3, 917, g, 100, 1e-6);
+  const FrictionParams f = law(FrictionLaw::Weertman, b2, 1.0 / 3);
+  CHECK(steady_sliding_speed(f, 917, g, 100) == Approx(1e-6).epsilon(1e-12));
+  CHECK(b2 == Approx(917 * g * 100 / std::cbrt(1e-6)));
+}
+
+TEST_CASE("a column of the ice lattice holds the bed area of one site", "[friction]") {
+  // The film's fluid and bed lattices are aligned: summed over the column of
+  // fluid particles above one bed site, gamma / Gamma is 1 (to rounding), so
+  // the traction on a column is tau_b s^2 exactly.
+  const FilmSetup f = film();
+  const FrictionParams fr = law(FrictionLaw::Linear, 1, 1);
+  Scene sc = make_film(f, film_solver(fr), 1);
+  const Particles& p = sc.particles;
+  const CubicSpline k(sc.solver.h);
+  const real L = f.width * f.spacing;
+  real sum = 0;
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    for (Index j = 0; j < p.size(); ++j) {
+      if (p.kind[j] != Kind::Boundary || !sc.solver.friction.is_bed(p.id[j])) continue;
+      Vec3 d = p.x[i] - p.x[j];
+      for (int a = 0; a < 2; ++a) d[a] -= L * std::round(d[a] / L);
+      sum += p.mass[j] / p.rho[j] * k.W(d.norm());
+    }
+  }
+  const real columns = f.width * f.width;
+  CHECK(sum / columns == Approx(bed_column_weight(k, f.spacing)).epsilon(1e-12));
+  // The bed is the boundary lattice the builder made: 6 x 6 x 3 sites.
+  CHECK(sc.solver.friction.bed_id_end - sc.solver.friction.bed_id_begin == 108u);
+}
+
+TEST_CASE("a sliding slab reaches the analytic sliding speed: linear law",
+          "[friction][physics][slow]") {
+  // beta2 = rho g_t delta / u_b for u_b = 0.5 (docs/model.md §2.3). The
+  // basal layer slides at u_b; above it the film's deformation profile. The
+  // slowest mode decays with a time constant of about 0.75 (measured), so
+  // t = 8 leaves e^-10 of the start.
+  const FilmSetup f = film();
+  const real ub = 0.5;
+  const FrictionParams fr = law(FrictionLaw::Linear, beta2_for_speed(1, 1, 2, f.depth(), ub), 1);
+  Scene sc = make_film(f, film_solver(fr), 8);
+  REQUIRE(film_sliding_speed(f, sc.solver) == Approx(ub));
+  run_scene(sc, nullptr);
+  const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
+  INFO("basal layer " << prof.u.front() << ", surface " << prof.u.back() << ", L2 " << prof.rel_l2);
+  CHECK(prof.u.front() == Approx(ub).epsilon(0.02));
+  CHECK(prof.rel_l2 < 0.02);
+  // Without the friction law the same bed is no-slip: the basal layer moves
+  // at the no-slip profile's 0.0975, not 0.5.
+  CHECK(prof.u.front() > 4 * film_velocity(f, film_solver(FrictionParams{}), prof.z.front()));
+}
+
+TEST_CASE("a sliding slab reaches the analytic sliding speed: Weertman",
+          "[friction][physics][slow]") {
+  // m = 1/3, beta2 for u_b = 0.5: an error of 1 % in the basal traction
+  // would move u_b by 3 %, so this checks the area shares and the implicit
+  // update together.
+  const FilmSetup f = film();
+  const real ub = 0.5, m = 1.0 / 3;
+  const FrictionParams fr =
+      law(FrictionLaw::Weertman, beta2_for_speed(m, 1, 2, f.depth(), ub), m, 1e-3);
+  Scene sc = make_film(f, film_solver(fr), 8);
+  run_scene(sc, nullptr);
+  const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
+  INFO("basal layer " << prof.u.front() << ", surface " << prof.u.back() << ", L2 " << prof.rel_l2);
+  CHECK(prof.u.front() == Approx(ub).epsilon(0.02));
+  CHECK(prof.rel_l2 < 0.02);
+}
+
+TEST_CASE("the friction pass gives the same velocities over whole, split and half lists",
+          "[friction]") {
+  // A disordered lattice on a bed, random velocities: the bed contact sums
+  // over each layout of the list agree to rounding; ice out of the bed's
+  // reach is untouched; the law never speeds a particle up.
+  const real s = 0.1;
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3(0, 0, 0.5 * s), 8, 7, 5, s, 1, id);
+  const std::uint64_t bed_first = id;
+  add_lattice(p, Kind::Boundary, Vec3(0, 0, -2.5 * s), 8, 7, 3, s, 1, id);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<real> U(-1, 1);
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) {
+      p.x[i] += 0.15 * s * Vec3(U(rng), U(rng), U(rng));
+      p.v[i] = Vec3(U(rng), U(rng), U(rng));
+    }
+  GridSpec gs;
+  gs.radius = 2.2 * s;
+  NeighborGrid grid(gs), by_kind(gs);
+  grid.build(p.x, Exec::Serial);
+  by_kind.build(p.x, Exec::Serial, &p.kind);
+  const CubicSpline kernel(s);
+  NeighborList full, split, half;
+  grid.build_list(p.x, full, Exec::Serial, &p.kind, false);
+  grid.build_list(p.x, split, Exec::Serial, &p.kind, true);
+  by_kind.build_list(p.x, half, Exec::Serial, &p.kind, true, true);
+  REQUIRE(split.split.on);
+  REQUIRE(half.split.half);
+  for (FrictionLaw l : {FrictionLaw::Linear, FrictionLaw::Weertman}) {
+    FrictionParams f = law(l, 3, l == FrictionLaw::Linear ? 1.0 : 1.0 / 3, 1e-3);
+    f.bed_id_begin = bed_first;
+    f.bed_id_end = id;
+    f.spacing = s;
+    const real gamma = bed_column_weight(kernel, s);
+    Particles a = p, b = p, c = p;
+    apply_basal_friction(a, full, grid, kernel, f, gamma, 0.01, Exec::Parallel);
+    apply_basal_friction(b, split, grid, kernel, f, gamma, 0.01, Exec::Parallel);
+    apply_basal_friction(c, half, by_kind, kernel, f, gamma, 0.01, Exec::Parallel);
+    int touched = 0;
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      INFO("particle " << i << " at z = " << p.x[i].z());
+      CHECK((b.v[i] - a.v[i]).norm() <= 1e-13);
+      CHECK((c.v[i] - a.v[i]).norm() <= 1e-13);
+      CHECK(a.v[i].norm() <= p.v[i].norm() + 1e-15);
+      if (p.x[i].z() > 0.5 * s + 2.2 * s) CHECK(a.v[i] == p.v[i]);
+      touched += a.v[i] != p.v[i];
+    }
+    CHECK(touched >= 8 * 7);  // at least the basal layer
+  }
+}
