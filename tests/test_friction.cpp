@@ -189,3 +189,55 @@ TEST_CASE("the friction pass gives the same velocities over whole, split and hal
     CHECK(touched >= 8 * 7);  // at least the basal layer
   }
 }
+
+TEST_CASE("a cluster is slowed as one body by its members' drag on the bed", "[friction]") {
+  // The film's fluid, all one cluster moving at V down the slope: every
+  // member ends at V / (1 + dt beta2 A / M), A the bed area under the
+  // cluster (36 sites of s^2, exact on the aligned lattice) and M its mass.
+  // Slid one by one and then averaged, the drag would be diluted by the
+  // basal layer's 1 / (1 + dt c).
+  const FilmSetup f = film();
+  const FrictionParams fr = law(FrictionLaw::Linear, 2, 1);
+  Scene sc = make_film(f, film_solver(fr), 1);
+  Particles& p = sc.particles;
+  const SolverParams& sp = sc.solver;
+  GridSpec gs;
+  gs.radius = 2.2 * f.spacing;
+  gs.periodic = sp.periodic;
+  gs.lo = sp.domain_lo;
+  gs.hi = sp.domain_hi;
+  NeighborGrid grid(gs);
+  grid.build(p.x, Exec::Serial);
+  NeighborList list;
+  grid.build_list(p.x, list, Exec::Serial, &p.kind, false);
+  const CubicSpline kernel(sp.h);
+  const Vec3 V(0.8, 0, 0);
+  real mass = 0;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) {
+      p.cluster[i] = 0;
+      p.v[i] = V;
+      mass += p.mass[i];
+    }
+  std::vector<real> masses{mass}, area, member_area;
+  std::vector<Vec3> normal, member_normal;
+  const FrictionBodies bodies{p.cluster.data(), &masses,      &area,
+                              &normal,          &member_area, &member_normal};
+  const real dt = 0.01, s = f.spacing;
+  const real gamma = bed_column_weight(kernel, s);
+  Particles one_by_one = p;
+  apply_basal_friction(p, list, grid, kernel, sp.friction, gamma, dt, Exec::Parallel, &bodies);
+  const real expected = V.x() / (1 + dt * 2 * (36 * s * s) / mass);
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    CHECK(p.v[i].x() == Approx(expected).epsilon(1e-12));
+    CHECK(std::abs(p.v[i].y()) < 1e-15);
+  }
+  CHECK(area[0] == Approx(36 * s * s).epsilon(1e-12));
+  // Slid one by one, the cluster's mean would lose less momentum.
+  apply_basal_friction(one_by_one, list, grid, kernel, sp.friction, gamma, dt, Exec::Parallel);
+  real momentum = 0;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) momentum += one_by_one.mass[i] * one_by_one.v[i].x();
+  CHECK(momentum / mass > expected + 0.1 * (V.x() - expected));  // 0.7867 against 0.7843
+}

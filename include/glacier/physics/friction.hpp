@@ -130,31 +130,84 @@ struct BedContactTerm {
   }
 };
 
+/// Where the clusters are when the friction law is applied: each member's
+/// compact cluster id in `id` (kNoCluster for fluid), each cluster's mass,
+/// and per-cluster scratch the pass sums into.
+struct FrictionBodies {
+  const std::int32_t* id;
+  const std::vector<real>* mass;
+  std::vector<real>* area;         ///< scratch: each cluster's bed area
+  std::vector<Vec3>* normal;       ///< scratch: its members' area-weighted bed normals
+  std::vector<real>* member_area;  ///< scratch, per particle: a member's bed area
+  std::vector<Vec3>* member_normal;
+};
+
+/// Slides velocity v along the bed of normal n by the backward-Euler
+/// update with coefficient dt c (sliding_speed_after).
+inline void slide_on_bed(const FrictionParams& law, Vec3& v, const Vec3& n, real dtc) {
+  const Vec3 vn = v.dot(n) * n;
+  const Vec3 vt = v - vn;
+  const real speed = vt.norm();
+  if (!(speed > 0)) return;
+  v = vn + vt * (sliding_speed_after(law, speed, dtc) / speed);
+}
+
 /// Applies the friction law to the provisional velocity of every fluid
 /// particle near the bed (docs/model.md §1.14). `column_weight` is
-/// bed_column_weight(kernel, law.spacing).
+/// bed_column_weight(kernel, law.spacing). Where `bodies` is given, the
+/// members of a cluster (which share one velocity) are not slowed one by
+/// one, which their cluster's mean would dilute by 1/(1 + dt c): each cluster
+/// is slowed as one body, by the backward-Euler update with its members'
+/// summed bed area over its mass, along the area-weighted mean of their bed
+/// normals.
 inline void apply_basal_friction(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                                  const CubicSpline& kernel, const FrictionParams& law,
-                                 real column_weight, real dt, Exec exec) {
+                                 real column_weight, real dt, Exec exec,
+                                 const FrictionBodies* bodies = nullptr) {
   const BedContactTerm term{p.kind.data(), p.id.data(), p.mass.data(), p.rho.data(), law};
   const real area_per_gamma = law.spacing * law.spacing / column_weight;
+  const bool clustered = bodies && !bodies->mass->empty();
+  if (clustered) {
+    bodies->member_area->assign(static_cast<std::size_t>(p.size()), 0);
+    bodies->member_normal->resize(static_cast<std::size_t>(p.size()));
+  }
   boundary_pass(PairContext{nl, grid, p.x, &kernel}, p, exec, term,
                 [&](Index i, const BedContactTerm::Sum& s) {
                   if (!(s.gamma > 0)) return;
                   const Vec3 g(s.gx, s.gy, s.gz);
                   const real gn = g.norm();
-                  Vec3 v = p.v[i];
-                  Vec3 vn = Vec3::Zero();
-                  if (gn > 0) {
-                    const Vec3 n = -g / gn;  // from the bed into the ice
-                    vn = v.dot(n) * n;
+                  const Vec3 n = gn > 0 ? Vec3(-g / gn) : Vec3::Zero();  // bed into ice
+                  const real area = area_per_gamma * s.gamma;
+                  if (clustered && bodies->id[i] != kNoCluster) {
+                    (*bodies->member_area)[i] = area;  // i's entries alone: no race
+                    (*bodies->member_normal)[i] = n;
+                    return;
                   }
-                  const Vec3 vt = v - vn;
-                  const real speed = vt.norm();
-                  if (!(speed > 0)) return;
-                  const real dtc = dt * law.beta2 * area_per_gamma * s.gamma / p.mass[i];
-                  p.v[i] = vn + vt * (sliding_speed_after(law, speed, dtc) / speed);
+                  slide_on_bed(law, p.v[i], n, dt * law.beta2 * area / p.mass[i]);
                 });
+  if (!clustered) return;
+  // The clusters' sums, in index order: the same bits on any thread count.
+  const std::size_t count = bodies->mass->size();
+  std::vector<real>& area = *bodies->area;
+  std::vector<Vec3>& normal = *bodies->normal;
+  area.assign(count, 0);
+  normal.assign(count, Vec3::Zero());
+  for (Index i = 0; i < p.size(); ++i) {
+    const std::int32_t c = bodies->id[i];
+    const real a = (*bodies->member_area)[i];
+    if (c == kNoCluster || p.kind[i] != Kind::Fluid || !(a > 0)) continue;
+    area[c] += a;
+    normal[c] += a * (*bodies->member_normal)[i];
+  }
+  // Every member holds its cluster's velocity (the mean the solver gave
+  // them), so each, slid by its cluster's coefficient, keeps holding it.
+  for (Index i = 0; i < p.size(); ++i) {
+    const std::int32_t c = bodies->id[i];
+    if (c == kNoCluster || p.kind[i] != Kind::Fluid || !(area[c] > 0)) continue;
+    const real gn = normal[c].norm();
+    const Vec3 n = gn > 0 ? Vec3(normal[c] / gn) : Vec3::Zero();
+    slide_on_bed(law, p.v[i], n, dt * law.beta2 * area[c] / (*bodies->mass)[c]);
+  }
 }
 
 }  // namespace glacier

@@ -12,6 +12,7 @@
 #include "glacier/core/particles.hpp"
 #include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/physics/clusters.hpp"
+#include "glacier/physics/friction.hpp"
 #include "glacier/solver/stats.hpp"
 
 namespace glacier {
@@ -24,7 +25,10 @@ class ClusterStage {
     const Index n = p.size();
     std::int32_t count = 0;
     for (Index i = 0; i < n; ++i) count = std::max(count, p.cluster[i] + 1);
-    if (count == 0) return;
+    if (count == 0) {
+      rigid_mass_.clear();  // no clusters: bodies() names none
+      return;
+    }
     rigid_momentum_.assign(static_cast<std::size_t>(count), Vec3::Zero());
     rigid_mass_.assign(static_cast<std::size_t>(count), 0);
     for (Index i = 0; i < n; ++i) {
@@ -73,9 +77,19 @@ class ClusterStage {
     st.fluidized = fluidized;
   }
 
+  /// The clusters as bodies for the friction law (after rigid_velocities):
+  /// their ids, masses and the law's scratch.
+  FrictionBodies bodies(const Particles& p) {
+    return {p.cluster.data(), &rigid_mass_,  &body_area_,
+            &body_normal_,    &member_area_, &member_normal_};
+  }
+
   std::size_t bytes() const {
     return uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
-           rigid_momentum_.capacity() * sizeof(Vec3) + rigid_mass_.capacity() * sizeof(real);
+           (rigid_momentum_.capacity() + body_normal_.capacity() + member_normal_.capacity()) *
+               sizeof(Vec3) +
+           (rigid_mass_.capacity() + body_area_.capacity() + member_area_.capacity()) *
+               sizeof(real);
   }
 
  private:
@@ -84,6 +98,9 @@ class ClusterStage {
   std::vector<std::uint8_t> eligible_;
   std::vector<Vec3> rigid_momentum_;
   std::vector<real> rigid_mass_;
+  // The friction law's scratch (bodies()): per cluster, per member.
+  std::vector<real> body_area_, member_area_;
+  std::vector<Vec3> body_normal_, member_normal_;
 };
 
 }  // namespace glacier

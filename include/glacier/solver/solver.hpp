@@ -185,16 +185,18 @@ class Solver {
       st.viscosity_residual = vs.residual;
       st.viscosity_converged = vs.converged;
     }
-    // The bed's grip on the ice near it (physics/friction.hpp), before the
-    // clusters: a cluster feels the summed drag of its members on the bed.
-    if (prm_.friction.on())
-      apply_basal_friction(p, list_, grid_, kernel_, prm_.friction, bed_column_weight_, dt,
-                           prm_.exec);
     // A cluster moves as one body: its particles share the mass-weighted mean
     // of their provisional velocities (the cluster's momentum after the summed
     // forces). The correction then sees the cluster where it would go; after
     // it, form_clusters moves cluster particles rigidly again.
     if (prm_.clusters) clusters_.rigid_velocities(p);
+    // The bed's grip on the ice near it (physics/friction.hpp), after the
+    // clusters' mean: a cluster is slowed as one body by its members' drag.
+    if (prm_.friction.on()) {
+      const FrictionBodies bodies = clusters_.bodies(p);
+      apply_basal_friction(p, list_, grid_, kernel_, prm_.friction, bed_column_weight_, dt,
+                           prm_.exec, prm_.clusters ? &bodies : nullptr);
+    }
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
     });
