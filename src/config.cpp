@@ -450,6 +450,12 @@ std::vector<ParamSpec> cluster_specs() {
       choice_param("clusters.fluidization", {"any", "all"},
                    "a cluster particle fluidizes when any (or all) velocity components change "
                    "by epsilon or more"),
+      bool_param("clusters.rigid_correction", "false",
+                 "the density correction moves each cluster as one body at every iteration "
+                 "(along the bed normal as far as its bed contacts need, across it with the "
+                 "cluster's mass), and the first clusters form on the initial state; otherwise "
+                 "members move alone, the cluster takes their mean after it, and the first "
+                 "clusters form at the end of the first step"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
   };

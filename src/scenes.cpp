@@ -445,6 +445,12 @@ void read_switches(const Config& cfg, SolverParams& sp) {
   sp.fluidization = cfg.choice<FluidizationRule>(
       "clusters.fluidization", {{"any", FluidizationRule::Any}, {"all", FluidizationRule::All}});
   sp.skin = cfg.real_value("grid.skin");
+  sp.rigid_correction = cfg.bool_value("clusters.rigid_correction");
+  if (sp.rigid_correction && sp.correction_params.linearize)
+    throw ConfigError(cfg.setting("clusters.rigid_correction").origin +
+                      ": clusters.rigid_correction = true with correction.linearize = true is not "
+                      "supported (the linearized rounds do not move clusters as bodies); set "
+                      "correction.linearize = false");
   read_friction(cfg, sp);
 }
 

@@ -1,6 +1,7 @@
 // Basal friction (docs/model.md §1.14, §2.3): the backward-Euler sliding
 // speed, the bed's area shares, and a periodic sliding slab that reaches the
 // analytic steady sliding speed under the linear and the Weertman law.
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <random>
@@ -240,4 +241,53 @@ TEST_CASE("a cluster is slowed as one body by its members' drag on the bed", "[f
   for (Index i = 0; i < p.size(); ++i)
     if (p.kind[i] == Kind::Fluid) momentum += one_by_one.mass[i] * one_by_one.v[i].x();
   CHECK(momentum / mass > expected + 0.1 * (V.x() - expected));  // 0.7867 against 0.7843
+}
+
+TEST_CASE("a rigid cluster slides at the law's speed where the fluid would not",
+          "[friction][clusters][physics]") {
+  // The film's slab at nu = 1/1585 (a Reynolds number of 1585 at u = 1 over
+  // one metre): its viscosity carries almost no stress, so only a rigid body
+  // can bring the bed's grip to the ice above the basal layer. Formed into
+  // one cluster, the slab slides as one body at the law's speed u_b = 1
+  // (time constant rho0 delta / beta2 = 0.5; t = 4). Moved as a body by the
+  // correction (docs/model.md §1.15) it rests on its bed in a few iterations
+  // a step; members moved alone need the iterations to lift the body layer
+  // by layer.
+  const FilmSetup f = film();
+  struct Out {
+    real mean, spread;
+    RunSummary sum;
+  };
+  auto slab = [&](bool rigid) {
+    SolverParams sp =
+        film_solver(law(FrictionLaw::Linear, beta2_for_speed(1, 1, 2, f.depth(), 1), 1));
+    sp.nu = 1.0 / 1585;
+    sp.dt = 0.01;
+    sp.clusters = true;
+    sp.cluster_epsilon = 0.05;
+    sp.rigid_correction = rigid;
+    Scene sc = make_film(f, sp, 4);
+    sc.particles.keep_v_prev(true);
+    const RunSummary sum = run_scene(sc, nullptr);
+    real u = 0, n = 0, umin = 1e30, umax = -1e30;
+    for (Index i = 0; i < sc.particles.size(); ++i)
+      if (sc.particles.kind[i] == Kind::Fluid) {
+        u += sc.particles.v[i].x();
+        umin = std::min(umin, sc.particles.v[i].x());
+        umax = std::max(umax, sc.particles.v[i].x());
+        n += 1;
+      }
+    return Out{u / n, umax - umin, sum};
+  };
+  const Out rigid = slab(true);
+  INFO("rigid: mean u " << rigid.mean << ", spread " << rigid.spread << ", worst density error "
+                        << rigid.sum.worst_density_error << ", iterations "
+                        << rigid.sum.total_iterations);
+  CHECK(rigid.mean == Approx(1).epsilon(0.02));  // measured 0.9936
+  CHECK(rigid.spread < 1e-9);                    // one body
+  CHECK(rigid.sum.worst_density_error <= 1e-3);
+  const Out alone = slab(false);
+  INFO("members alone: mean u " << alone.mean << ", iterations " << alone.sum.total_iterations);
+  CHECK(alone.mean == Approx(1).epsilon(0.02));
+  CHECK(alone.sum.total_iterations > 5 * rigid.sum.total_iterations);  // 13 595 against 841
 }

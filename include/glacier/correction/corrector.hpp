@@ -37,7 +37,8 @@ class DensityCorrector {
   /// particles moved far.
   CorrectionStats apply(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                         const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
-                        Exec exec, const std::function<void()>& refresh = {}) {
+                        Exec exec, const std::function<void()>& refresh = {},
+                        const std::function<void()>& project = {}) {
     cs_.lambda.assign(static_cast<std::size_t>(p.size()), 0);
     const Index nfluid = p.count(Kind::Fluid);
     const PairContext c{nl, grid, p.x, &kernel};
@@ -46,7 +47,7 @@ class DensityCorrector {
         throw std::invalid_argument("linearized correction: the neighbour list is not split");
       return apply_linearized(p, c, rho0, prm, nfluid, exec, refresh);
     }
-    return apply_jacobi(p, c, rho0, prm, nfluid, exec, refresh);
+    return apply_jacobi(p, c, rho0, prm, nfluid, exec, refresh, project);
   }
 
   /// Lends the correction a buffer of Vec3 that the caller holds and that is
@@ -72,7 +73,8 @@ class DensityCorrector {
   // where chebyshev_rho > 0).
   CorrectionStats apply_jacobi(Particles& p, const PairContext& c, real rho0,
                                const CorrectionParams& prm, Index nfluid, Exec exec,
-                               const std::function<void()>& refresh) {
+                               const std::function<void()>& refresh,
+                               const std::function<void()>& project) {
     CorrectionStats st;
     const bool paper_shift =
         prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
@@ -122,6 +124,7 @@ class DensityCorrector {
         displace_lambda(p, c, rho0, cs_, exec, emit);
       }
       p.x.swap(next);  // next now holds the positions one iteration back
+      if (project) project();
       st.iterations = it + 1;
     }
     return st;

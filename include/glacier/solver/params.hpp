@@ -32,6 +32,7 @@ struct SolverParams {
   bool clusters = false;     ///< group formation and fluidization on/off
   real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]
   FluidizationRule fluidization = FluidizationRule::Any;
+  bool rigid_correction = false;  ///< the correction moves clusters as bodies (§1.15)
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)
   Vec3 domain_hi = Vec3::Zero();

@@ -112,6 +112,9 @@ class Solver {
     // not kept (and with them it is, whoever built the particles).
     p.keep_v_prev(prm_.clusters);
     grid_stage(p);
+    // The rigid correction's bodies exist from the start (ClusterStage::seed).
+    if (prm_.clusters && prm_.rigid_correction && steps_ == 0)
+      clusters_.seed(p, list_, grid_, kernel_.support(), prm_.cluster_epsilon);
     st.times.grid = clock.lap();
     viscosity_stage(p, st);
     st.times.viscosity = clock.lap();
@@ -209,8 +212,13 @@ class Solver {
     // The viscosity's velocity field is dead until the next step: its storage
     // serves the correction, so the two share one allocation.
     corrector_.lend_vector_buffer(u_visc_, prm_.correction_params);
-    const CorrectionStats cs = corrector_.apply(p, list_, grid_, kernel_, prm_.rho0,
-                                                prm_.correction_params, prm_.exec, refresh);
+    // A rigid correction moves each cluster as one body at every iteration.
+    const bool rigid = prm_.clusters && prm_.rigid_correction;
+    if (rigid) clusters_.start_rigid_correction(p, [&](Index i) { return bed_normal(p, i); });
+    auto rigid_move = [&] { clusters_.rigid_move(p, x_old_, prm_.dt); };
+    const CorrectionStats cs = corrector_.apply(
+        p, list_, grid_, kernel_, prm_.rho0, prm_.correction_params, prm_.exec, refresh,
+        rigid ? std::function<void()>(rigid_move) : std::function<void()>());
     corrector_.lend_vector_buffer(u_visc_, prm_.correction_params);
     st.iterations = cs.iterations;
     st.max_density_error = cs.max_error;
@@ -289,6 +297,24 @@ class Solver {
   bool density_current(const Particles& p) const {
     return density_fingerprint_ != 0 && density_list_ == list_version_ &&
            state_fingerprint(p, prm_.exec) == density_fingerprint_;
+  }
+
+  // The bed's normal at fluid particle i (from the bed into the ice), from
+  // its bed neighbours (friction.hpp's BedContactTerm); zero where it has none.
+  Vec3 bed_normal(const Particles& p, Index i) const {
+    const BedContactTerm term{p.kind.data(), p.id.data(), p.mass.data(), p.rho.data(),
+                              prm_.friction};
+    const PairContext c{list_, grid_, p.x, &kernel_};
+    BedContactTerm::Sum s{};
+    if (!list_.split.on) {
+      s = sum_whole_list(c, term, i, s);
+    } else {
+      const Index nf = list_.split.forward[i];
+      detail::add_group<Group::Wall, Entries::Support>(c, term, i, nf, nf + list_.split.walls[i], s,
+                                                       term.self(i));
+    }
+    const Vec3 g(s.gx, s.gy, s.gz);
+    return s.gamma > 0 && g.norm() > 0 ? Vec3(-g.normalized()) : Vec3::Zero();
   }
 
   // The provisional position, computed the same way wherever it is needed.
