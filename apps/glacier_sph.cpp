@@ -413,7 +413,7 @@ void set_up(Session& s, const Options& o) {
 }
 
 // What the recorder writes, from the config and the command line.
-RecorderOptions recorder_options(const Config& cfg, const Options& o) {
+RecorderOptions recorder_options(const Config& cfg, const Scene& sc, const Options& o) {
   RecorderOptions ro;
   ro.dir = cfg.string_value("output.dir");
   ro.prefix = cfg.string_value("output.prefix");
@@ -424,6 +424,7 @@ RecorderOptions recorder_options(const Config& cfg, const Options& o) {
   ro.meta.config_text = cfg.to_ini();
   ro.meta.version = GLACIER_VERSION;
   ro.meta.git_revision = GLACIER_GIT_REVISION;
+  ro.meta.gravity = sc.solver.gravity;
   return ro;
 }
 
@@ -607,7 +608,7 @@ int main(int argc, char** argv) {
     Session s;
     set_up(s, o);
     if (o.dry_run) return kExitOk;
-    RecorderOptions ro = recorder_options(s.cfg, o);
+    RecorderOptions ro = recorder_options(s.cfg, s.sc, o);
     const std::optional<RestartState> from = restart(s, o, ro);
     Recorder rec(ro);
     const RunOutcome out = run(s, o, rec, ro, from);

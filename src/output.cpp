@@ -163,6 +163,20 @@ void write_scalar_attribute(hid_t obj, const char* name, hid_t file_type, hid_t 
   check(attr.close(), path, "closing " + what);
 }
 
+// Three doubles.
+void write_vector_attribute(hid_t obj, const char* name, const Vec3& value,
+                            const std::string& path) {
+  const std::string what = std::string("attribute '") + name + "'";
+  const hsize_t dims[1] = {3};
+  Handle space =
+      checked(H5Screate_simple(1, dims, nullptr), H5Sclose, path, "creating the space of " + what);
+  Handle attr =
+      checked(H5Acreate2(obj, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, H5P_DEFAULT),
+              H5Aclose, path, "creating " + what);
+  check(H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, value.data()), path, "writing " + what);
+  check(attr.close(), path, "closing " + what);
+}
+
 // Fixed-length, null-padded: the exact bytes come back, and no variable-length
 // memory has to be freed by readers.
 void write_string_attribute(hid_t obj, const char* name, const std::string& value,
@@ -260,6 +274,7 @@ void write_snapshot_file(const std::string& tmp, const std::string& path, const 
   write_string_attribute(f, "config", meta.config_text, path);
   write_string_attribute(f, "version", meta.version, path);
   write_string_attribute(f, "git_revision", meta.git_revision, path);
+  write_vector_attribute(f, "gravity", meta.gravity, path);
 
   if (meta.restart) write_restart_group(f, *meta.restart, n, path);
 

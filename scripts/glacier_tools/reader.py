@@ -3,7 +3,8 @@
 Snapshot layout (see include/glacier/app/output.hpp): datasets position (N x 3),
 velocity (N x 3), density, mass, kind (0 fluid, 1 boundary), cluster_id
 (-1 for fluid), cluster_size, id, connectivity; attributes time, step,
-particle_count, config, version, git_revision.
+particle_count, config, version, git_revision, gravity (3 components; absent
+in snapshots written before it was added).
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ class Snapshot:
     version: str
     git_revision: str
     fields: dict = field(default_factory=dict)
+    gravity: object = None  # numpy array of 3, or None where the snapshot has none
 
     def __len__(self):
         return len(self.fields["id"])
@@ -86,7 +88,8 @@ def read_snapshot(path: str) -> Snapshot:
         a = f.attrs
         snap = Snapshot(path=path, time=float(a["time"]), step=int(a["step"]),
                         config=_text(a["config"]), version=_text(a["version"]),
-                        git_revision=_text(a["git_revision"]), fields=data)
+                        git_revision=_text(a["git_revision"]), fields=data,
+                        gravity=a["gravity"][()] if "gravity" in a else None)
         n = int(a["particle_count"])
     if any(len(v) != n for v in data.values()):
         raise ValueError(f"{path}: datasets disagree with particle_count = {n}")

@@ -44,6 +44,24 @@ assert int(rows[0]["beside_ice"]) == 0 and int(rows[0]["downstream_ice"]) == 0, 
 print("seed_measures.csv: ok")
 PY
 grep -q "| 400 | beside |" "$work/table.md"
+# The six observations, each against its threshold, from the same snapshots
+# (the reduced scene's band and times); the snapshots record the gravity the
+# run used (balance gravity: tilted 10 degrees, |g| = 3 nu / (H^2 sin a)).
+"$py" "$src/scripts/seed_observations.py" "$out" --x 2,10 --steady-from 200 --grounded-from 100 \
+  --times 200,400 > "$work/observations.md"
+cat "$work/observations.md"
+test "$(grep -c '^| [1-6] ' "$work/observations.md")" -eq 6
+grep -q " of 6 hold" "$work/observations.md"
+"$py" - "$out/snapshot_000000.h5" <<'PY'
+import math, sys
+import h5py
+g = h5py.File(sys.argv[1], "r").attrs["gravity"]
+assert len(g) == 3 and g[2] < 0, g
+assert abs(math.degrees(math.atan2(g[0], -g[2])) - 10) < 1e-9, g
+nu = 2.0e-9 / 3.17e-6
+assert abs(math.hypot(g[0], g[2]) - 3 * nu / (36 * math.sin(math.radians(10)))) < 1e-12, g
+print("gravity attribute: ok")
+PY
 "$py" "$src/scripts/make_movie.py" "$out" -o "$work/movie.gif"
 test -s "$work/movie.gif"
 # A snapshot of another scene is refused with a clear error, not a traceback.

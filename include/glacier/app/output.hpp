@@ -38,6 +38,9 @@ struct SnapshotMeta {
   std::string config_text;  ///< the full configuration the run was started with
   std::string version;
   std::string git_revision;
+  /// The gravity the run uses, in its units (derived where the config derives
+  /// it: slope.gravity = balance or froude); written as the attribute `gravity`.
+  Vec3 gravity = Vec3::Zero();
   std::optional<RestartState> restart;  ///< the solver and scene state beside the particles
 };
 

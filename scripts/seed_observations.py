@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""The seed scene's six observations, each a number against its threshold.
+
+    python scripts/seed_observations.py out/obstacle_slope_full [--x 10,40]
+        [--steady-from 1000] [--grounded-from 200] [--times 2000,4000] [--require]
+
+From an obstacle-slope run's snapshots (docs/seed_scene.md, "The observations,
+measured"): 1 the steady speed in an x-band, 2 subcritical and grounded, 3 the
+break-up beside the pillar, 4 the lee filling, 5 re-merging downstream (with
+tracked particle ids), 6 the bed round the pillar. Prints a Markdown table;
+with --require exits 1 when an observation does not hold. The reduced scene's
+test passes its own band and times.
+"""
+import argparse
+import math
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from glacier_tools import read_snapshot, snapshot_files  # noqa: E402
+from glacier_tools import observations as ob  # noqa: E402
+from glacier_tools.seed import SlopeGeometry  # noqa: E402
+
+
+def nearest(snaps, t):
+    best = min(snaps, key=lambda s: abs(s.time - t))
+    return best
+
+
+def fmt(v, digits=2):
+    if isinstance(v, float) and math.isnan(v):
+        return "—"
+    return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+
+def observe(folder, w: ob.Window, prefix="snapshot"):
+    snaps = [read_snapshot(p) for p in snapshot_files(folder, prefix)]
+    if not snaps:
+        raise ValueError(f"{folder}: no snapshots named {prefix}_NNNNNN.h5")
+    g = SlopeGeometry.from_snapshot(snaps[0])
+    rows = []
+    steady = [s for s in snaps if s.time >= w.steady_from - 1e-9]
+    speeds = [ob.down_slope_speed(s, w) for s in steady]
+    ok = bool(steady) and all(0.75 <= u <= 1.25 for u in speeds)  # nan (no ice) fails
+    seen = [u for u in speeds if not math.isnan(u)]
+    rng = f"{min(seen):.2f}–{max(seen):.2f}" if seen else "no ice"
+    rows.append(("1 steady speed", f"mean u_x in x ∈ [{w.x_lo:g}, {w.x_hi:g}) within 0.75–1.25 U "
+                 f"from t = {w.steady_from:g}", f"{rng} at {len(steady)} snapshots", ok))
+    frs = [f for f in (ob.froude(s, g, w) for s in snaps) if not math.isnan(f)]
+    fr = max(frs, default=float("nan"))  # snapshots with no ice in the band have none
+    late = [s for s in snaps if s.time >= w.grounded_from - 1e-9]
+    high = max((ob.highest_above_bed(s, g) for s in late), default=0.0)
+    rows.append(("2 subcritical and grounded",
+                 f"Froude < 0.5 throughout; no ice above 2H after t = {w.grounded_from:g}",
+                 f"Froude ≤ {fmt(fr)}; highest {high:.2f} H", fr < 0.5 and high <= 2.0))
+    mid, end = nearest(snaps, w.t_mid), nearest(snaps, w.t_end)
+    b = ob.break_up(mid, g)
+    rows.append(("3 break-up", f"≥ 0.5 of the ice within 3 s of the pillar fluid or in "
+                 f"clusters < 50 at t = {mid.time:g}", fmt(b), b >= 0.5))
+    lee = [ob.lee_ratio(s, g) for s in (mid, end)]
+    rows.append(("4 the lee fills", "lee over upstream ice per bed area ≥ 0.8 at "
+                 f"t = {mid.time:g} and {end.time:g}", " / ".join(fmt(v) for v in lee),
+                 all(v >= 0.8 for v in lee)))
+    rm = ob.re_merging(end, g)
+    rf = ob.re_formed(mid, end, g)
+    rows.append(("5 re-merging", f"20–40 s past the pillar at t = {end.time:g}: largest cluster "
+                 "≥ 0.6, fluid ≤ 0.2; tracked broken ice there in large clusters",
+                 f"largest {fmt(rm['largest_share'])}, fluid {fmt(rm['fluid'])}; "
+                 f"{rf['arrived']} of {rf['tracked']} tracked arrived, {fmt(rf['in_large'])} "
+                 "in large clusters",
+                 rm["largest_share"] >= 0.6 and rm["fluid"] <= 0.2 and rf["arrived"] > 0
+                 and rf["in_large"] >= 0.5))
+    bed = ob.bed_cover(end, g)
+    rows.append(("6 the bed", f"at t = {end.time:g}, within 6 s of the pillar: covered, fluid "
+                 "fraction ≥ 2 × elsewhere",
+                 f"cover {fmt(bed['cover'])}, fluid {fmt(bed['near'])} against "
+                 f"{fmt(bed['elsewhere'])}",
+                 bed["cover"] >= 0.5 and bed["near"] >= 2 * bed["elsewhere"]))
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folder")
+    ap.add_argument("--x", default="10,40", help="the steady-speed band in x: LO,HI")
+    ap.add_argument("--steady-from", type=float, default=1000.0)
+    ap.add_argument("--grounded-from", type=float, default=200.0)
+    ap.add_argument("--times", default="2000,4000", help="the two view times: MID,END")
+    ap.add_argument("--prefix", default="snapshot")
+    ap.add_argument("--require", action="store_true", help="exit 1 unless every one holds")
+    a = ap.parse_args(argv)
+    lo, hi = (float(v) for v in a.x.split(","))
+    t_mid, t_end = (float(v) for v in a.times.split(","))
+    w = ob.Window(lo, hi, a.steady_from, a.grounded_from, t_mid, t_end)
+    try:
+        rows = observe(a.folder, w, a.prefix)
+    except ValueError as e:
+        print(f"seed_observations.py: {e}", file=sys.stderr)
+        return 2
+    print("| observation | threshold | measured | holds |")
+    print("| --- | --- | --- | --- |")
+    for name, thr, meas, ok in rows:
+        print(f"| {name} | {thr} | {meas} | {'yes' if ok else 'no'} |")
+    held = sum(1 for r in rows if r[3])
+    print(f"\n{held} of {len(rows)} hold")
+    return 0 if (held == len(rows) or not a.require) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
