@@ -12,8 +12,7 @@ cd "$(dirname "$0")/.."
 scripts/install_deps.sh
 # The Python side (h5py reader, plots) lives in a virtual environment; the
 # output tests open snapshots with it.
-if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
-.venv/bin/pip install -q -r requirements.txt
+scripts/python_env.sh
 # Tests run one at a time: each uses every core through OpenMP, and
 # oversubscribed OpenMP threads spin against each other.
 : "${OMP_NUM_THREADS:=$(nproc)}"
