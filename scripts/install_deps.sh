@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 / Ubuntu packages glacier_sph builds, tests and runs
 # with (clang 14 and LLVM OpenMP only for the sanitizer, fuzz and ThreadSanitizer
-# builds).
+# builds). `--test` adds what only the test suite needs: ParaView with its
+# Python (the suite opens the output with ParaView's reader) and xvfb (it
+# renders an image off-screen).
 # Idempotent; uses sudo when not run as root.
 set -euo pipefail
 SUDO=""
@@ -12,6 +14,7 @@ PACKAGES=(
   python3 python3-venv
   clang-14 libclang-rt-14-dev libomp-14-dev
 )
+if [ "${1:-}" = "--test" ]; then PACKAGES+=(paraview python3-paraview xvfb); fi
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

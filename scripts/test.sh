@@ -9,7 +9,7 @@
 # `scripts/test.sh --release-only` runs the Release suite alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/install_deps.sh
+scripts/install_deps.sh --test
 # The Python side (h5py reader, plots) lives in a virtual environment; the
 # output tests open snapshots with it.
 scripts/python_env.sh

@@ -1,9 +1,14 @@
 """Opens a glacier_sph XDMF series in ParaView with its default reader and
-checks that every time step shows every particle with all its arrays.
+checks that every time step shows every particle with all its arrays, with the
+field ranges the HDF5 snapshots hold; renders the last step to a PNG.
 
-    pvpython tests/scripts/check_xdmf_paraview.py OUT/snapshot.xmf N_PARTICLES N_STEPS
+    pvpython tests/scripts/check_xdmf_paraview.py OUT/snapshot.xmf N_PARTICLES N_STEPS \
+        [RANGES [PNG]]
 
-Exit 0 when it holds, 1 (with a message) when it does not.
+RANGES: a file with one line per time step, "density_min density_max
+speed_max" (from the HDF5, by h5py). PNG: where to render the last step
+(off-screen; under xvfb-run where there is no display). Exit 0 when it holds,
+1 (with a message) when it does not.
 """
 import sys
 
@@ -14,6 +19,12 @@ ARRAYS = ("velocity", "density", "kind", "cluster_id", "cluster_size")
 
 def main():
     path, n, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    expected = []
+    if len(sys.argv) > 4:
+        with open(sys.argv[4]) as f:
+            expected = [tuple(float(v) for v in line.split()) for line in f if line.strip()]
+        if len(expected) != steps:
+            sys.exit(f"{sys.argv[4]}: {len(expected)} lines for {steps} time steps")
     reader = OpenDataFile(path)
     if reader is None:
         sys.exit(f"ParaView found no reader for {path}")
@@ -40,9 +51,26 @@ def main():
         if rng[0] < 0 or rng[1] > 1:
             sys.exit(f"kind out of range: {rng}")
         speeds.append(max(abs(c) for c in reader.PointData["velocity"].GetRange(-1)))
+        if expected:
+            k = len(speeds) - 1
+            got = (*reader.PointData["density"].GetRange(), speeds[-1])
+            for name, a, b in zip(("density min", "density max", "speed max"), got, expected[k]):
+                if abs(a - b) > 1e-9 * max(1.0, abs(b)):
+                    sys.exit(f"t = {t:g}: {name} {a!r} in ParaView, {b!r} in the HDF5")
     # The series is a real time series: the flow starts at rest and moves later.
     if len(times) > 1 and not speeds[-1] > speeds[0]:
         sys.exit(f"the last time step is not moving faster than the first: {speeds}")
+    if len(sys.argv) > 5:
+        from paraview.simple import ColorBy, GetActiveViewOrCreate, ResetCamera, SaveScreenshot, Show
+
+        view = GetActiveViewOrCreate("RenderView")
+        view.ViewSize = [640, 480]
+        view.ViewTime = times[-1]
+        display = Show(reader, view)
+        ColorBy(display, ("POINTS", "velocity", "Magnitude"))
+        ResetCamera(view)
+        SaveScreenshot(sys.argv[5], view)
+        print(f"rendered t = {times[-1]:g} to {sys.argv[5]}")
     print("ok")
 
 

@@ -14,7 +14,12 @@ case "$mode" in
     fi ;;
   paraview)
     if ! command -v pvpython > /dev/null; then
-      echo "SKIP: pvpython not found (Debian: apt-get install paraview python3-paraview)"
+      echo "SKIP: pvpython not found (Debian: apt-get install paraview python3-paraview xvfb)"
+      exit 77
+    fi
+    py="$src/.venv/bin/python"
+    if [ ! -x "$py" ] || ! "$py" -c "import h5py, numpy" 2>/dev/null; then
+      echo "SKIP: no $src/.venv with h5py to read the ranges the check compares (scripts/python_env.sh)"
       exit 77
     fi ;;
   *) echo "unknown mode $mode"; exit 2 ;;
@@ -29,5 +34,19 @@ cd "$work"  # relative paths inside the .xmf must resolve from its own folder, n
 if [ "$mode" = h5py ]; then
   "$py" "$src/tests/scripts/check_snapshot_h5py.py" "$out" 468 3 0.05 0.001125
 else
-  pvpython "$src/tests/scripts/check_xdmf_paraview.py" "$out/snapshot.xmf" 468 3
+  # The ranges ParaView must show, from the HDF5 snapshots themselves.
+  "$py" - "$out" > "$work/ranges" <<'PY'
+import glob, sys
+import h5py, numpy as np
+for p in sorted(glob.glob(sys.argv[1] + "/snapshot_[0-9]*.h5")):
+    with h5py.File(p, "r") as f:
+        d, v = f["density"][()], f["velocity"][()]
+        print(repr(float(d.min())), repr(float(d.max())), repr(float(np.linalg.norm(v, axis=1).max())))
+PY
+  # Rendering needs a display: a virtual one where there is none.
+  run=()
+  if [ -z "${DISPLAY:-}" ] && command -v xvfb-run > /dev/null; then run=(xvfb-run -a); fi
+  "${run[@]}" pvpython "$src/tests/scripts/check_xdmf_paraview.py" "$out/snapshot.xmf" 468 3 \
+    "$work/ranges" "$work/view.png"
+  test "$(stat -c %s "$work/view.png")" -gt 2000 || { echo "the rendered image is empty"; exit 1; }
 fi
