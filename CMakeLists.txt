@@ -19,6 +19,7 @@ option(GLACIER_NATIVE
        "Compile for the build machine's instruction set (-march=native); OFF: the compiler's default target"
        ON)
 
+include(GNUInstallDirs)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(CLI11 2.1 REQUIRED)
@@ -50,7 +51,8 @@ endif()
 # The header-heavy numerical core.
 add_library(glacier_core INTERFACE)
 add_library(glacier::core ALIAS glacier_core)
-target_include_directories(glacier_core INTERFACE ${PROJECT_SOURCE_DIR}/include)
+target_include_directories(glacier_core INTERFACE $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+                                                  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(glacier_core INTERFACE Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_compile_features(glacier_core INTERFACE cxx_std_17)
 # No errno from sqrt: nothing reads it, and without this the compiler guards
@@ -79,8 +81,10 @@ endif()
 add_library(glacier_app STATIC src/scenes.cpp src/slope.cpp src/run.cpp src/config.cpp src/output.cpp
             src/recorder.cpp src/restart.cpp)
 add_library(glacier::app ALIAS glacier_app)
-target_include_directories(glacier_app PUBLIC ${PROJECT_SOURCE_DIR}/include)
-target_link_libraries(glacier_app PUBLIC glacier::core ${HDF5_C_LIBRARIES} PRIVATE CLI11::CLI11 glacier_warnings)
+target_include_directories(glacier_app PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+                                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(glacier_app PUBLIC glacier::core ${HDF5_C_LIBRARIES}
+                      PRIVATE CLI11::CLI11 $<BUILD_INTERFACE:glacier_warnings>)
 target_include_directories(glacier_app SYSTEM PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_definitions(glacier_app PRIVATE GLACIER_VERSION="${PROJECT_VERSION}")
 
@@ -119,3 +123,25 @@ if(GLACIER_FUZZ)
     target_link_options(${t} PRIVATE -fsanitize=fuzzer)
   endforeach()
 endif()
+
+# The installable core (docs/running.md, "Using the core from another project"):
+# `cmake --install` puts the headers, the app library and a package config in
+# place; find_package(glacier) then gives glacier::core (the header-only
+# numerics) and glacier::app (scenes, run loop, I/O).
+set_target_properties(glacier_core PROPERTIES EXPORT_NAME core)
+set_target_properties(glacier_app PROPERTIES EXPORT_NAME app)
+install(TARGETS glacier_core glacier_app EXPORT glacierTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY include/glacier DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(TARGETS glacier_sph RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(EXPORT glacierTargets NAMESPACE glacier:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/glacier)
+include(CMakePackageConfigHelpers)
+configure_package_config_file(cmake/glacierConfig.cmake.in
+                              ${PROJECT_BINARY_DIR}/glacierConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/glacier)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/glacierConfigVersion.cmake
+                                 COMPATIBILITY SameMinorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/glacierConfig.cmake
+              ${PROJECT_BINARY_DIR}/glacierConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/glacier)

@@ -59,6 +59,16 @@ foreach(mode IN ITEMS h5py paraview)
   set_tests_properties(output_opens_in_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
 endforeach()
 
+# The installed package, used by a project outside the tree. Not in the
+# instrumented builds: their library needs the sanitizer's runtime, which the
+# outside project does not link.
+if(NOT GLACIER_SANITIZE AND NOT GLACIER_THREAD_SANITIZE AND NOT GLACIER_FUZZ)
+  add_test(NAME installed_package_builds_a_program
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_install_check.sh ${PROJECT_BINARY_DIR}
+                   ${PROJECT_SOURCE_DIR})
+  set_tests_properties(installed_package_builds_a_program PROPERTIES TIMEOUT 600)
+endif()
+
 # The paper's figures and measures, remade from a short obstacle-slope run.
 # Not in the sanitizer build: the run itself is covered there by test_slope,
 # and the scripts are Python.
