@@ -460,3 +460,57 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
   CHECK_THAT(fails(slope, {"slope.gravity=froude", "physics.gravity=0 0 -1"}),
              Catch::Contains("slope.gravity = froude"));
 }
+
+TEST_CASE("in the subcritical regime a block of ice slides as one body at the reference speed",
+          "[slope][friction][clusters][physics]") {
+  // The seed scene's slope without its pillar and inflow, in the glacier
+  // regime (docs/model.md §4.7): Froude gravity 0.3, a linear friction law
+  // for the steady speed U = 1 (time constant rho0 H / beta2 = 3), dt 0.15 at
+  // the body-force limit, epsilon 0.06 U above g_x dt = 0.049 U. Moved as a
+  // body by the correction (§1.15), the block of 10 layers slides as one
+  // cluster at U by t = 20 (measured 0.996, peak 1.02, Froude 0.30), on its
+  // bed and subcritical (docs/seed_scene.md, "The glacier regime"); its
+  // members moved alone, it sprays (peak 5.0).
+  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  auto run = [&](bool rigid) {
+    Scene sc = make_scene(load_config(
+        slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
+                "time.end=20", "clusters.epsilon=0.06", "inflow.enabled=false",
+                "pillar.enabled=false", "slope.length=60",
+                std::string("clusters.rigid_correction=") + (rigid ? "true" : "false")}));
+    const RunSummary sum = run_scene(sc, nullptr);
+    const Particles& p = sc.particles;
+    real u = 0, n = 0, top = 0;
+    for (Index i = 0; i < p.size(); ++i)
+      if (p.kind[i] == Kind::Fluid) {
+        u += p.v[i].x();
+        top = std::max(top, p.x[i].z());
+        n += 1;
+      }
+    struct Out {
+      real mean, top, froude, peak;
+      Index clusters, largest, ice;
+    };
+    return Out{u / n,
+               top,
+               froude_number(u / n, sc.solver.gravity, 6),
+               sum.peak_speed,
+               sum.last.clusters,
+               sum.last.largest_cluster,
+               static_cast<Index>(n)};
+  };
+  const auto body = run(true);
+  INFO("as a body: mean u " << body.mean << ", highest " << body.top << ", Froude " << body.froude
+                            << ", peak " << body.peak << ", clusters " << body.clusters
+                            << ", largest " << body.largest << " of " << body.ice);
+  CHECK(body.mean == Approx(1).epsilon(0.05));
+  CHECK(body.froude < 0.5);
+  CHECK(body.top < 6);  // the block's own thickness: nothing thrown up
+  CHECK(body.peak < 1.25);
+  CHECK(body.clusters == 1);
+  CHECK(body.largest == body.ice);
+  const auto alone = run(false);
+  INFO("members alone: mean u " << alone.mean << ", peak " << alone.peak << ", clusters "
+                                << alone.clusters);
+  CHECK(alone.peak > 2);
+}
