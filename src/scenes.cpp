@@ -404,10 +404,6 @@ void read_friction(const Config& cfg, SolverParams& sp) {
                       "friction.beta2 = " +
                       cfg.setting("friction.beta2").value +
                       ", friction.speed = " + cfg.setting("friction.speed").value);
-  if (sp.viscosity == ViscosityMethod::Implicit)
-    throw ConfigError(where + ": friction.law = " + cfg.string_value("friction.law") +
-                      " with viscosity.method = implicit is not supported yet (the implicit "
-                      "solve holds the bed no-slip); use viscosity.method = explicit or off");
 }
 
 // friction.speed: beta2 = rho0 g_x H / speed^m for the scene's thickness H.

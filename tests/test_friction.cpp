@@ -291,3 +291,28 @@ TEST_CASE("a rigid cluster slides at the law's speed where the fluid would not",
   CHECK(alone.mean == Approx(1).epsilon(0.02));
   CHECK(alone.sum.total_iterations > 5 * rigid.sum.total_iterations);  // 13 595 against 841
 }
+
+TEST_CASE("a sliding slab reaches the analytic sliding speed with the implicit viscosity",
+          "[friction][physics]") {
+  // The slab of above with the implicit viscous step at 10 x the explicit
+  // limit (dt 0.01125, dt c = 0.45 on the basal layer): the law is inside
+  // the implicit system (its bed terms dropped, dt c (I - n n^T) on the
+  // basal rows), so the profile above the basal layer sees the layer's true
+  // speed. Applied after the solve instead, the surface ran 16 % fast.
+  const FilmSetup f = film();
+  const real ub = 0.5, m = 1.0 / 3;
+  for (const FrictionParams& fr :
+       {law(FrictionLaw::Linear, beta2_for_speed(1, 1, 2, f.depth(), ub), 1),
+        law(FrictionLaw::Weertman, beta2_for_speed(m, 1, 2, f.depth(), ub), m, 1e-3)}) {
+    SolverParams sp = film_solver(fr);
+    sp.viscosity = ViscosityMethod::Implicit;
+    sp.dt = 0.01125;
+    Scene sc = make_film(f, sp, 8);
+    const RunSummary sum = run_scene(sc, nullptr);
+    const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
+    INFO("m " << fr.m << ": basal layer " << prof.u.front() << ", surface " << prof.u.back()
+              << ", L2 " << prof.rel_l2 << ", steps " << sum.steps);
+    CHECK(prof.u.front() == Approx(ub).epsilon(0.02));
+    CHECK(prof.rel_l2 < 0.02);
+  }
+}

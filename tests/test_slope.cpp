@@ -450,8 +450,8 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
              Catch::Contains("friction.m = 0.5 is not used with friction.law = linear"));
   CHECK_THAT(fails(slope, {"friction.beta2=2"}),
              Catch::Contains("friction.beta2 = 2 is not used with friction.law = off"));
-  CHECK_THAT(fails(slope, {"friction.law=linear", "friction.speed=1", "viscosity.method=implicit"}),
-             Catch::Contains("not supported yet"));
+  CHECK(fails(slope, {"friction.law=linear", "friction.speed=1", "viscosity.method=implicit"}) ==
+        "no error");
   CHECK_THAT(fails(dam, {"friction.law=linear", "friction.beta2=1"}),
              Catch::Contains("friction.law = linear is not used by scene.type = dam_break") &&
                  Catch::Contains("allowed there: off"));

@@ -48,6 +48,13 @@ struct FrictionParams {
   bool is_bed(std::uint64_t id) const { return id >= bed_id_begin && id < bed_id_end; }
 };
 
+/// The law's traction over the speed, beta^2 |u|^(m-1) (regularized for
+/// Weertman): tau_b = drag_coefficient(u) u.
+inline real drag_coefficient(const FrictionParams& f, real speed) {
+  if (f.law == FrictionLaw::Linear) return f.beta2;
+  return f.beta2 * std::pow(speed * speed + f.u0 * f.u0, real(0.5) * (f.m - 1));
+}
+
 /// The backward-Euler tangential speed: u >= 0 with u + dt c drag(u) u / beta2
 /// = V, for the coefficient c = beta^2 A_i / m_i. f(u) = u + dt c phi(u) u - V
 /// is increasing (f' >= 1) and, for m <= 1, concave, so Newton's method from
@@ -159,11 +166,12 @@ inline void slide_on_bed(const FrictionParams& law, Vec3& v, const Vec3& n, real
 /// one, which their cluster's mean would dilute by 1/(1 + dt c): each cluster
 /// is slowed as one body, by the backward-Euler update with its members'
 /// summed bed area over its mass, along the area-weighted mean of their bed
-/// normals.
+/// normals. With `bodies_only` the fluid outside clusters is left alone: the
+/// implicit viscous step has the law inside its system (implicit_viscosity.hpp).
 inline void apply_basal_friction(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                                  const CubicSpline& kernel, const FrictionParams& law,
                                  real column_weight, real dt, Exec exec,
-                                 const FrictionBodies* bodies = nullptr) {
+                                 const FrictionBodies* bodies = nullptr, bool bodies_only = false) {
   const BedContactTerm term{p.kind.data(), p.id.data(), p.mass.data(), p.rho.data(), law};
   const real area_per_gamma = law.spacing * law.spacing / column_weight;
   const bool clustered = bodies && !bodies->mass->empty();
@@ -183,6 +191,7 @@ inline void apply_basal_friction(Particles& p, const NeighborList& nl, const Nei
                     (*bodies->member_normal)[i] = n;
                     return;
                   }
+                  if (bodies_only) return;  // the implicit viscous step slid it (below)
                   slide_on_bed(law, p.v[i], n, dt * law.beta2 * area / p.mass[i]);
                 });
   if (!clustered) return;

@@ -30,6 +30,7 @@
 #include "glacier/core/particles.hpp"
 #include "glacier/neighbors/neighbor_grid.hpp"
 #include "glacier/neighbors/pair_traversal.hpp"
+#include "glacier/physics/friction.hpp"
 #include "glacier/physics/morris.hpp"
 #include "glacier/physics/wall_velocity.hpp"
 
@@ -51,6 +52,8 @@ struct ImplicitViscosityStats {
 /// weight of j in i's sum) >= 0. Row i's diagonal sum and right-hand side: a
 /// fluid j adds c_ij to the diagonal; a wall j, whose velocity is known,
 /// kappa c_ij to the diagonal and a kappa c_ij v_j to the right-hand side.
+/// A bed particle under a friction law adds nothing: the bed is free-slip in
+/// the viscous term, and the law grips the ice instead (friction.hpp).
 struct ImplicitDiagonalTerm {
   static constexpr KernelTerms kTerms = KernelTerms::Grad;
   MorrisWeight weight;
@@ -59,6 +62,8 @@ struct ImplicitDiagonalTerm {
   const Kind* kind;
   const Vec3* v;
   real a, kappa;  ///< dt nu, and the walls' factor (1 own velocity, 2 mirrored)
+  const std::uint64_t* id;
+  FrictionParams slide;  ///< its bed is free-slip where the law is on
 
   struct Self {
     real rho;
@@ -75,7 +80,7 @@ struct ImplicitDiagonalTerm {
     const real c = -weight(mass[q.j], me.rho, rho[q.j], q.f, q.r2);
     if (kind[q.j] == Kind::Fluid) {
       s.dsum += c;
-    } else {
+    } else if (!(slide.on() && slide.is_bed(id[q.j]))) {
       s.dsum += kappa * c;
       s.rhs += a * kappa * c * v[q.j];
     }
@@ -106,6 +111,15 @@ struct ImplicitOffDiagonalTerm {
   }
 };
 
+/// The friction law the implicit system holds (none where `law` is null):
+/// the law, bed_column_weight for its area shares, and the clusters' ids
+/// (members are slid as bodies after the solve).
+struct BasalDrag {
+  const FrictionParams* law = nullptr;
+  real column_weight = 1;
+  const std::int32_t* cluster = nullptr;
+};
+
 class ImplicitViscosity {
  public:
   /// Solves for the provisional velocity of every fluid particle: on entry
@@ -114,7 +128,8 @@ class ImplicitViscosity {
   /// and p.rho the current densities.
   ImplicitViscosityStats solve(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                                const CubicSpline& kernel, real nu, real dt, WallVelocity mode,
-                               const ImplicitViscosityParams& prm, Exec exec) {
+                               const ImplicitViscosityParams& prm, Exec exec,
+                               const BasalDrag& basal = {}) {
     ImplicitViscosityStats st;
     const Index n = p.size();
     const auto sn = static_cast<std::size_t>(n);
@@ -131,9 +146,33 @@ class ImplicitViscosity {
 
     const PairContext c{nl, grid, p.x, &kernel};
     const MorrisWeight weight(kernel);
+    // The friction law inside the system: dt c_i (I - n_i n_i^T) on the row
+    // of each fluid particle near a sliding bed (not a cluster member: its
+    // cluster is slid as a body after the clusters' mean), c_i = beta^2
+    // phi(u) A_i / m_i taken at the first guess (the last step's solution,
+    // once warm: at a steady state exactly the law's).
+    const FrictionParams& slide = basal.law ? *basal.law : FrictionParams{};
+    drag_.assign(sn, 0);
+    if (slide.on()) {
+      normal_.resize(sn);
+      const BedContactTerm bed{p.kind.data(), p.id.data(), p.mass.data(), p.rho.data(), slide};
+      const real area_per_gamma = slide.spacing * slide.spacing / basal.column_weight;
+      parallel_for(exec, n, [&](Index i) {
+        if (p.kind[i] != Kind::Fluid || (basal.cluster && basal.cluster[i] != kNoCluster)) return;
+        const BedContactTerm::Sum s = sum_whole_list(c, bed, i, {});
+        const Vec3 g(s.gx, s.gy, s.gz);
+        if (!(s.gamma > 0) || !(g.norm() > 0)) return;
+        const Vec3 nrm = -g / g.norm();
+        const Vec3 guess = warm ? Vec3(p.v[i] + dv_[i]) : p.v[i];
+        const real speed = (guess - guess.dot(nrm) * nrm).norm();
+        drag_[i] = dt * drag_coefficient(slide, speed) * area_per_gamma * s.gamma / p.mass[i];
+        normal_[i] = nrm;
+      });
+    }
     // Right-hand side, diagonal and first guess.
-    const ImplicitDiagonalTerm diag_term{
-        weight, p.mass.data(), p.rho.data(), p.kind.data(), p.v.data(), a, kappa};
+    const ImplicitDiagonalTerm diag_term{weight,        p.mass.data(), p.rho.data(),
+                                         p.kind.data(), p.v.data(),    a,
+                                         kappa,         p.id.data(),   slide};
     parallel_for(exec, n, [&](Index i) {
       if (p.kind[i] != Kind::Fluid) {
         b_[i] = x_[i] = Vec3::Zero();
@@ -156,6 +195,7 @@ class ImplicitViscosity {
         }
         const Vec3 off = sum_whole_list(c, term, i, {Vec3::Zero()}).off;
         q[i] = diag_[i] * x[i] - a * off;
+        if (drag_[i] > 0) q[i] += drag_[i] * (x[i] - x[i].dot(normal_[i]) * normal_[i]);
       });
     };
     auto dot = [&](const std::vector<Vec3>& u, const std::vector<Vec3>& w) {
@@ -168,7 +208,7 @@ class ImplicitViscosity {
     apply(x_, q_);
     parallel_for(exec, n, [&](Index i) {
       r_[i] = b_[i] - q_[i];
-      z_[i] = r_[i] / diag_[i];
+      z_[i] = r_[i] / (diag_[i] + drag_[i]);
       d_[i] = z_[i];
     });
     real rz = dot(r_, z_);
@@ -183,7 +223,7 @@ class ImplicitViscosity {
       parallel_for(exec, n, [&](Index i) {
         x_[i] += alpha * d_[i];
         r_[i] -= alpha * q_[i];
-        z_[i] = r_[i] / diag_[i];
+        z_[i] = r_[i] / (diag_[i] + drag_[i]);
       });
       const real rz_new = dot(r_, z_);
       const real beta = rz_new / rz;
@@ -232,12 +272,12 @@ class ImplicitViscosity {
     return (b_.capacity() + x_.capacity() + r_.capacity() + z_.capacity() + d_.capacity() +
             q_.capacity() + dv_.capacity()) *
                sizeof(Vec3) +
-           diag_.capacity() * sizeof(real);
+           (diag_.capacity() + drag_.capacity()) * sizeof(real) + normal_.capacity() * sizeof(Vec3);
   }
 
  private:
-  std::vector<Vec3> b_, x_, r_, z_, d_, q_, dv_;
-  std::vector<real> diag_;
+  std::vector<Vec3> b_, x_, r_, z_, d_, q_, dv_, normal_;
+  std::vector<real> diag_, drag_;  ///< drag_: dt c_i of the friction law (0 off the bed)
   std::uint64_t warm_layout_ = ~std::uint64_t(0);
 };
 

@@ -182,8 +182,11 @@ class Solver {
       });
     }
     if (prm_.viscosity == ViscosityMethod::Implicit && prm_.nu > 0) {
-      const ImplicitViscosityStats vs = implicit_.solve(
-          p, list_, grid_, kernel_, prm_.nu, dt, prm_.wall_velocity, prm_.implicit, prm_.exec);
+      const BasalDrag basal{&prm_.friction, bed_column_weight_,
+                            prm_.clusters ? p.cluster.data() : nullptr};
+      const ImplicitViscosityStats vs =
+          implicit_.solve(p, list_, grid_, kernel_, prm_.nu, dt, prm_.wall_velocity, prm_.implicit,
+                          prm_.exec, basal);
       st.viscosity_iterations = vs.iterations;
       st.viscosity_residual = vs.residual;
       st.viscosity_converged = vs.converged;
@@ -195,10 +198,13 @@ class Solver {
     if (prm_.clusters) clusters_.rigid_velocities(p);
     // The bed's grip on the ice near it (physics/friction.hpp), after the
     // clusters' mean: a cluster is slowed as one body by its members' drag.
-    if (prm_.friction.on()) {
+    // With the implicit viscosity the fluid was slid inside its system, and
+    // only the clusters are left.
+    const bool implicit_visc = prm_.viscosity == ViscosityMethod::Implicit && prm_.nu > 0;
+    if (prm_.friction.on() && (!implicit_visc || prm_.clusters)) {
       const FrictionBodies bodies = clusters_.bodies(p);
       apply_basal_friction(p, list_, grid_, kernel_, prm_.friction, bed_column_weight_, dt,
-                           prm_.exec, prm_.clusters ? &bodies : nullptr);
+                           prm_.exec, prm_.clusters ? &bodies : nullptr, implicit_visc);
     }
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
