@@ -11,6 +11,7 @@
 #include "glacier/scene/lattice.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/solver.hpp"
+#include "support/film.hpp"
 
 using namespace glacier;
 
@@ -24,23 +25,12 @@ FrictionParams law(FrictionLaw l, real beta2, real m, real u0 = 0) {
   return f;
 }
 
-// The film of test_solver (10 layers of 0.1 across the depth 1, 6 x 6
-// across, g sin(alpha) = 2, nu = 1, dt 0.9 x the explicit limit) on a
-// sliding bed.
+// The film of test_solver (tests/support/film.hpp) on a sliding bed.
 FilmSetup film() {
-  FilmSetup f;
-  f.layers = 10;
-  f.width = 6;
-  f.bed_layers = 3;
-  f.spacing = 0.1;
-  return f;
+  return test::film_setup();
 }
 SolverParams film_solver(const FrictionParams& fr) {
-  SolverParams sp;
-  sp.h = 0.1;
-  sp.nu = 1;
-  sp.gravity = Vec3(2, 0, -11.3426);
-  sp.dt = 1.125e-3;
+  SolverParams sp = test::film_solver(test::film_setup());
   sp.friction = fr;
   return sp;
 }

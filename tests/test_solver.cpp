@@ -19,6 +19,7 @@
 #include "glacier/scene/lattice.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/solver.hpp"
+#include "support/film.hpp"
 #include "support/run_app.hpp"
 
 using namespace glacier;
@@ -48,25 +49,9 @@ Scene make_test_column(const ColumnSetup& c) {
   return make_column(c, sp, kColumnDt * kColumnSteps);
 }
 
-// The film: 10 layers of spacing 0.1 across the depth 1, 6 x 6 across, a bed
-// 3 layers thick; nu = 1, g = (2, 0, -11.3426), dt = 1.125e-3, to t = 2.5.
-FilmSetup film_setup() {
-  FilmSetup f;
-  f.layers = 10;
-  f.width = 6;
-  f.bed_layers = 3;
-  f.spacing = 0.1;
-  return f;
-}
-
-SolverParams film_solver(const FilmSetup& f) {
-  SolverParams sp;
-  sp.h = f.spacing;
-  sp.nu = 1;
-  sp.gravity = Vec3(2, 0, -11.3426);
-  sp.dt = 1.125e-3;
-  return sp;
-}
+// The film (tests/support/film.hpp).
+using test::film_setup;
+using test::film_solver;
 }  // namespace
 
 TEST_CASE("one particle falls exactly as the integrator says", "[solver]") {
