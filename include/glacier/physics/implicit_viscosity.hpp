@@ -152,8 +152,13 @@ class ImplicitViscosity {
     // phi(u) A_i / m_i taken at the first guess (the last step's solution,
     // once warm: at a steady state exactly the law's).
     const FrictionParams& slide = basal.law ? *basal.law : FrictionParams{};
-    drag_.assign(sn, 0);
-    if (slide.on()) {
+    // Without the law nothing is stored or read: the solve is the plain one.
+    const bool with_drag = slide.on();
+    if (with_drag)
+      drag_.assign(sn, 0);
+    else
+      drag_.clear();
+    if (with_drag) {
       normal_.resize(sn);
       const BedContactTerm bed{p.kind.data(), p.id.data(), p.mass.data(), p.rho.data(), slide};
       const real area_per_gamma = slide.spacing * slide.spacing / basal.column_weight;
@@ -195,7 +200,8 @@ class ImplicitViscosity {
         }
         const Vec3 off = sum_whole_list(c, term, i, {Vec3::Zero()}).off;
         q[i] = diag_[i] * x[i] - a * off;
-        if (drag_[i] > 0) q[i] += drag_[i] * (x[i] - x[i].dot(normal_[i]) * normal_[i]);
+        if (with_drag && drag_[i] > 0)
+          q[i] += drag_[i] * (x[i] - x[i].dot(normal_[i]) * normal_[i]);
       });
     };
     auto dot = [&](const std::vector<Vec3>& u, const std::vector<Vec3>& w) {
@@ -208,7 +214,7 @@ class ImplicitViscosity {
     apply(x_, q_);
     parallel_for(exec, n, [&](Index i) {
       r_[i] = b_[i] - q_[i];
-      z_[i] = r_[i] / (diag_[i] + drag_[i]);
+      z_[i] = r_[i] / (with_drag ? diag_[i] + drag_[i] : diag_[i]);
       d_[i] = z_[i];
     });
     real rz = dot(r_, z_);
@@ -223,7 +229,7 @@ class ImplicitViscosity {
       parallel_for(exec, n, [&](Index i) {
         x_[i] += alpha * d_[i];
         r_[i] -= alpha * q_[i];
-        z_[i] = r_[i] / (diag_[i] + drag_[i]);
+        z_[i] = r_[i] / (with_drag ? diag_[i] + drag_[i] : diag_[i]);
       });
       const real rz_new = dot(r_, z_);
       const real beta = rz_new / rz;
