@@ -23,6 +23,20 @@ void scale_density(Particles& p, real rho0) {
 }
 }  // namespace
 
+real stokes_slab_deformation(const FilmSetup& f, const SolverParams& sp, real z) {
+  // Stokes regime: the shear stress at height z is tau = rho0 g_x (H - z).
+  const RheologyParams& r = sp.rheology;
+  const real H = f.depth();
+  const real load = sp.rho0 * std::abs(sp.gravity.x());
+  real u = 0;
+  if (r.law == RheologyLaw::Glen)
+    u = 2 * r.A / (r.n + 1) * std::pow(load, r.n) *
+        (std::pow(H, r.n + 1) - std::pow(H - z, r.n + 1));
+  else if (r.viscosity > 0)
+    u = load / r.viscosity * (H * z - real(0.5) * z * z);
+  return sp.gravity.x() < 0 ? -u : u;
+}
+
 Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   Scene sc;
   sc.name = "film";
@@ -44,10 +58,12 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   sp.friction.bed_id_begin = bed_first;
   sp.friction.bed_id_end = id;
   sp.friction.spacing = s;
+  sp.stokes.lattice_spacing = s;
   sc.end_time = end_time;
   // The analytic surface speed; without viscosity there is none, and the
   // free-fall speed over the depth stands in.
-  sc.velocity_scale = sp.nu > 0 || sp.friction.on() ? std::abs(film_velocity(f, sp, f.depth()))
+  const bool flows = sp.nu > 0 || sp.friction.on() || sp.regime == Regime::Stokes;
+  sc.velocity_scale = flows ? std::abs(film_velocity(f, sp, f.depth()))
                                                     : std::sqrt(sp.gravity.norm() * f.depth());
   sc.length_scale = f.depth();
   sc.thickness = f.depth();
@@ -72,6 +88,7 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
 
 real film_velocity(const FilmSetup& f, const SolverParams& sp, real z) {
   auto deformation = [&](real zz) {
+    if (sp.regime == Regime::Stokes) return stokes_slab_deformation(f, sp, zz);
     return sp.nu > 0 ? sp.gravity.x() / sp.nu * (f.depth() * zz - 0.5 * zz * zz) : real(0);
   };
   if (!sp.friction.on()) return deformation(z);

@@ -18,6 +18,7 @@ set(GLACIER_TESTS
   test_extremes
   test_restart
   test_friction
+  test_stokes
 )
 foreach(t IN LISTS GLACIER_TESTS)
   # catch_discover_tests splits a test name at ';' (a CMake list separator):

@@ -69,6 +69,11 @@ Scene make_film(const FilmSetup& f, const SolverParams& sp, real end_time);
 /// u(z) = u_b + (g_x / nu) [(delta z - z^2 / 2) - (delta s/2 - s^2/8)].
 real film_velocity(const FilmSetup& f, const SolverParams& sp, real z);
 
+/// The Stokes regime's deformation velocity of the slab at height z above a
+/// no-slip bed: Glen's 2 A / (n + 1) (rho0 g_x)^n (H^(n+1) - (H - z)^(n+1)), or
+/// the Newtonian rho0 g_x / eta (H z - z^2 / 2) (docs/model.md §2.4).
+real stokes_slab_deformation(const FilmSetup& f, const SolverParams& sp, real z);
+
 /// The steady sliding speed of the film on its bed: 0 on a no-slip bed; with
 /// friction, the law's speed under the film's weight, rho0 g_x delta =
 /// beta^2 u_b^m (docs/model.md §2.3).

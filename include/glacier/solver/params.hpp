@@ -11,15 +11,26 @@
 #include "glacier/physics/clusters.hpp"
 #include "glacier/physics/friction.hpp"
 #include "glacier/physics/implicit_viscosity.hpp"
+#include "glacier/physics/rheology.hpp"
+#include "glacier/physics/stokes.hpp"
 #include "glacier/physics/wall_velocity.hpp"
 
 namespace glacier {
 
 enum class ViscosityMethod { Off, Explicit, Implicit };
 
+/// Inertial: the paper's step (viscosity and gravity, then the density
+/// correction, the velocity from the displacement). Stokes: no inertia; the
+/// velocity and pressure solve the Stokes problem at each step (stokes.hpp),
+/// in metres, years and pascals (docs/model.md §1.16).
+enum class Regime { Inertial, Stokes };
+
 struct SolverParams {
   real h = 1;      ///< smoothing length [length]; kernel support 2h
   real rho0 = 1;   ///< rest density [mass/length^3]
+  Regime regime = Regime::Inertial;
+  RheologyParams rheology;  ///< Stokes: the ice's viscosity law
+  StokesParams stokes;      ///< Stokes: the solve's settings
   real dt = 0.01;  ///< time step [time]
   Vec3 gravity = Vec3(0, 0, -1);
   ViscosityMethod viscosity = ViscosityMethod::Explicit;

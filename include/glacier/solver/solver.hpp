@@ -24,6 +24,7 @@
 #include "glacier/physics/explicit_viscosity.hpp"
 #include "glacier/physics/friction.hpp"
 #include "glacier/physics/implicit_viscosity.hpp"
+#include "glacier/physics/stokes.hpp"
 #include "glacier/physics/wall_velocity.hpp"
 #include "glacier/solver/cluster_stage.hpp"
 #include "glacier/solver/fingerprint.hpp"
@@ -64,7 +65,7 @@ class Solver {
     // positions array: it is counted once, under viscosity when that is on.
     const std::size_t shared = u_visc_.capacity() * sizeof(Vec3);
     const bool explicit_visc = prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0;
-    m.viscosity = (explicit_visc ? shared : 0) + implicit_.bytes();
+    m.viscosity = (explicit_visc ? shared : 0) + implicit_.bytes() + stokes_.bytes();
     m.correction = corrector_.bytes() + (explicit_visc ? 0 : shared);
     m.clusters = clusters_.bytes();
     return m;
@@ -81,6 +82,7 @@ class Solver {
     const bool list_valid = list_layout_ == p.layout && list_.size() == p.size();
     r.list_position = list_valid ? x_list_ : std::vector<Vec3>();
     r.viscosity_increment = implicit_.increment(p.layout);
+    r.stokes_pressure = stokes_.saved_pressure(p.layout);
   }
 
   /// Continues from a restart point: the particles `p` as the snapshot holds
@@ -100,10 +102,12 @@ class Solver {
       if (reuses_density()) mark_density_current(p);
     }
     implicit_.restore_increment(r.viscosity_increment, p.layout);
+    stokes_.restore_pressure(r.stokes_pressure, p.layout);
   }
 
   /// One time step (docs/model.md §1.1), its stages in order.
   StepStats step(Particles& p) {
+    if (prm_.regime == Regime::Stokes) return stokes_step(p);
     StepStats st;
     st.dt = prm_.dt;
     builds_ = 0;
@@ -132,7 +136,57 @@ class Solver {
     return st;
   }
 
+ /// The Stokes solve's pressure [Pa], every particle (empty before the first
+  /// step of the Stokes regime).
+  const std::vector<real>& pressure() const { return stokes_.pressure(); }
+  /// Its viscosity [Pa a] and squared effective strain rate [a^-2], fluid particles.
+  const std::vector<real>& viscosity() const { return stokes_.viscosity(); }
+  const std::vector<real>& strain_rate2() const { return stokes_.strain_rate2(); }
+
  private:
+  // One step of the Stokes regime (docs/model.md §1.16): the velocity and the
+  // pressure solve the Stokes problem at the current positions, the particles
+  // move with that velocity for dt, and the density correction (where on)
+  // only removes the drift of the density; the velocity stays the solve's.
+  StepStats stokes_step(Particles& p) {
+    StepStats st;
+    st.dt = prm_.dt;
+    builds_ = 0;
+    StageClock clock;
+    p.keep_v_prev(false);
+    grid_stage(p);
+    st.times.grid = clock.lap();
+    compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
+    ++density_passes_;
+    x_old_ = p.x;
+    const StokesBed bed{&prm_.friction, bed_column_weight_};
+    const StokesStats ss = stokes_.solve(p, list_, grid_, kernel_, prm_.rheology, prm_.rho0,
+                                         prm_.gravity, prm_.wall_velocity, prm_.stokes, prm_.exec,
+                                         bed);
+    st.viscosity_iterations = ss.cg_iterations;
+    st.viscosity_residual = ss.divergence;
+    st.viscosity_converged = ss.converged;
+    st.stokes = ss;
+    check_state(p, WatchdogStage::Viscosity);
+    if (!ss.converged) {
+      std::ostringstream os;
+      os << "the Stokes solve did not converge in " << ss.iterations
+         << " outer iterations (stokes.max_iterations): velocity change " << ss.change
+         << ", divergence " << ss.divergence << ", stokes.tolerance " << prm_.stokes.tolerance;
+      throw NumericalError(os.str(), steps_ + 1, time_ + prm_.dt);
+    }
+    const real dt = prm_.dt;
+    parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
+      if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
+    });
+    st.times.viscosity = clock.lap();
+    if (prm_.correction) correction_stage(p, st);
+    st.times.correction = clock.lap();
+    finish_step(p, st);
+    st.times.other += clock.lap();
+    return st;
+  }
+
   // Grid: wrap into the periodic box. The list of the last step (built where
   // the correction left the particles) serves while it is valid; every
   // sort_interval steps, and whenever particles were added, removed or
@@ -147,6 +201,7 @@ class Solver {
       const std::uint64_t before = p.layout;
       p.permute(grid_.cell_order());
       implicit_.permute(grid_.cell_order(), before, p.layout);
+      stokes_.permute(grid_.cell_order(), before, p.layout);
       grid_.renumber_to_cell_order();
       list_layout_ = p.layout;
       since_sort_ = 0;
@@ -292,7 +347,7 @@ class Solver {
   // fingerprint is taken).
   bool reuses_density() const {
     return prm_.correction && !prm_.clusters && prm_.nu > 0 &&
-           prm_.viscosity != ViscosityMethod::Off;
+           prm_.viscosity != ViscosityMethod::Off && prm_.regime == Regime::Inertial;
   }
 
   void mark_density_current(const Particles& p) {
@@ -394,7 +449,8 @@ class Solver {
   // implicit viscosity do.
   bool split_list() const { return prm_.correction && !boundary_pairs(); }
   bool half_list() const {
-    return split_list() && !prm_.clusters && prm_.viscosity != ViscosityMethod::Implicit;
+    return split_list() && !prm_.clusters && prm_.viscosity != ViscosityMethod::Implicit &&
+           prm_.regime == Regime::Inertial;
   }
 
   // Bins positions x of particles p; by kind where the list will be half.
@@ -433,6 +489,7 @@ class Solver {
   NeighborList list_;
   DensityCorrector corrector_;
   ImplicitViscosity implicit_;
+  StokesSolver stokes_;
   ClusterStage clusters_;
   std::vector<Vec3> x_old_, x_list_, u_visc_;
   std::vector<Vec3> visc_sums_;  ///< empty but during the viscous step (the corrector's sums)

@@ -21,6 +21,8 @@ struct SolverState {
   std::vector<Vec3> list_position;
   /// The implicit viscosity's warm start (empty: none).
   std::vector<Vec3> viscosity_increment;
+  /// The Stokes solve's pressure, its first guess at the next step (empty: none).
+  std::vector<real> stokes_pressure;
 };
 
 }  // namespace glacier

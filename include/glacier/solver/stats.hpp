@@ -5,6 +5,7 @@
 #include <cstddef>
 
 #include "glacier/core/types.hpp"
+#include "glacier/physics/stokes.hpp"
 
 namespace glacier {
 
@@ -26,6 +27,7 @@ struct StepStats {
   int viscosity_iterations = 0;  ///< implicit viscosity: conjugate-gradient iterations
   real viscosity_residual = 0;   ///< implicit viscosity: final relative residual
   bool viscosity_converged = true;
+  StokesStats stokes;  ///< the Stokes regime's solve (iterations 0 in the inertial regime)
   real max_density_error = 0;
   real mean_density_error = 0;
   bool converged = true;

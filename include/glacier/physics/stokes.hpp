@@ -1,0 +1,471 @@
+// The Stokes regime (docs/model.md §1.16): at Re ~ 1e-12 inertia is nothing,
+// and at each instant the velocity u and the pressure p of the ice solve
+//   -div(eta grad u) + grad p = rho0 g,   div u = 0,
+// with eta the rheology's (rheology.hpp), a no-slip bed or a friction law on
+// it, and a free surface. In SPH, per unit volume, on every fluid particle i:
+//   sum_j c_ij (u_i - u_j) + (grad p)_i = rho0 g,
+//   c_ij = -V_j 2 eta_ij F_ij >= 0,  F_ij = r_ij . grad_i W_ij / (r_ij^2 + 0.01 h^2),
+// the Morris Laplacian with the pair viscosity eta_ij (RheologyParams::pair);
+//   (grad p)_i = rho_i sum_j m_j (p_i / rho_i^2 + p_j / rho_j^2) grad_i W_ij,
+//   (div u)_i = (1 / rho_i) sum_j m_j (u_j - u_i) . grad_i W_ij.
+// V_i c_ij is symmetric, so the velocity operator is self-adjoint in the
+// volume-weighted inner product <x, y> = sum_i V_i x_i . y_i and the
+// conjugate gradient solves it; the divergence is minus the adjoint of the
+// gradient in it, so the coupled system is a symmetric saddle point.
+//
+// One solve is an outer loop, each iteration:
+//   1. eta_i from the strain rate of the current u (Picard; Newtonian: fixed);
+//   2. the walls' pressure extrapolated from the fluid's (Adami, Hu & Adams
+//      2012, eq. 27 at rest): p_w = (sum_f p_f W_wf + rho0 g . sum_f r_wf W_wf)
+//      / sum_f W_wf;
+//   3. u from the velocity system at the current p and eta (conjugate
+//      gradient, Jacobi preconditioned, from the current u);
+//   4. p_i <- p_i - omega eta_i (div u)_i (Uzawa: for a uniform eta the Schur
+//      complement of the continuous problem is 1 / eta).
+// It stops when the relative change of u and the divergence h |div u| / |u|
+// (both volume-weighted norms) are below the tolerance. Boundary walls enter
+// the velocity system with their own (mirrored) velocity, as in the implicit
+// viscosity (implicit_viscosity.hpp). A bed under a friction law keeps its
+// wall term along the bed normal only (no flow through it, no shear stress
+// from it), and the law's traction beta^2 phi(|u_t|) A_i / V_i acts on the
+// tangential velocity, phi taken at the current u (Picard).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include "glacier/core/anderson.hpp"
+#include "glacier/core/conjugate_gradient.hpp"
+#include "glacier/core/kernel.hpp"
+#include "glacier/core/parallel.hpp"
+#include "glacier/core/particles.hpp"
+#include "glacier/neighbors/neighbor_grid.hpp"
+#include "glacier/neighbors/pair_traversal.hpp"
+#include "glacier/physics/friction.hpp"
+#include "glacier/physics/morris.hpp"
+#include "glacier/physics/rheology.hpp"
+#include "glacier/physics/wall_velocity.hpp"
+
+namespace glacier {
+
+struct StokesParams {
+  real tolerance = 1e-6;     ///< outer loop: relative velocity change and h |div u| / |u|
+  int max_iterations = 500;  ///< outer (Picard and Uzawa) iterations
+  real cg_tolerance = 1e-9;  ///< velocity system: |r|_V <= this |b|_V
+  int cg_max_iterations = 5000;
+  real pressure_step = 1;  ///< omega of the Uzawa update
+  int anderson_depth = 5;  ///< iterates the outer loop's Anderson acceleration mixes (0: none)
+  /// The strain rate the first viscosity is taken at when the ice is at rest
+  /// (the scene's velocity over its thickness) [a^-1].
+  real initial_rate = 1;
+  /// The spacing of the lattice the scene is built on: the operator is divided
+  /// by the Morris weight's second moment over it (morris_lattice_moment;
+  /// 0: not divided). The scene's builder sets it.
+  real lattice_spacing = 0;
+};
+
+struct StokesStats {
+  int iterations = 0;     ///< outer iterations
+  int cg_iterations = 0;  ///< conjugate-gradient iterations, all outer iterations together
+  real change = 0;        ///< the last relative velocity change
+  real divergence = 0;    ///< the last h |div u| / |u|
+  bool converged = true;
+  real rate_min = 0, rate_max = 0;  ///< effective strain rate over the fluid [a^-1]
+  real eta_min = 0, eta_max = 0;    ///< viscosity over the fluid [Pa a]
+  std::vector<real> change_history, divergence_history;  ///< per outer iteration
+};
+
+/// The friction law of the bed in the Stokes system (none where `law` is null).
+struct StokesBed {
+  const FrictionParams* law = nullptr;
+  real column_weight = 1;  ///< bed_column_weight for the area shares
+};
+
+/// Row i's diagonal, its wall terms and its pressure gradient (one pass over
+/// i's whole list): a fluid j adds c_ij to `a`; a wall j kappa c_ij, to `a`
+/// with kappa c_ij v_j to the right-hand side, or, for a bed under a friction
+/// law, to `s` (the coefficient of the bed-normal part).
+struct StokesRowTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::Grad;
+  real eta2;   ///< 0.01 h^2
+  real inv_k;  ///< 1 / morris_lattice_moment
+  const RheologyParams* rheo;
+  const real* mass;
+  const real* rho;
+  const Kind* kind;
+  const std::uint64_t* id;
+  const Vec3* v;
+  const real* eta;
+  const real* rate;       ///< effective strain rate e_i
+  const Vec3* grad_rate;  ///< its gradient
+  const real* pressure;
+  real kappa;  ///< the walls' factor (1 own velocity, 2 mirrored)
+  const FrictionParams* slide;
+
+  struct Self {
+    real rho, eta, p, e;
+    Vec3 ge;
+  };
+  struct Sum {
+    real a, s;
+    Vec3 wall_rhs, gradp;
+  };
+  Self self(Index i) const { return {rho[i], eta[i], pressure[i], rate[i], grad_rate[i]}; }
+  bool walls(const Self&) const { return true; }
+  /// The viscosity of the pair of i and wall j where the pair's difference
+  /// quotient is centred: (u_i - u_j)/|r_ij| with the mirrored u_j is the mean
+  /// shear between i and the no-slip face midway to j, centred a quarter of
+  /// the way from i to j. The strain rate is extrapolated there along its
+  /// gradient (kept within a factor 2 of i's own).
+  real wall_eta(const Self& me, const Vec3& r) const {
+    const real e = std::clamp(me.e - real(0.25) * me.ge.dot(r), real(0.5) * me.e, 2 * me.e);
+    return rheo->eta(e * e);
+  }
+  template <Group G>
+  void pair(Sum& sum, const Self& me, const Pair& q) const {
+    static_assert(G == Group::Whole, "the Stokes system reads whole fluid lists");
+    const Index j = q.j;
+    const real F = inv_k * q.f * q.r2 / (q.r2 + eta2);
+    const real V = mass[j] / rho[j];
+    const Vec3 r(q.dx, q.dy, q.dz);
+    sum.gradp += mass[j] * (me.p / (me.rho * me.rho) + pressure[j] / (rho[j] * rho[j])) * q.f * r;
+    if (kind[j] == Kind::Fluid) {
+      sum.a += -V * 2 * rheo->pair(me.eta, eta[j]) * F;
+      return;
+    }
+    const real c = -V * 2 * wall_eta(me, r) * F;
+    if (slide->on() && slide->is_bed(id[j])) {
+      sum.s += kappa * c;
+    } else {
+      sum.a += kappa * c;
+      sum.wall_rhs += kappa * c * v[j];
+    }
+  }
+};
+
+/// Row i's off-diagonal product: sum over fluid j of c_ij x_j.
+struct StokesOffDiagonalTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::Grad;
+  real eta2, inv_k;
+  const RheologyParams* rheo;
+  const real* mass;
+  const real* rho;
+  const Kind* kind;
+  const real* eta;
+  const Vec3* x;
+
+  struct Self {
+    real eta;
+  };
+  struct Sum {
+    Vec3 off;
+  };
+  Self self(Index i) const { return {eta[i]}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self& me, const Pair& q) const {
+    static_assert(G == Group::Whole, "the Stokes system reads whole fluid lists");
+    if (kind[q.j] != Kind::Fluid) return;
+    const real F = inv_k * q.f * q.r2 / (q.r2 + eta2);
+    s.off += (-mass[q.j] / rho[q.j] * 2 * rheo->pair(me.eta, eta[q.j]) * F) * x[q.j];
+  }
+};
+
+/// (div u)_i = (1 / rho_i) sum_j m_j (u_j - u_i) . grad_i W_ij, walls at their
+/// own velocity.
+struct DivergenceTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::Grad;
+  const real* mass;
+  const Vec3* u;
+
+  struct Self {
+    Vec3 u;
+  };
+  struct Sum {
+    real div;
+  };
+  Self self(Index i) const { return {u[i]}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self& me, const Pair& q) const {
+    static_assert(G == Group::Whole, "the divergence reads whole fluid lists");
+    const Vec3 r(q.dx, q.dy, q.dz);
+    s.div += mass[q.j] * q.f * (u[q.j] - me.u).dot(r);
+  }
+};
+
+/// A wall particle's pressure, from its fluid neighbours' (Adami et al. 2012):
+/// sums of W p_f, W (g . r_wf) and W.
+struct WallPressureTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::W;
+  const Kind* kind;
+  const real* pressure;
+  Vec3 g;
+
+  struct Self {};
+  struct Sum {
+    real p, head, w;
+  };
+  Self self(Index) const { return {}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self&, const Pair& q) const {
+    static_assert(G == Group::Whole, "a wall's pressure reads its whole list");
+    if (kind[q.j] != Kind::Fluid) return;
+    s.p += q.w * pressure[q.j];
+    s.head += q.w * (g.x() * q.dx + g.y() * q.dy + g.z() * q.dz);
+    s.w += q.w;
+  }
+};
+
+class StokesSolver {
+ public:
+  /// Solves for the velocity (into p.v, fluid particles) and the pressure
+  /// (pressure()) of the Stokes problem at the particles' positions. p.rho
+  /// must hold the current densities, the list every fluid particle's whole
+  /// list within the support. The last solve's pressure (same layout) is the
+  /// first guess, and p.v the velocity's.
+  StokesStats solve(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                    const CubicSpline& kernel, const RheologyParams& rheo, real rho0,
+                    const Vec3& g, WallVelocity mode, const StokesParams& prm, Exec exec,
+                    const StokesBed& bed = {}) {
+    StokesStats st;
+    const Index n = p.size();
+    const auto sn = static_cast<std::size_t>(n);
+    const real kappa = mode == WallVelocity::Mirrored ? real(2) : real(1);
+    const real eta2 = real(0.01) * kernel.h * kernel.h;
+    const real inv_k = prm.lattice_spacing > 0 ? 1 / morris_lattice_moment(kernel, prm.lattice_spacing)
+                                               : real(1);
+    if (warm_layout_ != p.layout || pressure_.size() != sn) pressure_.assign(sn, 0);
+    eta_.resize(sn);
+    rate_.resize(sn);
+    a_.resize(sn);
+    s_.resize(sn);
+    drag_.assign(sn, 0);
+    normal_.assign(sn, Vec3::Zero());
+    area_.assign(sn, 0);
+    b_.resize(sn);
+    u_.resize(sn);
+    div_.assign(sn, 0);
+    const PairContext c{nl, grid, p.x, &kernel};
+    const IndexRange fluid = p.span(Kind::Fluid);
+    auto is_fluid = [&](Index i) { return p.kind[i] == Kind::Fluid; };
+    // Ice is incompressible: every particle's volume is its rest volume m / rho0
+    // (the SPH density of a particle at the free surface is short of rho0 by
+    // the kernel's missing part, and m / rho there would inflate its volume).
+    rest_rho_.assign(sn, rho0);
+    const real* rrho = rest_rho_.data();
+    auto volume = [&](Index i) { return p.mass[i] / rho0; };
+    auto dot = [&](const std::vector<Vec3>& x, const std::vector<Vec3>& y) {
+      return parallel_sum(exec, n,
+                          [&](Index i) { return is_fluid(i) ? volume(i) * x[i].dot(y[i]) : real(0); });
+    };
+
+    // The bed under a friction law: each fluid particle's normal and area share.
+    const FrictionParams none{};
+    const FrictionParams& slide = bed.law ? *bed.law : none;
+    if (slide.on()) {
+      const BedContactTerm term{p.kind.data(), p.id.data(), p.mass.data(), rrho, slide};
+      const real area_per_gamma = slide.spacing * slide.spacing / bed.column_weight;
+      parallel_for(exec, n, [&](Index i) {
+        if (!is_fluid(i)) return;
+        const BedContactTerm::Sum s = sum_whole_list(c, term, i, {});
+        const Vec3 gv(s.gx, s.gy, s.gz);
+        if (!(s.gamma > 0) || !(gv.norm() > 0)) return;
+        normal_[i] = -gv / gv.norm();
+        area_[i] = area_per_gamma * s.gamma;
+      });
+    }
+
+    const bool at_rest =
+        parallel_max(exec, fluid, 0, [&](Index i) { return is_fluid(i) ? p.v[i].norm() : real(0); }) ==
+        0;
+    for (int k = 0; k < prm.max_iterations; ++k) {
+      // 1. The viscosity at the current velocity (the first from the scene's
+      // rate where the ice is at rest).
+      if (k == 0 && at_rest) {
+        e2_.assign(sn, prm.initial_rate * prm.initial_rate);
+      } else {
+        effective_strain_rate2(p, p.v, nl, grid, kernel, exec, mode == WallVelocity::Mirrored,
+                               slide, normal_.data(), rrho, e2_);
+      }
+      parallel_for(exec, n, [&](Index i) {
+        eta_[i] = is_fluid(i) ? rheo.eta(e2_[i]) : real(0);
+        rate_[i] = std::sqrt(e2_[i]);
+      });
+      scalar_gradient(p, rate_, nl, grid, kernel, exec, rrho, grad_rate_);
+      // 2. The walls' pressure.
+      const WallPressureTerm wterm{p.kind.data(), pressure_.data(), g};
+      whole_list_pass(
+          c, p, exec, ParticleSet::wet_boundary(p, nl), wterm,
+          [](Index) { return WallPressureTerm::Sum{0, 0, 0}; },
+          [&](Index i, const WallPressureTerm::Sum& s) {
+            pressure_[i] = s.w > 0 ? (s.p + rho0 * s.head) / s.w : real(0);
+          });
+      // 3. The velocity system: rows, drag, right-hand side.
+      const StokesRowTerm row{eta2,         inv_k,
+                              &rheo,
+                              p.mass.data(), rrho,
+                              p.kind.data(), p.id.data(),
+                              p.v.data(),    eta_.data(),
+                              rate_.data(),  grad_rate_.data(),
+                              pressure_.data(), kappa,
+                              &slide};
+      parallel_for(exec, n, [&](Index i) {
+        u_[i] = p.v[i];
+        if (!is_fluid(i)) {
+          b_[i] = Vec3::Zero();
+          a_[i] = 1;
+          s_[i] = 0;
+          return;
+        }
+        const StokesRowTerm::Sum s =
+            sum_whole_list(c, row, i, {0, 0, Vec3::Zero(), Vec3::Zero()});
+        a_[i] = s.a;
+        s_[i] = s.s;
+        b_[i] = rho0 * g - rho0 * s.gradp + s.wall_rhs;
+        if (area_[i] > 0) {
+          const Vec3& nrm = normal_[i];
+          const real speed = (p.v[i] - p.v[i].dot(nrm) * nrm).norm();
+          drag_[i] = drag_coefficient(slide, speed) * area_[i] / volume(i);
+        }
+      });
+      const StokesOffDiagonalTerm offd{eta2,          inv_k,         &rheo,       p.mass.data(), rrho,
+                                       p.kind.data(), eta_.data(), nullptr};
+      auto apply = [&](const std::vector<Vec3>& x, std::vector<Vec3>& q) {
+        StokesOffDiagonalTerm term = offd;
+        term.x = x.data();
+        parallel_for(exec, n, [&](Index i) {
+          if (!is_fluid(i)) {
+            q[i] = Vec3::Zero();
+            return;
+          }
+          const Vec3 off = sum_whole_list(c, term, i, {Vec3::Zero()}).off;
+          const Vec3& nrm = normal_[i];
+          const Vec3 xn = x[i].dot(nrm) * nrm;
+          q[i] = a_[i] * x[i] - off + s_[i] * xn + drag_[i] * (x[i] - xn);
+        });
+      };
+      auto precondition = [&](Index i, const Vec3& r) -> Vec3 {
+        if (!is_fluid(i)) return Vec3::Zero();
+        const Vec3& nrm = normal_[i];
+        const Vec3 rn = r.dot(nrm) * nrm;
+        return (r - rn) / (a_[i] + drag_[i]) + rn / (a_[i] + s_[i]);
+      };
+      const CgResult cg = conjugate_gradient(exec, n, apply, precondition, dot, b_, u_,
+                                             prm.cg_tolerance, prm.cg_max_iterations, cg_);
+      st.cg_iterations += cg.iterations;
+      // The change of u, the divergence of the new u, the Uzawa pressure.
+      const real unorm2 = dot(u_, u_);
+      const real du2 = parallel_sum(exec, n, [&](Index i) {
+        return is_fluid(i) ? volume(i) * (u_[i] - p.v[i]).squaredNorm() : real(0);
+      });
+      const DivergenceTerm dterm{p.mass.data(), u_.data()};
+      parallel_for(exec, n, [&](Index i) {
+        if (!is_fluid(i)) return;
+        div_[i] = sum_whole_list(c, dterm, i, {0}).div / rho0;
+      });
+      const real div2 = parallel_sum(exec, n, [&](Index i) {
+        return is_fluid(i) ? volume(i) * div_[i] * div_[i] : real(0);
+      });
+      // 4. The next iterate: (u, p) <- (u', p - omega eta div u'), Anderson-
+      // mixed with the last iterates (core/anderson.hpp), in the norm that
+      // weighs u by V and p by V (h / eta)^2 (p h / eta is a velocity).
+      state_.resize(4 * sn);
+      image_.resize(4 * sn);
+      weight_.resize(4 * sn);
+      parallel_for(exec, n, [&](Index i) {
+        const auto k = 4 * static_cast<std::size_t>(i);
+        const bool f = is_fluid(i);
+        for (int a = 0; a < 3; ++a) {
+          state_[k + a] = p.v[i][a];
+          image_[k + a] = f ? u_[i][a] : p.v[i][a];
+          weight_[k + a] = f ? volume(i) : real(0);
+        }
+        state_[k + 3] = pressure_[i];
+        image_[k + 3] = f ? pressure_[i] - prm.pressure_step * eta_[i] * div_[i] : pressure_[i];
+        weight_[k + 3] = f ? volume(i) * (kernel.h / eta_[i]) * (kernel.h / eta_[i]) : real(0);
+      });
+      if (k == 0) mixer_ = AndersonMixer(prm.anderson_depth);
+      mixer_.update(state_, image_, weight_);
+      parallel_for(exec, n, [&](Index i) {
+        if (!is_fluid(i)) return;
+        const auto k4 = 4 * static_cast<std::size_t>(i);
+        p.v[i] = Vec3(state_[k4], state_[k4 + 1], state_[k4 + 2]);
+        pressure_[i] = state_[k4 + 3];
+      });
+      const real unorm = std::sqrt(unorm2);
+      st.change = unorm > 0 ? std::sqrt(du2) / unorm : std::sqrt(du2);
+      st.divergence = unorm > 0 ? kernel.h * std::sqrt(div2) / unorm : std::sqrt(div2);
+      st.change_history.push_back(st.change);
+      st.divergence_history.push_back(st.divergence);
+      st.iterations = k + 1;
+      if (!std::isfinite(st.change) || !std::isfinite(st.divergence)) break;
+      if (st.change <= prm.tolerance && st.divergence <= prm.tolerance) break;
+    }
+    st.converged = st.change <= prm.tolerance && st.divergence <= prm.tolerance;
+    // The ranges the last iteration's viscosity was taken at.
+    st.rate_min = st.eta_min = kInfinity;
+    for (Index i = fluid.begin; i < fluid.end; ++i) {
+      if (!is_fluid(i)) continue;
+      st.rate_min = std::min(st.rate_min, e2_[i]);
+      st.rate_max = std::max(st.rate_max, e2_[i]);
+      st.eta_min = std::min(st.eta_min, eta_[i]);
+      st.eta_max = std::max(st.eta_max, eta_[i]);
+    }
+    st.rate_min = std::sqrt(st.rate_min);
+    st.rate_max = std::sqrt(st.rate_max);
+    warm_layout_ = p.layout;
+    return st;
+  }
+
+  /// The pressure of the last solve, every particle (walls extrapolated) [Pa].
+  const std::vector<real>& pressure() const { return pressure_; }
+  /// The viscosity of the last solve's last iteration, fluid particles [Pa a].
+  const std::vector<real>& viscosity() const { return eta_; }
+  /// The squared effective strain rate it was taken at [a^-2].
+  const std::vector<real>& strain_rate2() const { return e2_; }
+
+  /// Keeps the pressure through a reordering (new index k holds old order[k]).
+  void permute(const std::vector<Index>& order, std::uint64_t before, std::uint64_t after) {
+    if (warm_layout_ != before || pressure_.size() != order.size()) return;
+    Particles::permute_field(pressure_, order);
+    if (eta_.size() == order.size()) Particles::permute_field(eta_, order);
+    if (e2_.size() == order.size()) Particles::permute_field(e2_, order);
+    warm_layout_ = after;
+  }
+  /// The pressure for particles of layout `layout` (empty when it is not theirs).
+  std::vector<real> saved_pressure(std::uint64_t layout) const {
+    return warm_layout_ == layout ? pressure_ : std::vector<real>();
+  }
+  /// Takes a pressure saved by saved_pressure(); an empty one starts from 0.
+  void restore_pressure(const std::vector<real>& pr, std::uint64_t layout) {
+    pressure_ = pr;
+    warm_layout_ = pr.empty() ? ~std::uint64_t(0) : layout;
+  }
+
+  std::size_t bytes() const {
+    return (pressure_.capacity() + eta_.capacity() + e2_.capacity() + rate_.capacity() +
+            a_.capacity() +
+            s_.capacity() + drag_.capacity() + area_.capacity() + div_.capacity()) *
+               sizeof(real) +
+           (normal_.capacity() + b_.capacity() + u_.capacity() + grad_rate_.capacity()) *
+               sizeof(Vec3) +
+           cg_.bytes() + mixer_.bytes() +
+           (state_.capacity() + image_.capacity() + weight_.capacity()) * sizeof(real);
+  }
+
+ private:
+  static constexpr real kInfinity = std::numeric_limits<real>::infinity();
+  std::vector<real> pressure_, eta_, e2_, rate_, a_, s_, drag_, area_, div_, rest_rho_;
+  std::vector<Vec3> normal_, b_, u_, grad_rate_;
+  CgBuffers cg_;
+  AndersonMixer mixer_;
+  std::vector<real> state_, image_, weight_;  ///< the outer loop's (u, p) packed for mixing
+  std::uint64_t warm_layout_ = ~std::uint64_t(0);
+};
+
+}  // namespace glacier
