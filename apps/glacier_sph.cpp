@@ -68,11 +68,48 @@ void print_sliding_summary(std::ostream& os, const Scene& sc) {
       os << "  sliding speed    " << steady_sliding_speed(f, sp.rho0, gx, H)
          << " steady, for a slab of thickness H = " << H << " (rho0 g_x H = beta2 u_b^m)\n";
   }
+  if (sp.regime == Regime::Stokes) return;  // no inertia: no Froude number
   // The speed the ice moves at: the steady sliding speed, else the reference one.
   const real u = f.on() && gx > 0 ? steady_sliding_speed(f, sp.rho0, gx, H) : sc.velocity_scale;
   os << "  Froude number    " << froude_number(u, sp.gravity, H)
      << " = U / sqrt(g_n H) at U = " << u << ", H = " << H
      << (froude_number(u, sp.gravity, H) < 1 ? " (subcritical)" : " (supercritical)") << "\n";
+}
+
+// The Stokes regime: its units, the rheology, and the strain rates, the
+// viscosities and the Reynolds number a slab of the scene's thickness H
+// implies: shear stress rho0 g_x H at the bed and rho0 g_x s / 2 at the top
+// particle, strain rate e = tau / (2 eta(e)).
+void print_stokes_summary(std::ostream& os, const Scene& sc) {
+  const SolverParams& sp = sc.solver;
+  if (sp.regime != Regime::Stokes) return;
+  const RheologyParams& r = sp.rheology;
+  os << "  regime           Stokes (no inertia): metres, years, pascals; velocities in m/a, "
+        "pressure in kPa\n";
+  if (r.law == RheologyLaw::Glen)
+    os << "  rheology         Glen, n = " << r.n << ", A = " << r.A << " Pa^-n a^-1 ("
+       << r.A / kSecondsPerYear << " Pa^-n s^-1), strain-rate floor " << r.rate_floor
+       << " a^-1, " << (r.mean == PairMean::Harmonic ? "harmonic" : "arithmetic")
+       << " pair mean\n";
+  else
+    os << "  rheology         Newtonian, eta = " << r.viscosity << " Pa a\n";
+  const real H = sc.thickness;
+  const real load = sp.rho0 * std::abs(sp.gravity.x());
+  if (!(H > 0) || !(load > 0)) return;
+  auto rate = [&](real tau) {
+    if (r.law == RheologyLaw::Newtonian) return tau / (2 * r.viscosity);
+    return r.A * std::pow(tau, r.n);
+  };
+  const real tau_bed = load * H, tau_top = load * real(0.5) * sc.spacing;
+  const real e_bed = rate(tau_bed), e_top = rate(tau_top);
+  const real eta_bed = r.eta(e_bed * e_bed), eta_top = r.eta(e_top * e_top);
+  os << "  strain rate      " << e_top << " (top particle) to " << e_bed
+     << " a^-1 (bed), for a slab of thickness H = " << H << " (shear stress "
+     << tau_top / 1000 << " to " << tau_bed / 1000 << " kPa)\n";
+  os << "  viscosity        " << eta_bed << " (bed) to " << eta_top << " Pa a (top particle)\n";
+  const real u = sc.velocity_scale / kSecondsPerYear;  // m/s
+  os << "  Reynolds number  " << sp.rho0 * u * H / (eta_bed * kSecondsPerYear)
+     << " = rho0 U H / eta at U = " << sc.velocity_scale << " m/a and the bed's viscosity\n";
 }
 
 // The particles, the kernel, the units and the flow boundaries.
@@ -100,6 +137,7 @@ void print_scene_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   os << "  gravity          (" << sp.gravity.x() << ", " << sp.gravity.y() << ", " << sp.gravity.z()
      << "), |g| = " << sp.gravity.norm() << "\n";
   print_sliding_summary(os, sc);
+  print_stokes_summary(os, sc);
   if (sc.inflow)
     os << "  inflow           a layer of " << sc.inflow->layer_size()
        << " particles at x = " << sc.inflow->spec().x_insert
@@ -142,7 +180,7 @@ void print_step_summary(std::ostream& os, const Scene& sc, const char* tu) {
 void print_summary(std::ostream& os, const Config& cfg, const Scene& sc) {
   const SolverParams& sp = sc.solver;
   const TimeStepping& ts = sc.time_stepping;
-  const char* tu = run_units(cfg).scaled() ? " L/U" : " s";
+  const char* tu = run_units(cfg).scaled() ? " L/U" : sp.regime == Regime::Stokes ? " a" : " s";
   os << "resolved parameters:\n" << cfg.to_ini() << "\n";
   os << "derived:\n" << std::setprecision(4);
   print_scene_summary(os, cfg, sc);

@@ -304,6 +304,13 @@ std::vector<ParamSpec> physics_specs() {
       real_param("scales.length", "1", "m", 0, kInf, "reference length L (with scales.velocity)",
                  true),
       real_param("kernel.h_factor", "1.0", "", 0.5, 3.0, "smoothing length h over the spacing"),
+      choice_param("physics.regime", {"inertial", "stokes"},
+                   "inertial: the paper's step (viscosity and gravity, the density correction, "
+                   "the velocity from the displacement; units as given); stokes: no inertia, "
+                   "the velocity and pressure solve the Stokes problem at every step, in metres, "
+                   "years (time.dt, time.end, output.interval in a; velocities in m/a) and "
+                   "pascals, with physics.rho0 in kg/m^3 and physics.gravity in m/s^2; the film "
+                   "scene only"),
       real_param("physics.rho0", "1", "kg/m^3", 0, kInf, "rest density", true),
       real_param("physics.nu", "1", "m^2/s", 0, kInf,
                  "kinematic viscosity (with scales.velocity: divided by U L for the run)"),
@@ -441,6 +448,47 @@ std::vector<ParamSpec> friction_specs() {
   };
 }
 
+// The declarations of the Stokes regime: the rheology and the solve
+// (docs/model.md §1.16).
+std::vector<ParamSpec> stokes_specs() {
+  return {
+      choice_param("rheology.law", {"newtonian", "glen"},
+                   "stokes: newtonian (eta = rheology.viscosity) or Glen's flow law, eta = 1/2 "
+                   "A^(-1/n) (e^2 + e0^2)^((1-n)/(2n)), e the effective strain rate"),
+      real_param("rheology.viscosity", "0", "Pa a", 0, kInf,
+                 "stokes, newtonian: the dynamic viscosity eta"),
+      real_param("rheology.n", "3", "", 1, 5, "glen: the exponent n"),
+      real_param("rheology.A", "0", "Pa^-n a^-1", 0, kInf,
+                 "glen: the rate factor A (2.4e-24 Pa^-3 s^-1 = 7.5738e-17 Pa^-3 a^-1 at 0 C); "
+                 "0: from rheology.temperature"),
+      real_param("rheology.temperature", "-10", "C", -60, 0,
+                 "glen with rheology.A = 0: A from this ice temperature (relative to the "
+                 "pressure-melting point) by the Arrhenius relation of Cuffey & Paterson (2010)"),
+      real_param("rheology.strain_rate_floor", "1e-10", "a^-1", 0, kInf,
+                 "glen: e0, which keeps the viscosity finite where the ice does not deform",
+                 true),
+      choice_param("rheology.pair_mean", {"harmonic", "arithmetic"},
+                   "how a pair's viscosity is formed from its two particles' (harmonic keeps the "
+                   "shear stress continuous across a jump; docs/validation.md measures both)"),
+      real_param("stokes.tolerance", "1e-6", "", 0, 1,
+                 "the outer (Picard-Uzawa) loop stops when the relative velocity change and "
+                 "h |div u| / |u| are both below this",
+                 true),
+      int_param("stokes.max_iterations", "200", 1, 1e6,
+                "outer iterations; a step that reaches it stops the run (exit code 4)"),
+      real_param("stokes.cg_tolerance", "1e-9", "", 0, 1,
+                 "each velocity solve's conjugate gradient stops at this relative residual",
+                 true),
+      int_param("stokes.cg_max_iterations", "5000", 1, 1e7,
+                "the conjugate gradient's iteration cap"),
+      real_param("stokes.pressure_step", "1", "", 0, 2,
+                 "omega of the Uzawa update p <- p - omega eta div u", true),
+      int_param("stokes.anderson_depth", "8", 0, 50,
+                "the outer loop's Anderson acceleration: iterates mixed (0: the plain "
+                "iteration, some ten times slower)"),
+  };
+}
+
 // The declarations of the clusters and the neighbour grid.
 std::vector<ParamSpec> cluster_specs() {
   return {
@@ -486,8 +534,8 @@ const std::vector<ParamSpec>& parameter_specs() {
   // Immutable after first use: the one declaration of every key, section by section.
   static const std::vector<ParamSpec> specs = [] {
     std::vector<ParamSpec> all;
-    for (auto part : {scene_specs, slope_specs, physics_specs, time_specs, correction_specs,
-                      friction_specs, cluster_specs, output_specs}) {
+    for (auto part : {scene_specs, slope_specs, physics_specs, stokes_specs, time_specs,
+                      correction_specs, friction_specs, cluster_specs, output_specs}) {
       const std::vector<ParamSpec> section = part();
       all.insert(all.end(), section.begin(), section.end());
     }

@@ -58,13 +58,16 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   sp.friction.bed_id_begin = bed_first;
   sp.friction.bed_id_end = id;
   sp.friction.spacing = s;
-  sp.stokes.lattice_spacing = s;
   sc.end_time = end_time;
   // The analytic surface speed; without viscosity there is none, and the
   // free-fall speed over the depth stands in.
   const bool flows = sp.nu > 0 || sp.friction.on() || sp.regime == Regime::Stokes;
   sc.velocity_scale = flows ? std::abs(film_velocity(f, sp, f.depth()))
                                                     : std::sqrt(sp.gravity.norm() * f.depth());
+  // The Stokes solve's first viscosity, where the ice starts at rest: at the
+  // mean shear of the analytic profile.
+  if (sp.regime == Regime::Stokes && sc.velocity_scale > 0)
+    sp.stokes.initial_rate = sc.velocity_scale / f.depth();
   sc.length_scale = f.depth();
   sc.thickness = f.depth();
   sc.spacing = s;
@@ -467,6 +470,74 @@ void read_switches(const Config& cfg, SolverParams& sp) {
   read_friction(cfg, sp);
 }
 
+// The Stokes regime's keys (docs/model.md §1.16), checked: the rheology and
+// the solve; in the inertial regime none of them may be set.
+void read_stokes(const Config& cfg, SceneType type, SolverParams& sp) {
+  sp.regime = cfg.choice<Regime>("physics.regime",
+                                 {{"inertial", Regime::Inertial}, {"stokes", Regime::Stokes}});
+  const std::string where = cfg.setting("physics.regime").origin;
+  if (sp.regime == Regime::Inertial) {
+    reject_unused(cfg, {"rheology.", "stokes."}, "with physics.regime = inertial");
+    return;
+  }
+  const std::string by = " with physics.regime = stokes";
+  if (type != SceneType::Film)
+    throw ConfigError(where + ": physics.regime = stokes is not supported by scene.type = " +
+                      cfg.string_value("scene.type") + "; allowed there: inertial (the Stokes "
+                      "regime runs the film scene)");
+  reject_unused(cfg, {"physics.nu", "viscosity.", "scales."},
+                by + " (the viscosity is the rheology's, the units metres, years and pascals)");
+  if (sp.clusters)
+    throw ConfigError(cfg.setting("clusters.enabled").origin +
+                      ": clusters.enabled = true" + by +
+                      " is not supported (the group formation is a model of the inertial step); "
+                      "set clusters.enabled = false");
+  RheologyParams& r = sp.rheology;
+  r.law = cfg.choice<RheologyLaw>("rheology.law",
+                                  {{"newtonian", RheologyLaw::Newtonian}, {"glen", RheologyLaw::Glen}});
+  r.mean = cfg.choice<PairMean>("rheology.pair_mean",
+                                {{"harmonic", PairMean::Harmonic}, {"arithmetic", PairMean::Arithmetic}});
+  if (r.law == RheologyLaw::Newtonian) {
+    reject_unused(cfg, {"rheology.n", "rheology.A", "rheology.temperature",
+                        "rheology.strain_rate_floor"},
+                  "with rheology.law = newtonian");
+    r.viscosity = cfg.real_value("rheology.viscosity");
+    if (!(r.viscosity > 0))
+      throw ConfigError(cfg.setting("rheology.viscosity").origin +
+                        ": rheology.viscosity = " + cfg.setting("rheology.viscosity").value +
+                        " with rheology.law = newtonian: the viscosity must be positive "
+                        "(allowed: (0, inf) Pa a)");
+  } else {
+    reject_unused(cfg, {"rheology.viscosity"}, "with rheology.law = glen");
+    r.n = cfg.real_value("rheology.n");
+    r.rate_floor = cfg.real_value("rheology.strain_rate_floor");
+    r.A = cfg.real_value("rheology.A");
+    const bool given_t = cfg.setting("rheology.temperature").origin != "default";
+    if (r.A > 0 && given_t)
+      throw ConfigError(cfg.setting("rheology.A").origin + ": rheology.A = " +
+                        cfg.setting("rheology.A").value + " and rheology.temperature = " +
+                        cfg.setting("rheology.temperature").value +
+                        " both given: the rate factor is one or the other; remove one");
+    if (!(r.A > 0)) {
+      if (r.n != 3)
+        throw ConfigError(cfg.setting("rheology.n").origin +
+                          ": rheology.n = " + cfg.setting("rheology.n").value +
+                          " with the rate factor from rheology.temperature: Cuffey & "
+                          "Paterson's relation is for n = 3; give rheology.A");
+      r.A = rate_factor_cuffey_paterson(cfg.real_value("rheology.temperature")) *
+            kSecondsPerYear;
+    }
+  }
+  StokesParams& st = sp.stokes;
+  st.tolerance = cfg.real_value("stokes.tolerance");
+  st.max_iterations = int_value(cfg, "stokes.max_iterations");
+  st.cg_tolerance = cfg.real_value("stokes.cg_tolerance");
+  st.cg_max_iterations = int_value(cfg, "stokes.cg_max_iterations");
+  st.pressure_step = cfg.real_value("stokes.pressure_step");
+  st.anderson_depth = int_value(cfg, "stokes.anderson_depth");
+  sp.nu = 0;
+}
+
 TimeStepping read_time_stepping(const Config& cfg, real dt) {
   TimeStepping ts;
   ts.policy = cfg.choice<DtPolicy>("time.dt_policy",
@@ -508,6 +579,7 @@ SceneParams scene_params(const Config& cfg) {
   sp.gravity = units.gravity;
   sp.dt = cfg.real_value("time.dt") / (r * r);
   read_switches(cfg, sp);
+  read_stokes(cfg, type, sp);
   if (!bed_scene) sp.friction = FrictionParams{};  // no bed to slide on
   p.geometry = geometry(cfg, type, spacing, sp.h);
   // After the geometry: |g| follows from the ice thickness, and beta2 from |g|.

@@ -3,6 +3,7 @@
 // sliding bed, and Glen with n = 1 against the Newtonian film.
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <cstdlib>
 
 #include "glacier/physics/rheology.hpp"
 #include "glacier/scene/scenes.hpp"
@@ -120,96 +121,6 @@ TEST_CASE("scan tol", "[.scan]") {
   }
 }
 
-TEST_CASE("diag", "[.scan]") {
-  const FilmSetup f = slab(32);
-  SolverParams sp = glen_solver(f);
-  sp.dt = 1e-9;
-  Scene sc = make_film(f, sp, 1);
-  Solver solver(sc.solver);
-  solver.step(sc.particles);
-  const Particles& p = sc.particles;
-  const real load = sp.rho0 * sp.gravity.x();
-  for (Index i = 0; i < p.size(); ++i) {
-    if (p.kind[i] != Kind::Fluid) continue;
-    if (std::abs(p.x[i].x() - 0.5 * f.spacing) > 1e-6 || std::abs(p.x[i].y() - 0.5 * f.spacing) > 1e-6) continue;
-    const real z = p.x[i].z();
-    const real tau = load * (100 - z);
-    const real e_exact = sp.rheology.A * tau * tau * tau;
-    const real e = std::sqrt(solver.strain_rate2()[i]);
-    WARN("z " << z << " u " << p.v[i].x() << " exact " << film_velocity(f, sc.solver, z) << " e/e_exact " << e / e_exact
-              << " w " << p.v[i].z() << " p " << solver.pressure()[i] << " p_hyd " << 910*9.81*std::cos(10*kPi/180)*(100-z));
-  }
-}
-
-TEST_CASE("diag2", "[.scan]") {
-  for (int L : {16, 32}) {
-  const FilmSetup f = slab(L);
-  SolverParams sp = glen_solver(f);
-  sp.dt = 1e-9;
-  Scene sc = make_film(f, sp, 1);
-  Solver solver(sc.solver);
-  solver.step(sc.particles);
-  Particles& p = sc.particles;
-  for (Index i = 0; i < p.size(); ++i)
-    if (p.kind[i] == Kind::Fluid) p.v[i] = Vec3(film_velocity(f, sc.solver, p.x[i].z()), 0, 0);
-  std::vector<real> e2;
-  effective_strain_rate2(p, p.v, solver.neighbor_list(), solver.grid(), solver.kernel(), Exec::Serial, true, sc.solver.friction, nullptr, p.rho.data(), e2);
-  const real load = sp.rho0 * sp.gravity.x();
-  for (Index i = 0; i < p.size(); ++i) {
-    if (p.kind[i] != Kind::Fluid) continue;
-    if (std::abs(p.x[i].x() - 0.5 * f.spacing) > 1e-6 || std::abs(p.x[i].y() - 0.5 * f.spacing) > 1e-6) continue;
-    const real z = p.x[i].z();
-    if (z > 50) continue;
-    const real tau = load * (100 - z);
-    const real e_exact = sp.rheology.A * tau * tau * tau;
-    WARN(L << " z " << z << " e/e_exact(exact u) " << std::sqrt(e2[i]) / e_exact);
-  }
-  }
-}
-
-TEST_CASE("diag3", "[.scan]") {
-  for (int L : {16, 32})
-  for (int m : {0, 1}) {
-  const FilmSetup f = slab(L);
-  SolverParams sp = glen_solver(f);
-  if (m == 1) { sp.rheology.law = RheologyLaw::Newtonian; sp.rheology.viscosity = 1e6; }
-  sp.dt = 1e-9;
-  Scene sc = make_film(f, sp, 1);
-  Solver solver(sc.solver);
-  solver.step(sc.particles);
-  Particles& p = sc.particles;
-  const real load = sp.rho0 * sp.gravity.x();
-  const std::size_t n = p.size();
-  std::vector<real> eta(n, 0), rate(n, 0), pr(n, 0);
-  std::vector<Vec3> grad(n, Vec3::Zero());
-  const RheologyParams& rh = sc.solver.rheology;
-  for (Index i = 0; i < p.size(); ++i)
-    if (p.kind[i] == Kind::Fluid) {
-      const real z = p.x[i].z();
-      p.v[i] = Vec3(film_velocity(f, sc.solver, z), 0, 0);
-      const real tau = load * (100 - z);
-      rate[i] = m == 1 ? tau / (2 * rh.viscosity) : rh.A * tau * tau * tau;
-      grad[i] = m == 1 ? Vec3(0, 0, -load / (2 * rh.viscosity)) : Vec3(0, 0, -3 * rh.A * tau * tau * load);
-      eta[i] = rh.eta(rate[i] * rate[i]);
-    }
-  const PairContext c{solver.neighbor_list(), solver.grid(), p.x, &solver.kernel()};
-  const real eta2 = 0.01 * f.spacing * f.spacing;
-  FrictionParams none;
-  const StokesRowTerm row{eta2, 1, &rh, p.mass.data(), p.rho.data(), p.kind.data(), p.id.data(), p.v.data(), eta.data(), rate.data(), grad.data(), pr.data(), 2, &none};
-  const StokesOffDiagonalTerm off{eta2, 1, &rh, p.mass.data(), p.rho.data(), p.kind.data(), eta.data(), p.v.data()};
-  for (Index i = 0; i < p.size(); ++i) {
-    if (p.kind[i] != Kind::Fluid) continue;
-    if (std::abs(p.x[i].x() - 0.5 * f.spacing) > 1e-6 || std::abs(p.x[i].y() - 0.5 * f.spacing) > 1e-6) continue;
-    const real z = p.x[i].z();
-    if (z > 30 && z < 80) continue;
-    const auto s = sum_whole_list(c, row, i, {0, 0, Vec3::Zero(), Vec3::Zero()});
-    const Vec3 o = sum_whole_list(c, off, i, {Vec3::Zero()}).off;
-    const real q = s.a * p.v[i].x() - o.x();
-    WARN(L << (m == 0 ? " glen" : " newt") << " z " << z << " operator/load " << q / load);
-  }
-  }
-}
-
 TEST_CASE("scan omega", "[.scan]") {
   for (int law : {0, 1})
   for (real om : {1.0}) for (int depth : {0, 5, 10}) {
@@ -222,5 +133,42 @@ TEST_CASE("scan omega", "[.scan]") {
       const SlabRun r = run_slab(f, sp);
       WARN("law " << law << " depth " << depth << " L2 " << r.profile.rel_l2 << " outer " << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations);
     } catch (const std::exception& e) { WARN("law " << law << " omega " << om << " failed"); }
+  }
+}
+
+TEST_CASE("scan sliding", "[.scan]") {
+  for (int L : {8, 16, 32})
+  for (int law : {0, 1}) {
+    const FilmSetup f = slab(L);
+    SolverParams sp = glen_solver(f);
+    const real tau_b = sp.rho0 * sp.gravity.x() * 100;
+    sp.friction.law = law == 0 ? FrictionLaw::Linear : FrictionLaw::Weertman;
+    sp.friction.m = law == 0 ? 1.0 : 1.0 / 3;
+    sp.friction.beta2 = tau_b / std::pow(10.0, sp.friction.m);
+    sp.friction.u0 = law == 0 ? 0.0 : 1e-3;
+    const SlabRun r = run_slab(f, sp);
+    WARN("slide layers " << L << " law " << law << " L2 " << r.profile.rel_l2 << " bed " << r.profile.u[0] << " vs " << r.profile.u_exact[0]
+                         << " surf " << r.profile.u.back() / r.profile.u_exact.back() - 1 << " outer "
+                         << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations);
+  }
+}
+
+TEST_CASE("scan shear", "[.scan]") {
+  for (real d : {0.0, 0.1, 0.25, 0.5})
+  for (int law : {0, 1}) {
+    const FilmSetup f = slab(16);
+    SolverParams sp = glen_solver(f);
+    if (law == 1) { sp.rheology.law = RheologyLaw::Newtonian; sp.rheology.viscosity = 1e6; }
+    if (std::getenv("NOGZ")) sp.gravity.z() = 0;
+    Scene sc = make_film(f, sp, 1);
+    for (Index i = 0; i < sc.particles.size(); ++i)
+      if (sc.particles.kind[i] == Kind::Fluid) {
+        const real k = std::floor(sc.particles.x[i].z() / f.spacing) + 1;
+        sc.particles.x[i].x() += d * k * f.spacing;
+      }
+    Solver solver(sc.solver);
+    const StepStats st = solver.step(sc.particles);
+    const FilmProfile pr = measure_film(sc.particles, f, sc.solver);
+    WARN("shear " << d << " law " << law << " L2 " << pr.rel_l2 << " bed " << pr.u[0] / pr.u_exact[0] - 1 << " surf " << pr.u.back() / pr.u_exact.back() - 1 << " outer " << st.stokes.iterations);
   }
 }

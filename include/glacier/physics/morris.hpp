@@ -7,7 +7,6 @@
 // .hpp) and the implicit one (implicit_viscosity.hpp) both take it.
 #pragma once
 
-#include <cmath>
 #include <vector>
 
 #include "glacier/core/kernel.hpp"
@@ -28,28 +27,6 @@ struct MorrisWeight {
     return m * (rho_i + rho_j) / (rho_i * rho_j) * (f * r2) / (r2 + eta2);
   }
 };
-
-/// The second moment of the Morris pair weight over a simple cubic lattice of
-/// spacing s around one of its sites, K = sum_j s^3 (-F_ij) z_ij^2 with
-/// F = r . grad W / (r^2 + 0.01 h^2): the factor by which the Morris
-/// Laplacian of a quadratic field exceeds the exact one on that lattice
-/// (1.0127 at h = s; the continuum integral is 1 less the regularizer's
-/// share). SPH at a fixed h / s does not converge to 1, so the Stokes
-/// operator divides by it (docs/model.md §1.16).
-inline real morris_lattice_moment(const CubicSpline& kernel, real s) {
-  const MorrisWeight weight(kernel);
-  const int reach = static_cast<int>(std::ceil(kernel.support() / s));
-  real k = 0;
-  for (int a = -reach; a <= reach; ++a)
-    for (int b = -reach; b <= reach; ++b)
-      for (int c = -reach; c <= reach; ++c) {
-        if (a == 0 && b == 0 && c == 0) continue;
-        const real r2 = real(a * a + b * b + c * c) * s * s;
-        const real f = kernel.dWdr_over_r(std::sqrt(r2));
-        k += s * s * s * (-f * r2 / (r2 + weight.eta2)) * real(c * c) * s * s;
-      }
-  return k;
-}
 
 /// The Laplacian of a vector field u as a pair term: j's weight times
 /// (u_i - u_j) to i and, for a forward pair, -m_i c_ij (u_i - u_j) to j

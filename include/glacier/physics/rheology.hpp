@@ -106,7 +106,7 @@ struct VelocityGradientTerm {
     if (kind[j] == Kind::Fluid)
       du = u[j] - me.u;
     else if (slide->on() && slide->is_bed(id[j]))
-      du = -2 * (me.u - u[j]).dot(me.n) * me.n;
+      return;
     else
       du = mirrored ? Vec3(2 * (u[j] - me.u)) : Vec3(u[j] - me.u);
     s.G.noalias() += (vf * du) * r.transpose();

@@ -32,6 +32,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -61,10 +62,6 @@ struct StokesParams {
   /// The strain rate the first viscosity is taken at when the ice is at rest
   /// (the scene's velocity over its thickness) [a^-1].
   real initial_rate = 1;
-  /// The spacing of the lattice the scene is built on: the operator is divided
-  /// by the Morris weight's second moment over it (morris_lattice_moment;
-  /// 0: not divided). The scene's builder sets it.
-  real lattice_spacing = 0;
 };
 
 struct StokesStats {
@@ -84,36 +81,90 @@ struct StokesBed {
   real column_weight = 1;  ///< bed_column_weight for the area shares
 };
 
-/// Row i's diagonal, its wall terms and its pressure gradient (one pass over
-/// i's whole list): a fluid j adds c_ij to `a`; a wall j kappa c_ij, to `a`
-/// with kappa c_ij v_j to the right-hand side, or, for a bed under a friction
-/// law, to `s` (the coefficient of the bed-normal part).
+/// The second moment of the Morris weight around i, T_i = sum_j V_j (-F_ij)
+/// r_ij r_ij^T over every neighbour (fluid and walls): the Laplacian of a
+/// quadratic field along a direction e comes out e^T T_i e times the exact
+/// one (1.0127 on a cubic lattice at h = s, 0.9966 with its layers sheared
+/// by half a spacing). Stored as its 6 independent entries.
+struct MorrisMomentTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::Grad;
+  real eta2;  ///< 0.01 h^2
+  const real* mass;
+  real rho0;
+
+  struct Self {};
+  struct Sum {
+    real xx, yy, zz, xy, xz, yz;
+    Mat3 M;  ///< sum V_j (x_j - x_i) (x) grad_i W_ij, the gradients' renormalization
+  };
+  Self self(Index) const { return {}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self&, const Pair& q) const {
+    static_assert(G == Group::Whole, "the moment reads whole lists");
+    const Vec3 r(q.dx, q.dy, q.dz);
+    s.M.noalias() -= (mass[q.j] / rho0 * q.f * r) * r.transpose();
+    const real w = -mass[q.j] / rho0 * q.f / (q.r2 + eta2) * q.r2;  // V_j (-F_ij)
+    s.xx += w * q.dx * q.dx;
+    s.yy += w * q.dy * q.dy;
+    s.zz += w * q.dz * q.dz;
+    s.xy += w * q.dx * q.dy;
+    s.xz += w * q.dx * q.dz;
+    s.yz += w * q.dy * q.dz;
+  }
+};
+
+/// r^T T r / r^2 for the moment T stored as {xx, yy, zz, xy, xz, yz}.
+inline real moment_along(const std::array<real, 6>& T, real dx, real dy, real dz, real r2) {
+  return (T[0] * dx * dx + T[1] * dy * dy + T[2] * dz * dz +
+          2 * (T[3] * dx * dy + T[4] * dx * dz + T[5] * dy * dz)) /
+         r2;
+}
+
+/// Row i of the velocity system and its pressure gradient, in one pass over
+/// i's whole list, every entry: the operator's coefficient of each fluid
+/// neighbour is stored at coef[first + e] (0 for a wall), and
+///   c_ij = V_j 2 eta_ij (-F_ij) / N_ij,  N_ij = (m_i + m_j) / 2,
+/// m_i = r^T T_i r / r^2 the moment along the pair (MorrisMomentTerm; a wall
+/// takes i's), so that the Laplacian of a quadratic field is exact along the
+/// pair directions whatever the arrangement. A fluid j adds c_ij to `a`; a
+/// wall j kappa c_ij, to `a` with kappa c_ij v_j to the right-hand side, or,
+/// for a bed under a friction law, to `s` (the coefficient of the bed-normal
+/// part). V_i c_ij is symmetric.
 struct StokesRowTerm {
   static constexpr KernelTerms kTerms = KernelTerms::Grad;
-  real eta2;   ///< 0.01 h^2
-  real inv_k;  ///< 1 / morris_lattice_moment
+  real eta2;  ///< 0.01 h^2
+  real rho0;
   const RheologyParams* rheo;
   const real* mass;
-  const real* rho;
   const Kind* kind;
   const std::uint64_t* id;
   const Vec3* v;
   const real* eta;
   const real* rate;       ///< effective strain rate e_i
   const Vec3* grad_rate;  ///< its gradient
+  const std::array<real, 6>* moment;
   const real* pressure;
   real kappa;  ///< the walls' factor (1 own velocity, 2 mirrored)
   const FrictionParams* slide;
+  const Index* first;  ///< each particle's first entry in coef
+  real* coef;
 
   struct Self {
-    real rho, eta, p, e;
+    real eta, p, e;
     Vec3 ge;
+    std::array<real, 6> T;
+    Index first;
   };
   struct Sum {
     real a, s;
-    Vec3 wall_rhs, gradp;
+    Vec3 wall_rhs;
+    Vec3 dp;    ///< sum V_j (p_j - p_i) grad_i W_ij (renormalized by the caller)
+    Vec3 zero;  ///< sum V_j grad_i W_ij (the free surface's share)
   };
-  Self self(Index i) const { return {rho[i], eta[i], pressure[i], rate[i], grad_rate[i]}; }
+  Self self(Index i) const {
+    return {eta[i], pressure[i], rate[i], grad_rate[i], moment[i], first[i]};
+  }
   bool walls(const Self&) const { return true; }
   /// The viscosity of the pair of i and wall j where the pair's difference
   /// quotient is centred: (u_i - u_j)/|r_ij| with the mirrored u_j is the mean
@@ -128,15 +179,22 @@ struct StokesRowTerm {
   void pair(Sum& sum, const Self& me, const Pair& q) const {
     static_assert(G == Group::Whole, "the Stokes system reads whole fluid lists");
     const Index j = q.j;
-    const real F = inv_k * q.f * q.r2 / (q.r2 + eta2);
-    const real V = mass[j] / rho[j];
+    real& c_out = coef[me.first + q.e];
+    c_out = 0;
+    if (!(q.r2 > 0) || q.f == 0) return;  // beyond the support (every entry is visited)
+    const real F = q.f * q.r2 / (q.r2 + eta2);
+    const real V = mass[j] / rho0;
     const Vec3 r(q.dx, q.dy, q.dz);
-    sum.gradp += mass[j] * (me.p / (me.rho * me.rho) + pressure[j] / (rho[j] * rho[j])) * q.f * r;
+    sum.dp += V * (pressure[j] - me.p) * q.f * r;
+    sum.zero += V * q.f * r;
+    const real mi = moment_along(me.T, q.dx, q.dy, q.dz, q.r2);
     if (kind[j] == Kind::Fluid) {
-      sum.a += -V * 2 * rheo->pair(me.eta, eta[j]) * F;
+      const real mj = moment_along(moment[j], q.dx, q.dy, q.dz, q.r2);
+      c_out = -V * 2 * rheo->pair(me.eta, eta[j]) * F / (real(0.5) * (mi + mj));
+      sum.a += c_out;
       return;
     }
-    const real c = -V * 2 * wall_eta(me, r) * F;
+    const real c = -V * 2 * wall_eta(me, r) * F / mi;
     if (slide->on() && slide->is_bed(id[j])) {
       sum.s += kappa * c;
     } else {
@@ -146,46 +204,20 @@ struct StokesRowTerm {
   }
 };
 
-/// Row i's off-diagonal product: sum over fluid j of c_ij x_j.
-struct StokesOffDiagonalTerm {
-  static constexpr KernelTerms kTerms = KernelTerms::Grad;
-  real eta2, inv_k;
-  const RheologyParams* rheo;
-  const real* mass;
-  const real* rho;
-  const Kind* kind;
-  const real* eta;
-  const Vec3* x;
-
-  struct Self {
-    real eta;
-  };
-  struct Sum {
-    Vec3 off;
-  };
-  Self self(Index i) const { return {eta[i]}; }
-  bool walls(const Self&) const { return true; }
-  template <Group G>
-  void pair(Sum& s, const Self& me, const Pair& q) const {
-    static_assert(G == Group::Whole, "the Stokes system reads whole fluid lists");
-    if (kind[q.j] != Kind::Fluid) return;
-    const real F = inv_k * q.f * q.r2 / (q.r2 + eta2);
-    s.off += (-mass[q.j] / rho[q.j] * 2 * rheo->pair(me.eta, eta[q.j]) * F) * x[q.j];
-  }
-};
-
-/// (div u)_i = (1 / rho_i) sum_j m_j (u_j - u_i) . grad_i W_ij, walls at their
-/// own velocity.
+/// (div u)_i = tr(B_i sum_j V_j (u_j - u_i) (x) grad_i W_ij), walls at their
+/// own velocity: the trace of the renormalized velocity gradient, which a
+/// shear flow over a sheared lattice leaves at 0 (the plain sum does not).
 struct DivergenceTerm {
   static constexpr KernelTerms kTerms = KernelTerms::Grad;
   const real* mass;
+  real rho0;
   const Vec3* u;
 
   struct Self {
     Vec3 u;
   };
   struct Sum {
-    real div;
+    Mat3 G;
   };
   Self self(Index i) const { return {u[i]}; }
   bool walls(const Self&) const { return true; }
@@ -193,7 +225,7 @@ struct DivergenceTerm {
   void pair(Sum& s, const Self& me, const Pair& q) const {
     static_assert(G == Group::Whole, "the divergence reads whole fluid lists");
     const Vec3 r(q.dx, q.dy, q.dz);
-    s.div += mass[q.j] * q.f * (u[q.j] - me.u).dot(r);
+    s.G.noalias() += (mass[q.j] / rho0 * q.f * (u[q.j] - me.u)) * r.transpose();
   }
 };
 
@@ -237,8 +269,6 @@ class StokesSolver {
     const auto sn = static_cast<std::size_t>(n);
     const real kappa = mode == WallVelocity::Mirrored ? real(2) : real(1);
     const real eta2 = real(0.01) * kernel.h * kernel.h;
-    const real inv_k = prm.lattice_spacing > 0 ? 1 / morris_lattice_moment(kernel, prm.lattice_spacing)
-                                               : real(1);
     if (warm_layout_ != p.layout || pressure_.size() != sn) pressure_.assign(sn, 0);
     eta_.resize(sn);
     rate_.resize(sn);
@@ -280,6 +310,22 @@ class StokesSolver {
       });
     }
 
+    // The Morris weight's moments (the positions are fixed through the solve)
+    // and where each fluid particle's coefficients are stored.
+    moment_.assign(sn, std::array<real, 6>{});
+    renorm_.assign(sn, Mat3::Identity());
+    first_.assign(sn + 1, 0);
+    for (Index i = 0; i < n; ++i) first_[i + 1] = first_[i] + (is_fluid(i) ? nl.counts[i] : 0);
+    coef_.assign(static_cast<std::size_t>(first_[sn]), 0);
+    const MorrisMomentTerm mterm{eta2, p.mass.data(), rho0};
+    parallel_for(exec, n, [&](Index i) {
+      if (!is_fluid(i)) return;
+      MorrisMomentTerm::Sum m{};
+      m.M = Mat3::Zero();
+      m = sum_whole_list(c, mterm, i, m);
+      moment_[i] = {m.xx, m.yy, m.zz, m.xy, m.xz, m.yz};
+      renorm_[i] = std::abs(m.M.determinant()) > real(1e-3) ? Mat3(m.M.inverse()) : Mat3::Identity();
+    });
     const bool at_rest =
         parallel_max(exec, fluid, 0, [&](Index i) { return is_fluid(i) ? p.v[i].norm() : real(0); }) ==
         0;
@@ -306,14 +352,12 @@ class StokesSolver {
             pressure_[i] = s.w > 0 ? (s.p + rho0 * s.head) / s.w : real(0);
           });
       // 3. The velocity system: rows, drag, right-hand side.
-      const StokesRowTerm row{eta2,         inv_k,
-                              &rheo,
-                              p.mass.data(), rrho,
-                              p.kind.data(), p.id.data(),
-                              p.v.data(),    eta_.data(),
-                              rate_.data(),  grad_rate_.data(),
-                              pressure_.data(), kappa,
-                              &slide};
+      const StokesRowTerm row{eta2,          rho0,          &rheo,
+                              p.mass.data(), p.kind.data(), p.id.data(),
+                              p.v.data(),    eta_.data(),   rate_.data(),
+                              grad_rate_.data(), moment_.data(), pressure_.data(),
+                              kappa,         &slide,        first_.data(),
+                              coef_.data()};
       parallel_for(exec, n, [&](Index i) {
         u_[i] = p.v[i];
         if (!is_fluid(i)) {
@@ -322,28 +366,32 @@ class StokesSolver {
           s_[i] = 0;
           return;
         }
-        const StokesRowTerm::Sum s =
-            sum_whole_list(c, row, i, {0, 0, Vec3::Zero(), Vec3::Zero()});
+        const StokesRowTerm::Sum s = sum_whole_list<StokesRowTerm, Entries::Every>(
+            c, row, i, {0, 0, Vec3::Zero(), Vec3::Zero(), Vec3::Zero()});
         a_[i] = s.a;
         s_[i] = s.s;
-        b_[i] = rho0 * g - rho0 * s.gradp + s.wall_rhs;
+        // grad p = B_i sum V_j (p_j - p_i) grad W + 2 p_i sum V_j grad W: the
+        // symmetric SPH gradient with its first-order part renormalized, exact
+        // for a linear p on any arrangement (a sheared lattice makes the plain
+        // one push along the shear), its zeroth-order part the free surface's.
+        b_[i] = rho0 * g - (renorm_[i] * s.dp + 2 * pressure_[i] * s.zero) + s.wall_rhs;
         if (area_[i] > 0) {
           const Vec3& nrm = normal_[i];
           const real speed = (p.v[i] - p.v[i].dot(nrm) * nrm).norm();
           drag_[i] = drag_coefficient(slide, speed) * area_[i] / volume(i);
         }
       });
-      const StokesOffDiagonalTerm offd{eta2,          inv_k,         &rheo,       p.mass.data(), rrho,
-                                       p.kind.data(), eta_.data(), nullptr};
+      // q = A x from the stored coefficients (boundary entries stay zero).
       auto apply = [&](const std::vector<Vec3>& x, std::vector<Vec3>& q) {
-        StokesOffDiagonalTerm term = offd;
-        term.x = x.data();
         parallel_for(exec, n, [&](Index i) {
           if (!is_fluid(i)) {
             q[i] = Vec3::Zero();
             return;
           }
-          const Vec3 off = sum_whole_list(c, term, i, {Vec3::Zero()}).off;
+          const Index* js = nl.neighbors(i);
+          const real* cs = coef_.data() + first_[i];
+          Vec3 off = Vec3::Zero();
+          for (Index e = 0; e < nl.counts[i]; ++e) off += cs[e] * x[js[e]];
           const Vec3& nrm = normal_[i];
           const Vec3 xn = x[i].dot(nrm) * nrm;
           q[i] = a_[i] * x[i] - off + s_[i] * xn + drag_[i] * (x[i] - xn);
@@ -363,10 +411,11 @@ class StokesSolver {
       const real du2 = parallel_sum(exec, n, [&](Index i) {
         return is_fluid(i) ? volume(i) * (u_[i] - p.v[i]).squaredNorm() : real(0);
       });
-      const DivergenceTerm dterm{p.mass.data(), u_.data()};
+      const DivergenceTerm dterm{p.mass.data(), rho0, u_.data()};
       parallel_for(exec, n, [&](Index i) {
         if (!is_fluid(i)) return;
-        div_[i] = sum_whole_list(c, dterm, i, {0}).div / rho0;
+        const Mat3 G = sum_whole_list(c, dterm, i, {Mat3::Zero()}).G;
+        div_[i] = (G * renorm_[i]).trace();
       });
       const real div2 = parallel_sum(exec, n, [&](Index i) {
         return is_fluid(i) ? volume(i) * div_[i] * div_[i] : real(0);
@@ -454,7 +503,9 @@ class StokesSolver {
                sizeof(real) +
            (normal_.capacity() + b_.capacity() + u_.capacity() + grad_rate_.capacity()) *
                sizeof(Vec3) +
-           cg_.bytes() + mixer_.bytes() +
+           moment_.capacity() * sizeof(std::array<real, 6>) + renorm_.capacity() * sizeof(Mat3) +
+           first_.capacity() * sizeof(Index) +
+           coef_.capacity() * sizeof(real) + cg_.bytes() + mixer_.bytes() +
            (state_.capacity() + image_.capacity() + weight_.capacity()) * sizeof(real);
   }
 
@@ -462,6 +513,10 @@ class StokesSolver {
   static constexpr real kInfinity = std::numeric_limits<real>::infinity();
   std::vector<real> pressure_, eta_, e2_, rate_, a_, s_, drag_, area_, div_, rest_rho_;
   std::vector<Vec3> normal_, b_, u_, grad_rate_;
+  std::vector<std::array<real, 6>> moment_;
+  std::vector<Mat3> renorm_;  ///< B_i = M_i^-1 (MorrisMomentTerm)
+  std::vector<Index> first_;  ///< fluid particle i's coefficients: coef_[first_[i] ..]
+  std::vector<real> coef_;
   CgBuffers cg_;
   AndersonMixer mixer_;
   std::vector<real> state_, image_, weight_;  ///< the outer loop's (u, p) packed for mixing

@@ -38,6 +38,8 @@ struct DtLimits {
 inline DtLimits dt_limits(const SolverParams& sp, real speed, real cfl = real(0.25)) {
   DtLimits l;
   if (speed > 0) l.cfl.dt = cfl * sp.h / speed;
+  // Without inertia the body force accelerates nothing: only the CFL limit.
+  if (sp.regime == Regime::Stokes) return l;
   const real g = sp.gravity.norm();
   if (g > 0) l.body_force.dt = real(0.25) * std::sqrt(sp.h / g);
   if (sp.viscosity == ViscosityMethod::Explicit)
