@@ -66,8 +66,17 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
                                                     : std::sqrt(sp.gravity.norm() * f.depth());
   // The Stokes solve's first viscosity, where the ice starts at rest: at the
   // mean shear of the analytic profile.
-  if (sp.regime == Regime::Stokes && sc.velocity_scale > 0)
+  if (sp.regime == Regime::Stokes) {
+    // A slab with no down-slope gravity does not move: its scale is the
+    // speed the whole of |g| would drive down a slope.
+    if (!(sc.velocity_scale > 0)) {
+      SolverParams tilted = sp;
+      tilted.gravity = Vec3(sp.gravity.norm(), 0, 0);
+      sc.velocity_scale = std::abs(stokes_slab_deformation(f, tilted, f.depth()));
+    }
     sp.stokes.initial_rate = sc.velocity_scale / f.depth();
+    sp.stokes.velocity_scale = sc.velocity_scale;
+  }
   sc.length_scale = f.depth();
   sc.thickness = f.depth();
   sc.spacing = s;

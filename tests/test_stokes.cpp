@@ -1,15 +1,23 @@
 // The Stokes regime (docs/model.md §1.16, §2.4): Glen's flow law on a
-// parallel-sided slab against its analytic profile, on a no-slip and on a
-// sliding bed, and Glen with n = 1 against the Newtonian film.
+// parallel-sided slab against its analytic profile at three resolutions, on a
+// no-slip and on a sliding bed; Glen with n = 1 against the Newtonian film;
+// the extremes of n and of the strain-rate floor, a stagnant slab, a solve
+// that does not converge; and the config's checks.
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
+#include <fstream>
 
+#include "glacier/app/config.hpp"
+#include "glacier/app/run.hpp"
 #include "glacier/physics/rheology.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/solver.hpp"
+#include "support/film.hpp"
 
 using namespace glacier;
+namespace fs = std::filesystem;
 
 namespace {
 constexpr real kPi = 3.14159265358979323846;
@@ -25,7 +33,7 @@ FilmSetup slab(int layers) {
   return f;
 }
 
-SolverParams glen_solver(const FilmSetup& f) {
+SolverParams glen_solver(const FilmSetup& f, real n = 3) {
   SolverParams sp;
   sp.regime = Regime::Stokes;
   sp.h = f.spacing;
@@ -33,13 +41,11 @@ SolverParams glen_solver(const FilmSetup& f) {
   const real a = 10 * kPi / 180;
   sp.gravity = 9.81 * Vec3(std::sin(a), 0, -std::cos(a));
   sp.rheology.law = RheologyLaw::Glen;
-  sp.rheology.n = 3;
+  sp.rheology.n = n;
   sp.rheology.A = 2.4e-24 * kSecondsPerYear;
-  sp.rheology.rate_floor = 1e-10;
-  sp.dt = 1;
+  sp.dt = 0.1;
   sp.correction = false;
   sp.exec = Exec::Serial;
-  sp.stokes.initial_rate = 0.1;
   return sp;
 }
 
@@ -48,127 +54,248 @@ struct SlabRun {
   StepStats stats;
 };
 
-SlabRun run_slab(const FilmSetup& f, const SolverParams& sp, int steps = 1) {
-  Scene sc = make_film(f, sp, steps * sp.dt);
+// One Stokes step from rest: the diagnostic solve, on the unsheared lattice.
+SlabRun solve_slab(const FilmSetup& f, const SolverParams& sp) {
+  Scene sc = make_film(f, sp, sp.dt);
   Solver solver(sc.solver);
   SlabRun r;
-  for (int k = 0; k < steps; ++k) r.stats = solver.step(sc.particles);
+  r.stats = solver.step(sc.particles);
   r.profile = measure_film(sc.particles, f, sc.solver);
   return r;
+}
+
+FrictionParams sliding_law(FrictionLaw law, const SolverParams& sp, real H, real u_b) {
+  FrictionParams fr;
+  fr.law = law;
+  fr.m = law == FrictionLaw::Linear ? 1.0 : 1.0 / 3;
+  fr.u0 = law == FrictionLaw::Linear ? 0.0 : 1e-3;
+  fr.beta2 = beta2_for_speed(fr.m, sp.rho0, sp.gravity.x(), H, u_b);
+  return fr;
+}
+
+fs::path write_ini(const std::string& name, const std::string& text) {
+  const fs::path dir = fs::temp_directory_path() / "glacier_test_stokes";
+  fs::create_directories(dir);
+  const fs::path path = dir / name;
+  std::ofstream(path) << text;
+  return path;
 }
 }  // namespace
 
 TEST_CASE("Glen's rate factor follows Cuffey and Paterson's Arrhenius relation", "[stokes]") {
+  // Their Table 3.4: 2.4e-24 Pa^-3 s^-1 at 0 C; A* = 3.5e-25 at T* = -10 C.
   CHECK(rate_factor_cuffey_paterson(0) == Approx(2.4e-24).epsilon(0.01));
   CHECK(rate_factor_cuffey_paterson(-10) == Approx(3.5e-25).epsilon(1e-12));
+  CHECK(rate_factor_cuffey_paterson(-30) < rate_factor_cuffey_paterson(-10));
 }
 
-TEST_CASE("a Glen slab reaches the analytic profile", "[stokes]") {
+TEST_CASE("Glen's viscosity and the pair means", "[stokes]") {
+  RheologyParams r;
+  r.law = RheologyLaw::Glen;
+  r.n = 3;
+  r.A = 1e-16;
+  r.rate_floor = 0;
+  // tau = 2 eta e = A^(-1/n) e^(1/n): e = A tau^n.
+  const real tau = 1e5, e = r.A * tau * tau * tau;
+  CHECK(2 * r.eta(e * e) * e == Approx(tau).epsilon(1e-12));
+  r.rate_floor = 1e-6;
+  CHECK(std::isfinite(r.eta(0)));
+  CHECK(r.pair(1, 3) == Approx(1.5));
+  r.mean = PairMean::Arithmetic;
+  CHECK(r.pair(1, 3) == Approx(2));
+}
+
+TEST_CASE("a Glen slab reaches the analytic profile, its error falling with resolution",
+          "[stokes][physics]") {
+  // Measured (docs/validation.md): relative L2 1.38 %, 0.49 %, 0.14 % at 8,
+  // 16 and 32 particles through the depth, order 1.5 then 1.8. Bounds: half
+  // the issue's 2 % at 16, and an order of at least 1.2 over each doubling.
+  real err[3] = {0, 0, 0};
+  const int layers[3] = {8, 16, 32};
+  for (int k = 0; k < 3; ++k) {
+    const FilmSetup f = slab(layers[k]);
+    const SlabRun r = solve_slab(f, glen_solver(f));
+    INFO(layers[k] << " layers: L2 " << r.profile.rel_l2 << " in " << r.stats.stokes.iterations
+                   << " outer iterations");
+    CHECK(r.stats.stokes.converged);
+    err[k] = r.profile.rel_l2;
+    // The surface speed about 14 m/a, as the issue says.
+    CHECK(r.profile.u_exact.back() == Approx(14.1).epsilon(0.01));
+  }
+  CHECK(err[1] < 0.01);
+  CHECK(std::log2(err[0] / err[1]) > 1.2);
+  CHECK(std::log2(err[1] / err[2]) > 1.2);
+}
+
+TEST_CASE("the harmonic pair mean is the more accurate on the Glen slab", "[stokes][physics]") {
+  // Measured at 16 layers: harmonic 0.49 %, arithmetic 1.37 %.
   const FilmSetup f = slab(16);
-  const SolverParams sp = glen_solver(f);
-  const SlabRun r = run_slab(f, sp);
-  for (std::size_t k = 0; k < r.profile.z.size(); ++k)
-    WARN(r.profile.z[k] << " " << r.profile.u[k] << " " << r.profile.u_exact[k]);
-  INFO("outer " << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations
-                << " change " << r.stats.stokes.change << " div " << r.stats.stokes.divergence);
-  CHECK(r.stats.stokes.converged);
-  CHECK(r.profile.rel_l2 < 0.02);
+  SolverParams sp = glen_solver(f);
+  const real harmonic = solve_slab(f, sp).profile.rel_l2;
+  sp.rheology.mean = PairMean::Arithmetic;
+  const real arithmetic = solve_slab(f, sp).profile.rel_l2;
+  CHECK(harmonic < 0.6 * arithmetic);
 }
 
-TEST_CASE("scan", "[.scan]") {
-  for (int L : {8, 16, 32})
-    for (PairMean m : {PairMean::Harmonic, PairMean::Arithmetic}) {
-      const FilmSetup f = slab(L);
-      SolverParams sp = glen_solver(f);
-      sp.rheology.mean = m;
-      const SlabRun r = run_slab(f, sp);
-      WARN("layers " << L << " mean " << (m == PairMean::Harmonic ? "harm" : "arith") << " L2 "
-                     << r.profile.rel_l2 << " bed " << r.profile.u[0] / r.profile.u_exact[0] - 1
-                     << " surf " << r.profile.u.back() / r.profile.u_exact.back() - 1 << " outer "
-                     << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations);
+TEST_CASE("a Glen slab on a sliding bed moves at the law's speed plus the deformation",
+          "[stokes][physics]") {
+  // u_b = 10 m/a under tau_b = rho g sin a H; measured at 16 layers: L2
+  // 0.81 % (linear and Weertman alike), the basal layer within 1e-5 of u_b.
+  for (FrictionLaw law : {FrictionLaw::Linear, FrictionLaw::Weertman}) {
+    const FilmSetup f = slab(16);
+    SolverParams sp = glen_solver(f);
+    sp.friction = sliding_law(law, sp, f.depth(), 10);
+    const SlabRun r = solve_slab(f, sp);
+    INFO((law == FrictionLaw::Linear ? "linear" : "weertman")
+         << ": L2 " << r.profile.rel_l2 << ", basal layer " << r.profile.u[0]);
+    CHECK(r.stats.stokes.converged);
+    CHECK(r.profile.u[0] == Approx(10).epsilon(1e-3));
+    CHECK(r.profile.rel_l2 < 0.015);
+  }
+}
+
+TEST_CASE("Glen with n = 1 and A = 1/(2 mu) reproduces the Newtonian film", "[stokes][physics]") {
+  // The film of test_solver (10 layers of 0.1 m, nu = 1 m^2/s, g sin a = 2
+  // m/s^2, u_s = 1 m/s) in SI: mu = rho nu = 1 Pa s, Glen's A = 1/(2 mu).
+  const FilmSetup f = test::film_setup();
+  SolverParams inertial = test::film_solver(f);
+  Scene film = make_film(f, inertial, 2.5);
+  run_scene(film, nullptr);
+  const FilmProfile newtonian = measure_film(film.particles, f, film.solver);
+
+  SolverParams sp = inertial;
+  sp.regime = Regime::Stokes;
+  sp.dt = 1e-12;  // a: the particles stay where the profile is measured
+  sp.nu = 0;
+  sp.correction = false;
+  sp.rheology.law = RheologyLaw::Glen;
+  sp.rheology.n = 1;
+  const real mu = 1.0 / kSecondsPerYear;  // 1 Pa s in Pa a
+  sp.rheology.A = 1 / (2 * mu);
+  const SlabRun glen = solve_slab(f, sp);
+  sp.rheology.law = RheologyLaw::Newtonian;
+  sp.rheology.viscosity = mu;
+  const SlabRun stokes_newtonian = solve_slab(f, sp);
+  // Both within the film's own tolerance (2 % relative L2, test_solver), and
+  // layer by layer within 2 % of u_s of each other; n = 1 is the Newtonian
+  // law exactly, so the Stokes solves agree to their tolerance.
+  INFO("inertial L2 " << newtonian.rel_l2 << ", Glen n = 1 L2 " << glen.profile.rel_l2);
+  CHECK(newtonian.rel_l2 < 0.02);
+  CHECK(glen.profile.rel_l2 < 0.02);
+  REQUIRE(glen.profile.u.size() == newtonian.u.size());
+  for (std::size_t k = 0; k < newtonian.u.size(); ++k) {
+    CHECK(glen.profile.u[k] / kSecondsPerYear == Approx(newtonian.u[k]).margin(0.02));
+    CHECK(glen.profile.u[k] == Approx(stokes_newtonian.profile.u[k]).epsilon(1e-5));
+  }
+}
+
+TEST_CASE("the Glen slab converges over n from 1 to 4 and the floor from 1e-10 to 1e-6",
+          "[stokes][extremes]") {
+  // The analytic profile ignores the floor: at 1e-6 a^-1 the top particle's
+  // strain rate (~5e-6 a^-1 at n = 3) is near it, which the bound allows.
+  for (real n : {1.0, 2.0, 3.0, 4.0})
+    for (real floor : {1e-10, 1e-6}) {
+      const FilmSetup f = slab(16);
+      SolverParams sp = glen_solver(f, n);
+      // A scaled so that the surface speed stays ~14 m/a: 2A/(n+1) tau^n H = u_s.
+      const real tau_b = sp.rho0 * sp.gravity.x() * 100;
+      sp.rheology.A = 14.1 * (n + 1) / (2 * std::pow(tau_b, n) * 100);
+      sp.rheology.rate_floor = floor;
+      const SlabRun r = solve_slab(f, sp);
+      INFO("n " << n << " floor " << floor << ": L2 " << r.profile.rel_l2 << " in "
+                << r.stats.stokes.iterations << " outer iterations");
+      CHECK(r.stats.stokes.converged);
+      CHECK(r.profile.rel_l2 < 0.02);
     }
 }
 
-TEST_CASE("scan newtonian", "[.scan]") {
-  for (int L : {8, 16, 32}) {
-    const FilmSetup f = slab(L);
-    SolverParams sp = glen_solver(f);
-    sp.rheology.law = RheologyLaw::Newtonian;
-    sp.rheology.viscosity = 1e6;
-    sp.stokes.max_iterations = 3000;
-    const SlabRun r = run_slab(f, sp);
-    for (std::size_t k = 0; k < r.stats.stokes.divergence_history.size(); k += 100)
-      WARN(k << " " << r.stats.stokes.change_history[k] << " " << r.stats.stokes.divergence_history[k]);
-    WARN("newt layers " << L << " L2 " << r.profile.rel_l2 << " bed "
-                        << r.profile.u[0] / r.profile.u_exact[0] - 1 << " surf "
-                        << r.profile.u.back() / r.profile.u_exact.back() - 1 << " outer "
-                        << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations
-                        << " div " << r.stats.stokes.divergence);
+TEST_CASE("a slab on a flat bed stays at rest under its hydrostatic pressure", "[stokes][extremes]") {
+  // No down-slope gravity: zero strain rate everywhere (the floor alone sets
+  // the viscosity). Measured: the largest speed 3.3e-5 of the scene's scale
+  // (the speed |g| would drive down a slope, 82 m/a; discretization, not
+  // convergence: the tolerance is 1e-6 of it), the pressure's mean gradient
+  // 1.2 % below rho g (the layers' pressures alternate about it, up to a
+  // quarter of a layer's head next to the bed).
+  const FilmSetup f = slab(16);
+  SolverParams sp = glen_solver(f);
+  sp.gravity = Vec3(0, 0, -9.81);
+  Scene sc = make_film(f, sp, sp.dt);
+  Solver solver(sc.solver);
+  const StepStats st = solver.step(sc.particles);
+  CHECK(st.stokes.converged);
+  real worst = 0, z_lo = 1e9, z_hi = -1e9, p_lo = 0, p_hi = 0;
+  for (Index i = 0; i < sc.particles.size(); ++i) {
+    if (sc.particles.kind[i] != Kind::Fluid) continue;
+    worst = std::max(worst, sc.particles.v[i].norm());
+    const real z = sc.particles.x[i].z();
+    if (z < z_lo) z_lo = z, p_lo = solver.pressure()[i];
+    if (z > z_hi) z_hi = z, p_hi = solver.pressure()[i];
   }
+  const real gradient = (p_lo - p_hi) / (z_hi - z_lo);
+  INFO("largest speed " << worst << " m/a of the scale " << sc.velocity_scale
+                        << ", mean pressure gradient " << gradient << " Pa/m");
+  CHECK(worst < 1e-4 * sc.velocity_scale);
+  CHECK(gradient == Approx(910 * 9.81).epsilon(0.02));
 }
 
-TEST_CASE("scan tol", "[.scan]") {
-  for (real tol : {1e-6, 1e-7, 1e-8}) {
-    const FilmSetup f = slab(32);
-    SolverParams sp = glen_solver(f);
-    sp.stokes.tolerance = tol;
-    sp.stokes.max_iterations = 20000;
-    const SlabRun r = run_slab(f, sp);
-    WARN("tol " << tol << " L2 " << r.profile.rel_l2 << " bed "
-                        << r.profile.u[0] / r.profile.u_exact[0] - 1 << " surf "
-                        << r.profile.u.back() / r.profile.u_exact.back() - 1 << " outer "
-                        << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations);
-  }
+TEST_CASE("a Stokes solve that does not converge stops the step clearly", "[stokes][extremes]") {
+  const FilmSetup f = slab(16);
+  SolverParams sp = glen_solver(f);
+  sp.stokes.max_iterations = 3;
+  Scene sc = make_film(f, sp, sp.dt);
+  Solver solver(sc.solver);
+  CHECK_THROWS_AS(solver.step(sc.particles), NumericalError);
+  Scene sc2 = make_film(f, sp, sp.dt);
+  Solver solver2(sc2.solver);
+  CHECK_THROWS_WITH(solver2.step(sc2.particles),
+                    Catch::Contains("did not converge in 3 outer iterations") &&
+                        Catch::Contains("stokes.max_iterations"));
 }
 
-TEST_CASE("scan omega", "[.scan]") {
-  for (int law : {0, 1})
-  for (real om : {1.0}) for (int depth : {0, 5, 10}) {
-    const FilmSetup f = slab(16);
-    SolverParams sp = glen_solver(f);
-    if (law == 1) { sp.rheology.law = RheologyLaw::Newtonian; sp.rheology.viscosity = 1e6; }
-    sp.stokes.pressure_step = om; sp.stokes.anderson_depth = depth;
-    sp.stokes.max_iterations = 3000;
-    try {
-      const SlabRun r = run_slab(f, sp);
-      WARN("law " << law << " depth " << depth << " L2 " << r.profile.rel_l2 << " outer " << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations);
-    } catch (const std::exception& e) { WARN("law " << law << " omega " << om << " failed"); }
+TEST_CASE("the Stokes keys are checked", "[stokes][config]") {
+  const std::string base =
+      "[scene]\ntype = film\nlayers = 8\nwidth = 6\nwall_layers = 3\nspacing = 12.5\n"
+      "[physics]\nregime = stokes\nrho0 = 910\ngravity = 1.7 0 -9.66\n";
+  struct Case {
+    std::string text, expect;
+  };
+  const Case cases[] = {
+      {base + "[rheology]\nlaw = newtonian\n", "rheology.viscosity = 0"},
+      {base + "[rheology]\nlaw = glen\nA = 1e-16\ntemperature = -5\n", "both given"},
+      {base + "[rheology]\nlaw = glen\nn = 4\ntemperature = -5\n", "is for n = 3"},
+      {base + "nu = 2\n[rheology]\nlaw = glen\nA = 1e-16\n", "physics.nu = 2 is not used"},
+      {base + "[rheology]\nlaw = glen\nA = 1e-16\nviscosity = 3\n",
+       "rheology.viscosity = 3 is not used"},
+      {base + "[rheology]\nlaw = glen\nA = 1e-16\n[clusters]\nenabled = true\n",
+       "clusters.enabled = true with physics.regime = stokes"},
+      {"[scene]\ntype = column\n[physics]\nregime = stokes\n", "not supported by scene.type"},
+      {"[scene]\ntype = film\n[rheology]\nlaw = glen\n", "with physics.regime = inertial"},
+  };
+  int k = 0;
+  for (const Case& c : cases) {
+    const fs::path path = write_ini("case" + std::to_string(k++) + ".ini", c.text);
+    INFO(c.text);
+    CHECK_THROWS_WITH(make_scene(load_config(path.string(), {})), Catch::Contains(c.expect));
   }
+  // Glen's A from the temperature: 0 C gives Cuffey and Paterson's 2.4e-24 Pa^-3 s^-1.
+  const fs::path ok = write_ini("ok.ini", base + "[rheology]\nlaw = glen\ntemperature = 0\n");
+  const Scene sc = make_scene(load_config(ok.string(), {}));
+  CHECK(sc.solver.regime == Regime::Stokes);
+  CHECK(sc.solver.rheology.A == Approx(2.4e-24 * kSecondsPerYear).epsilon(0.01));
+  CHECK(sc.solver.nu == 0);
 }
 
-TEST_CASE("scan sliding", "[.scan]") {
-  for (int L : {8, 16, 32})
-  for (int law : {0, 1}) {
-    const FilmSetup f = slab(L);
-    SolverParams sp = glen_solver(f);
-    const real tau_b = sp.rho0 * sp.gravity.x() * 100;
-    sp.friction.law = law == 0 ? FrictionLaw::Linear : FrictionLaw::Weertman;
-    sp.friction.m = law == 0 ? 1.0 : 1.0 / 3;
-    sp.friction.beta2 = tau_b / std::pow(10.0, sp.friction.m);
-    sp.friction.u0 = law == 0 ? 0.0 : 1e-3;
-    const SlabRun r = run_slab(f, sp);
-    WARN("slide layers " << L << " law " << law << " L2 " << r.profile.rel_l2 << " bed " << r.profile.u[0] << " vs " << r.profile.u_exact[0]
-                         << " surf " << r.profile.u.back() / r.profile.u_exact.back() - 1 << " outer "
-                         << r.stats.stokes.iterations << " cg " << r.stats.stokes.cg_iterations);
-  }
-}
-
-TEST_CASE("scan shear", "[.scan]") {
-  for (real d : {0.0, 0.1, 0.25, 0.5})
-  for (int law : {0, 1}) {
-    const FilmSetup f = slab(16);
-    SolverParams sp = glen_solver(f);
-    if (law == 1) { sp.rheology.law = RheologyLaw::Newtonian; sp.rheology.viscosity = 1e6; }
-    if (std::getenv("NOGZ")) sp.gravity.z() = 0;
-    Scene sc = make_film(f, sp, 1);
-    for (Index i = 0; i < sc.particles.size(); ++i)
-      if (sc.particles.kind[i] == Kind::Fluid) {
-        const real k = std::floor(sc.particles.x[i].z() / f.spacing) + 1;
-        sc.particles.x[i].x() += d * k * f.spacing;
-      }
+TEST_CASE("the shipped Glen slab configs run to the analytic profile", "[stokes][physics]") {
+  // Their first step, the diagnostic solve on the unsheared lattice.
+  for (const char* name : {"glen_slab.ini", "glen_slab_sliding.ini"}) {
+    const fs::path path = fs::path(GLACIER_SOURCE_DIR) / "configs" / name;
+    Scene sc = make_scene(load_config(path.string(), {}));
+    sc.solver.correction = false;
     Solver solver(sc.solver);
-    const StepStats st = solver.step(sc.particles);
-    const FilmProfile pr = measure_film(sc.particles, f, sc.solver);
-    WARN("shear " << d << " law " << law << " L2 " << pr.rel_l2 << " bed " << pr.u[0] / pr.u_exact[0] - 1 << " surf " << pr.u.back() / pr.u_exact.back() - 1 << " outer " << st.stokes.iterations);
+    solver.step(sc.particles);
+    const FilmSetup f = slab(16);
+    const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
+    INFO(name << ": L2 " << prof.rel_l2);
+    CHECK(prof.rel_l2 < 0.01);
   }
 }

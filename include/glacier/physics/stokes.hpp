@@ -62,6 +62,9 @@ struct StokesParams {
   /// The strain rate the first viscosity is taken at when the ice is at rest
   /// (the scene's velocity over its thickness) [a^-1].
   real initial_rate = 1;
+  /// The scene's velocity scale [m/a]: the convergence tests divide by the
+  /// larger of |u| and it, so that they mean something where the ice is at rest.
+  real velocity_scale = 0;
 };
 
 struct StokesStats {
@@ -326,6 +329,7 @@ class StokesSolver {
       moment_[i] = {m.xx, m.yy, m.zz, m.xy, m.xz, m.yz};
       renorm_[i] = std::abs(m.M.determinant()) > real(1e-3) ? Mat3(m.M.inverse()) : Mat3::Identity();
     });
+    const real volume_total = parallel_sum(exec, n, [&](Index i) { return is_fluid(i) ? volume(i) : real(0); });
     const bool at_rest =
         parallel_max(exec, fluid, 0, [&](Index i) { return is_fluid(i) ? p.v[i].norm() : real(0); }) ==
         0;
@@ -446,7 +450,8 @@ class StokesSolver {
         p.v[i] = Vec3(state_[k4], state_[k4 + 1], state_[k4 + 2]);
         pressure_[i] = state_[k4 + 3];
       });
-      const real unorm = std::sqrt(unorm2);
+      const real unorm =
+          std::max(std::sqrt(unorm2), prm.velocity_scale * std::sqrt(volume_total));
       st.change = unorm > 0 ? std::sqrt(du2) / unorm : std::sqrt(du2);
       st.divergence = unorm > 0 ? kernel.h * std::sqrt(div2) / unorm : std::sqrt(div2);
       st.change_history.push_back(st.change);
