@@ -90,7 +90,7 @@ struct StokesBed {
 /// one (1.0127 on a cubic lattice at h = s, 0.9966 with its layers sheared
 /// by half a spacing). Stored as its 6 independent entries.
 struct MorrisMomentTerm {
-  static constexpr KernelTerms kTerms = KernelTerms::Grad;
+  static constexpr KernelTerms kTerms = KernelTerms::Both;
   real eta2;  ///< 0.01 h^2
   const real* mass;
   real rho0;
@@ -98,7 +98,8 @@ struct MorrisMomentTerm {
   struct Self {};
   struct Sum {
     real xx, yy, zz, xy, xz, yz;
-    Mat3 M;  ///< sum V_j (x_j - x_i) (x) grad_i W_ij, the gradients' renormalization
+    Mat3 M;       ///< sum V_j (x_j - x_i) (x) grad_i W_ij, the gradients' renormalization
+    real volume;  ///< sum V_j W_ij over the neighbours (i's own share added by the caller)
   };
   Self self(Index) const { return {}; }
   bool walls(const Self&) const { return true; }
@@ -107,6 +108,7 @@ struct MorrisMomentTerm {
     static_assert(G == Group::Whole, "the moment reads whole lists");
     const Vec3 r(q.dx, q.dy, q.dz);
     s.M.noalias() -= (mass[q.j] / rho0 * q.f * r) * r.transpose();
+    s.volume += mass[q.j] / rho0 * q.w;
     const real w = -mass[q.j] / rho0 * q.f / (q.r2 + eta2) * q.r2;  // V_j (-F_ij)
     s.xx += w * q.dx * q.dx;
     s.yy += w * q.dy * q.dy;
@@ -162,8 +164,7 @@ struct StokesRowTerm {
   struct Sum {
     real a, s;
     Vec3 wall_rhs;
-    Vec3 dp;    ///< sum V_j (p_j - p_i) grad_i W_ij (renormalized by the caller)
-    Vec3 zero;  ///< sum V_j grad_i W_ij (the free surface's share)
+    Vec3 dp;  ///< sum V_j (p_j - p_i) grad_i W_ij (renormalized by the caller)
   };
   Self self(Index i) const {
     return {eta[i], pressure[i], rate[i], grad_rate[i], moment[i], first[i]};
@@ -189,7 +190,6 @@ struct StokesRowTerm {
     const real V = mass[j] / rho0;
     const Vec3 r(q.dx, q.dy, q.dz);
     sum.dp += V * (pressure[j] - me.p) * q.f * r;
-    sum.zero += V * q.f * r;
     const real mi = moment_along(me.T, q.dx, q.dy, q.dz, q.r2);
     if (kind[j] == Kind::Fluid) {
       const real mj = moment_along(moment[j], q.dx, q.dy, q.dz, q.r2);
@@ -317,6 +317,7 @@ class StokesSolver {
     // and where each fluid particle's coefficients are stored.
     moment_.assign(sn, std::array<real, 6>{});
     renorm_.assign(sn, Mat3::Identity());
+    free_.assign(sn, 0);
     first_.assign(sn + 1, 0);
     for (Index i = 0; i < n; ++i) first_[i + 1] = first_[i] + (is_fluid(i) ? nl.counts[i] : 0);
     coef_.assign(static_cast<std::size_t>(first_[sn]), 0);
@@ -328,6 +329,11 @@ class StokesSolver {
       m = sum_whole_list(c, mterm, i, m);
       moment_[i] = {m.xx, m.yy, m.zz, m.xy, m.xz, m.yz};
       renorm_[i] = std::abs(m.M.determinant()) > real(1e-3) ? Mat3(m.M.inverse()) : Mat3::Identity();
+      // The free surface: a particle whose kernel is short of ice by more
+      // than a tenth (on a lattice at h = s the top layer holds 0.80 of it,
+      // the next 1.00) carries the surface's pressure, 0.
+      free_[i] = m.volume + volume(i) * kernel.W(0) < kFreeSurface ? 1 : 0;
+      if (free_[i]) pressure_[i] = 0;
     });
     const real volume_total = parallel_sum(exec, n, [&](Index i) { return is_fluid(i) ? volume(i) : real(0); });
     const bool at_rest =
@@ -371,14 +377,14 @@ class StokesSolver {
           return;
         }
         const StokesRowTerm::Sum s = sum_whole_list<StokesRowTerm, Entries::Every>(
-            c, row, i, {0, 0, Vec3::Zero(), Vec3::Zero(), Vec3::Zero()});
+            c, row, i, {0, 0, Vec3::Zero(), Vec3::Zero()});
         a_[i] = s.a;
         s_[i] = s.s;
-        // grad p = B_i sum V_j (p_j - p_i) grad W + 2 p_i sum V_j grad W: the
-        // symmetric SPH gradient with its first-order part renormalized, exact
-        // for a linear p on any arrangement (a sheared lattice makes the plain
-        // one push along the shear), its zeroth-order part the free surface's.
-        b_[i] = rho0 * g - (renorm_[i] * s.dp + 2 * pressure_[i] * s.zero) + s.wall_rhs;
+        // grad p = B_i sum V_j (p_j - p_i) grad W, exact for a linear p on any
+        // arrangement (the symmetric SPH gradient is not: on a sheared lattice
+        // it pushes along the shear, and its zeroth-order part, p_i sum V_j
+        // grad W, is noise times the full depth's pressure in the bulk).
+        b_[i] = rho0 * g - renorm_[i] * s.dp + s.wall_rhs;
         if (area_[i] > 0) {
           const Vec3& nrm = normal_[i];
           const real speed = (p.v[i] - p.v[i].dot(nrm) * nrm).norm();
@@ -422,7 +428,7 @@ class StokesSolver {
         div_[i] = (G * renorm_[i]).trace();
       });
       const real div2 = parallel_sum(exec, n, [&](Index i) {
-        return is_fluid(i) ? volume(i) * div_[i] * div_[i] : real(0);
+        return is_fluid(i) && !free_[i] ? volume(i) * div_[i] * div_[i] : real(0);
       });
       // 4. The next iterate: (u, p) <- (u', p - omega eta div u'), Anderson-
       // mixed with the last iterates (core/anderson.hpp), in the norm that
@@ -439,8 +445,11 @@ class StokesSolver {
           weight_[k + a] = f ? volume(i) : real(0);
         }
         state_[k + 3] = pressure_[i];
-        image_[k + 3] = f ? pressure_[i] - prm.pressure_step * eta_[i] * div_[i] : pressure_[i];
-        weight_[k + 3] = f ? volume(i) * (kernel.h / eta_[i]) * (kernel.h / eta_[i]) : real(0);
+        const bool constrained = f && !free_[i];
+        image_[k + 3] =
+            constrained ? pressure_[i] - prm.pressure_step * eta_[i] * div_[i] : pressure_[i];
+        weight_[k + 3] =
+            constrained ? volume(i) * (kernel.h / eta_[i]) * (kernel.h / eta_[i]) : real(0);
       });
       if (k == 0) mixer_ = AndersonMixer(prm.anderson_depth);
       mixer_.update(state_, image_, weight_);
@@ -509,6 +518,7 @@ class StokesSolver {
            (normal_.capacity() + b_.capacity() + u_.capacity() + grad_rate_.capacity()) *
                sizeof(Vec3) +
            moment_.capacity() * sizeof(std::array<real, 6>) + renorm_.capacity() * sizeof(Mat3) +
+           free_.capacity() +
            first_.capacity() * sizeof(Index) +
            coef_.capacity() * sizeof(real) + cg_.bytes() + mixer_.bytes() +
            (state_.capacity() + image_.capacity() + weight_.capacity()) * sizeof(real);
@@ -520,6 +530,8 @@ class StokesSolver {
   std::vector<Vec3> normal_, b_, u_, grad_rate_;
   std::vector<std::array<real, 6>> moment_;
   std::vector<Mat3> renorm_;  ///< B_i = M_i^-1 (MorrisMomentTerm)
+  std::vector<std::uint8_t> free_;  ///< 1: a free-surface particle, p = 0
+  static constexpr real kFreeSurface = real(0.9);
   std::vector<Index> first_;  ///< fluid particle i's coefficients: coef_[first_[i] ..]
   std::vector<real> coef_;
   CgBuffers cg_;
