@@ -88,9 +88,8 @@ void print_stokes_summary(std::ostream& os, const Scene& sc) {
         "pressure in kPa\n";
   if (r.law == RheologyLaw::Glen)
     os << "  rheology         Glen, n = " << r.n << ", A = " << r.A << " Pa^-n a^-1 ("
-       << r.A / kSecondsPerYear << " Pa^-n s^-1), strain-rate floor " << r.rate_floor
-       << " a^-1, " << (r.mean == PairMean::Harmonic ? "harmonic" : "arithmetic")
-       << " pair mean\n";
+       << r.A / kSecondsPerYear << " Pa^-n s^-1), strain-rate floor " << r.rate_floor << " a^-1, "
+       << (r.mean == PairMean::Harmonic ? "harmonic" : "arithmetic") << " pair mean\n";
   else
     os << "  rheology         Newtonian, eta = " << r.viscosity << " Pa a\n";
   const real H = sc.thickness;
@@ -104,8 +103,8 @@ void print_stokes_summary(std::ostream& os, const Scene& sc) {
   const real e_bed = rate(tau_bed), e_top = rate(tau_top);
   const real eta_bed = r.eta(e_bed * e_bed), eta_top = r.eta(e_top * e_top);
   os << "  strain rate      " << e_top << " (top particle) to " << e_bed
-     << " a^-1 (bed), for a slab of thickness H = " << H << " (shear stress "
-     << tau_top / 1000 << " to " << tau_bed / 1000 << " kPa)\n";
+     << " a^-1 (bed), for a slab of thickness H = " << H << " (shear stress " << tau_top / 1000
+     << " to " << tau_bed / 1000 << " kPa)\n";
   os << "  viscosity        " << eta_bed << " (bed) to " << eta_top << " Pa a (top particle)\n";
   const real u = sc.velocity_scale / kSecondsPerYear;  // m/s
   os << "  Reynolds number  " << sp.rho0 * u * H / (eta_bed * kSecondsPerYear)
@@ -463,6 +462,11 @@ RecorderOptions recorder_options(const Config& cfg, const Scene& sc, const Optio
   ro.meta.version = GLACIER_VERSION;
   ro.meta.git_revision = GLACIER_GIT_REVISION;
   ro.meta.gravity = sc.solver.gravity;
+  ro.stokes = sc.solver.regime == Regime::Stokes;
+  if (ro.stokes)
+    ro.meta.units =
+        "SI, Stokes regime: length m, time a, velocity m/a, pressure_kpa kPa, viscosity Pa a, "
+        "strain_rate a^-1, density kg/m^3";
   return ro;
 }
 

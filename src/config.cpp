@@ -465,8 +465,7 @@ std::vector<ParamSpec> stokes_specs() {
                  "glen with rheology.A = 0: A from this ice temperature (relative to the "
                  "pressure-melting point) by the Arrhenius relation of Cuffey & Paterson (2010)"),
       real_param("rheology.strain_rate_floor", "1e-10", "a^-1", 0, kInf,
-                 "glen: e0, which keeps the viscosity finite where the ice does not deform",
-                 true),
+                 "glen: e0, which keeps the viscosity finite where the ice does not deform", true),
       choice_param("rheology.pair_mean", {"harmonic", "arithmetic"},
                    "how a pair's viscosity is formed from its two particles' (harmonic keeps the "
                    "shear stress continuous across a jump; docs/validation.md measures both)"),
@@ -477,8 +476,7 @@ std::vector<ParamSpec> stokes_specs() {
       int_param("stokes.max_iterations", "200", 1, 1e6,
                 "outer iterations; a step that reaches it stops the run (exit code 4)"),
       real_param("stokes.cg_tolerance", "1e-9", "", 0, 1,
-                 "each velocity solve's conjugate gradient stops at this relative residual",
-                 true),
+                 "each velocity solve's conjugate gradient stops at this relative residual", true),
       int_param("stokes.cg_max_iterations", "5000", 1, 1e7,
                 "the conjugate gradient's iteration cap"),
       real_param("stokes.pressure_step", "1", "", 0, 2,

@@ -211,6 +211,11 @@ void write_restart_group(hid_t f, const RestartState& r, hsize_t n, const std::s
   };
   vec3_rows("list_position", r.list_position);
   vec3_rows("viscosity_increment", r.viscosity_increment);
+  if (!r.stokes_pressure.empty() && r.stokes_pressure.size() != n)
+    throw std::logic_error("write_snapshot: restart stokes_pressure of wrong length");
+  if (!r.stokes_pressure.empty())
+    write_dataset(g.get(), "stokes_pressure", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
+                  r.stokes_pressure.data(), r.stokes_pressure.size(), 0, path);
   auto i64 = [&](const char* name, std::int64_t v) {
     write_scalar_attribute(g.get(), name, H5T_STD_I64LE, H5T_NATIVE_INT64, &v, path);
   };
@@ -275,6 +280,18 @@ void write_snapshot_file(const std::string& tmp, const std::string& path, const 
   write_string_attribute(f, "version", meta.version, path);
   write_string_attribute(f, "git_revision", meta.git_revision, path);
   write_vector_attribute(f, "gravity", meta.gravity, path);
+  // The units and the extra fields only where they are not the defaults (run
+  // units, none): an inertial run's snapshot keeps the layout of earlier versions.
+  if (meta.units != "run") write_string_attribute(f, "units", meta.units, path);
+  std::string names;
+  for (const ScalarField& fd : meta.fields) {
+    if (fd.values.size() != n)
+      throw std::logic_error("write_snapshot: field " + fd.name + " of wrong length");
+    write_dataset(f, fd.name.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, fd.values.data(), n, 0,
+                  path);
+    names += (names.empty() ? "" : ",") + fd.name;
+  }
+  if (!names.empty()) write_string_attribute(f, "fields", names, path);
 
   if (meta.restart) write_restart_group(f, *meta.restart, n, path);
 
@@ -424,6 +441,22 @@ RestartState read_restart_group(hid_t f, hsize_t n, const std::string& path) {
   };
   r.list_position = read_restart_rows(g.get(), "list_position", n, path);
   r.viscosity_increment = read_restart_rows(g.get(), "viscosity_increment", n, path);
+  // The Stokes solve's pressure (absent before the Stokes regime: none).
+  if (H5Lexists(g.get(), "stokes_pressure", H5P_DEFAULT) > 0) {
+    Handle ds = checked(H5Dopen2(g.get(), "stokes_pressure", H5P_DEFAULT), H5Dclose, path,
+                        "cannot open dataset 'restart/stokes_pressure'");
+    Handle space = checked(H5Dget_space(ds.get()), H5Sclose, path,
+                           "cannot get the space of dataset 'restart/stokes_pressure'");
+    hsize_t rows = 0;
+    if (H5Sget_simple_extent_ndims(space.get()) != 1 ||
+        H5Sget_simple_extent_dims(space.get(), &rows, nullptr) < 0 || (rows != 0 && rows != n))
+      fail(path, "dataset 'restart/stokes_pressure' must have shape (" + std::to_string(n) +
+                     ",) or (0,)");
+    r.stokes_pressure.resize(static_cast<std::size_t>(rows));
+    if (rows > 0)
+      read_dataset(g.get(), "stokes_pressure", H5T_FLOAT, H5T_NATIVE_DOUBLE,
+                   r.stokes_pressure.data(), n, 0, path);
+  }
   r.step = static_cast<long>(i64("step"));
   r.time = f64("time");
   r.dt = f64("dt");
@@ -443,6 +476,20 @@ RestartState read_restart_group(hid_t f, hsize_t n, const std::string& path) {
   return r;
 }
 
+// The attributes `units` and `fields` (absent from snapshots of earlier
+// versions: run units, no extra fields); the fields' names only.
+void read_units_and_fields(hid_t f, const std::string& path, SnapshotMeta& m) {
+  if (H5Aexists(f, "units") > 0) m.units = read_string_attribute(f, "units", path);
+  if (H5Aexists(f, "fields") <= 0) return;
+  const std::string names = read_string_attribute(f, "fields", path);
+  std::size_t start = 0;
+  while (start < names.size()) {
+    const std::size_t end = std::min(names.find(',', start), names.size());
+    m.fields.push_back(ScalarField{names.substr(start, end - start), {}});
+    start = end + 1;
+  }
+}
+
 SnapshotMeta read_snapshot_meta_file(const std::string& path, Index& n_out) {
   std::error_code ec;
   if (!fs::is_regular_file(path, ec)) throw IoError("snapshot '" + path + "': no such file");
@@ -457,6 +504,7 @@ SnapshotMeta read_snapshot_meta_file(const std::string& path, Index& n_out) {
       read_scalar_attribute<std::int64_t>(f, "particle_count", H5T_INTEGER, H5T_NATIVE_INT64, path);
   if (count < 0) fail(path, "attribute 'particle_count' is negative");
   n_out = static_cast<Index>(count);
+  read_units_and_fields(f, path, m);
   return m;
 }
 
@@ -512,6 +560,11 @@ SnapshotData read_snapshot_file(const std::string& path) {
   m.config_text = read_string_attribute(f, "config", path);
   m.version = read_string_attribute(f, "version", path);
   m.git_revision = read_string_attribute(f, "git_revision", path);
+  read_units_and_fields(f, path, m);
+  for (ScalarField& fd : m.fields) {
+    fd.values.resize(sn);
+    read_dataset(f, fd.name.c_str(), H5T_FLOAT, H5T_NATIVE_DOUBLE, fd.values.data(), n, 0, path);
+  }
   if (H5Lexists(f, "restart", H5P_DEFAULT) > 0) m.restart = read_restart_group(f, n, path);
   return out;
 }
@@ -625,14 +678,15 @@ SnapshotMeta read_snapshot_meta(const std::string& path, Index& n) {
 
 XdmfSeries::XdmfSeries(std::string xmf_path) : xmf_path_(std::move(xmf_path)) {}
 
-void XdmfSeries::add(const std::string& h5_path, double time, Index n) {
+void XdmfSeries::add(const std::string& h5_path, double time, Index n,
+                     std::vector<std::string> fields) {
   for (Entry& e : entries_) {
     if (e.h5_path == h5_path) {
-      e = Entry{h5_path, time, n};
+      e = Entry{h5_path, time, n, std::move(fields)};
       return;
     }
   }
-  entries_.push_back(Entry{h5_path, time, n});
+  entries_.push_back(Entry{h5_path, time, n, std::move(fields)});
 }
 
 void XdmfSeries::write() const {
@@ -673,6 +727,7 @@ void XdmfSeries::write() const {
     attribute("kind", "UInt", 1, false);
     attribute("cluster_id", "Int", 4, false);
     attribute("cluster_size", "Int", 4, false);
+    for (const std::string& name : e.fields) attribute(name.c_str(), "Float", 8, false);
     x << "      </Grid>\n";
   }
   x << "    </Grid>\n"
@@ -689,26 +744,35 @@ DiagnosticsCsv::DiagnosticsCsv(const std::string& path)
   if (std::fputs("step,time,dt,dt_limit,n_fluid,n_boundary,iterations,max_density_error,"
                  "mean_density_error,viscosity_iterations,viscosity_residual,clusters,"
                  "largest_cluster,cluster_particles,fluidized,inserted,removed,kinetic_energy,"
-                 "max_speed,wall_seconds\n",
+                 "max_speed,wall_seconds,stokes_iterations,stokes_change,stokes_divergence\n",
                  file_.get()) < 0) {
     throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
   }
 }
 
-DiagnosticsCsv::DiagnosticsCsv(const std::string& path, long step) : path_(path) {
+namespace {
+// A CSV's header and its rows through step `step` (each row starts with its
+// step); false where the file cannot be read.
+bool rows_through(const std::string& path, long step, std::string& kept) {
   std::ifstream in(path);
-  if (!in) {
-    *this = DiagnosticsCsv(path);
-    return;
-  }
-  std::string kept, line;
+  if (!in) return false;
+  std::string line;
   bool header = true;
   while (std::getline(in, line)) {
     if (!header && std::strtol(line.c_str(), nullptr, 10) > step) break;
     kept += line + "\n";
     header = false;
   }
-  in.close();
+  return true;
+}
+}  // namespace
+
+DiagnosticsCsv::DiagnosticsCsv(const std::string& path, long step) : path_(path) {
+  std::string kept;
+  if (!rows_through(path, step, kept)) {
+    *this = DiagnosticsCsv(path);
+    return;
+  }
   file_.reset(std::fopen(path.c_str(), "w"));
   if (!file_ || std::fputs(kept.c_str(), file_.get()) < 0)
     throw IoError("cannot rewrite the diagnostics file '" + path_ + "'");
@@ -718,11 +782,12 @@ void DiagnosticsCsv::write_row(const DiagnosticsRow& r) {
   const int written = std::fprintf(
       file_.get(),
       "%ld,%.17g,%.17g,%s,%ld,%ld,%d,%.17g,%.17g,%d,%.17g,%ld,%ld,%ld,%ld,%ld,%ld,%.17g,%.17g,"
-      "%.17g\n",
+      "%.17g,%d,%.17g,%.17g\n",
       r.step, r.time, r.dt, csv_field(r.dt_limit).c_str(), r.n_fluid, r.n_boundary, r.iterations,
       r.max_density_error, r.mean_density_error, r.viscosity_iterations, r.viscosity_residual,
       r.clusters, r.largest_cluster, r.cluster_particles, r.fluidized, r.inserted, r.removed,
-      r.kinetic_energy, r.max_speed, r.wall_seconds);
+      r.kinetic_energy, r.max_speed, r.wall_seconds, r.stokes_iterations, r.stokes_change,
+      r.stokes_divergence);
   if (written < 0)
     throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
 }
@@ -731,6 +796,30 @@ void DiagnosticsCsv::flush() {
   if (std::fflush(file_.get()) != 0 || std::ferror(file_.get())) {
     throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
   }
+}
+
+StokesConvergenceCsv::StokesConvergenceCsv(const std::string& path, long step) : path_(path) {
+  std::string kept;
+  if (step < 0 || !rows_through(path, step, kept))
+    kept = "step,iteration,velocity_change,divergence\n";
+  file_.reset(std::fopen(path.c_str(), "w"));
+  if (!file_ || std::fputs(kept.c_str(), file_.get()) < 0)
+    throw IoError("cannot write the Stokes convergence file '" + path_ + "'");
+}
+
+void StokesConvergenceCsv::write(long step, const std::vector<real>& change,
+                                 const std::vector<real>& divergence) {
+  for (std::size_t k = 0; k < change.size(); ++k)
+    if (std::fprintf(file_.get(), "%ld,%zu,%.17g,%.17g\n", step, k + 1, change[k], divergence[k]) <
+        0)
+      throw IoError("writing the Stokes convergence file '" + path_ +
+                    "' failed: " + std::strerror(errno));
+}
+
+void StokesConvergenceCsv::flush() {
+  if (std::fflush(file_.get()) != 0 || std::ferror(file_.get()))
+    throw IoError("writing the Stokes convergence file '" + path_ +
+                  "' failed: " + std::strerror(errno));
 }
 
 }  // namespace glacier

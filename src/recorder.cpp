@@ -1,5 +1,6 @@
 #include "glacier/app/recorder.hpp"
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -10,6 +11,23 @@
 namespace glacier {
 
 namespace fs = std::filesystem;
+
+std::vector<ScalarField> solver_fields(const Solver& s, const Particles& p) {
+  const std::size_t n = static_cast<std::size_t>(p.size());
+  if (s.params().regime != Regime::Stokes || s.pressure().size() != n ||
+      s.viscosity().size() != n || s.strain_rate2().size() != n)
+    return {};
+  std::vector<ScalarField> f{{"pressure_kpa", std::vector<real>(n)},
+                             {"viscosity", std::vector<real>(n)},
+                             {"strain_rate", std::vector<real>(n)}};
+  for (std::size_t i = 0; i < n; ++i) {
+    f[0].values[i] = s.pressure()[i] / 1000;
+    const bool fluid = p.kind[i] == Kind::Fluid;
+    f[1].values[i] = fluid ? s.viscosity()[i] : real(0);
+    f[2].values[i] = fluid ? std::sqrt(s.strain_rate2()[i]) : real(0);
+  }
+  return f;
+}
 
 Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)) {
   if (opt_.prefix.find('/') != std::string::npos)
@@ -42,7 +60,9 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)) {
         if (!fs::exists(path)) continue;  // written by another run, or removed
         Index n = 0;
         const SnapshotMeta m = read_snapshot_meta(path, n);
-        series_->add(path, m.time, n);
+        std::vector<std::string> names;
+        for (const ScalarField& f : m.fields) names.push_back(f.name);
+        series_->add(path, m.time, n, names);
         written_.push_back(path);
       }
       for (int k = r.snapshot_index + 1; fs::exists(snapshot_path(k)); ++k)
@@ -53,8 +73,11 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)) {
     next_time_ = r.next_snapshot_time;
     last_snapshot_step_ = r.step;
     if (opt_.diagnostics) csv_ = std::make_unique<DiagnosticsCsv>(diagnostics_path(), r.step);
+    if (opt_.diagnostics && opt_.stokes)
+      convergence_ = std::make_unique<StokesConvergenceCsv>(convergence_path(), r.step);
   } else if (opt_.diagnostics) {
     csv_ = std::make_unique<DiagnosticsCsv>(diagnostics_path());
+    if (opt_.stokes) convergence_ = std::make_unique<StokesConvergenceCsv>(convergence_path());
   }
 }
 
@@ -72,12 +95,16 @@ std::string Recorder::xmf_path() const {
 std::string Recorder::diagnostics_path() const {
   return (fs::path(opt_.dir) / "diagnostics.csv").string();
 }
+std::string Recorder::convergence_path() const {
+  return (fs::path(opt_.dir) / "stokes_convergence.csv").string();
+}
 
-void Recorder::snapshot(const Particles& p, real time, long step) {
+void Recorder::snapshot(const Particles& p, real time, long step, const Solver* s) {
   if (!opt_.snapshots) return;
   SnapshotMeta meta = opt_.meta;
   meta.time = time;
   meta.step = step;
+  if (s) meta.fields = solver_fields(*s, p);
   if (source_) {
     meta.restart = source_();
     meta.restart->snapshot_index = next_index_;
@@ -85,11 +112,14 @@ void Recorder::snapshot(const Particles& p, real time, long step) {
   }
   const std::string path = snapshot_path(next_index_++);
   write_snapshot(path, p, meta);
-  series_->add(path, time, p.size());
+  std::vector<std::string> names;
+  for (const ScalarField& f : meta.fields) names.push_back(f.name);
+  series_->add(path, time, p.size(), names);
   series_->write();
   written_.push_back(path);
   last_snapshot_step_ = step;
   if (csv_) csv_->flush();
+  if (convergence_) convergence_->flush();
 }
 
 void Recorder::start(const Particles& p) {
@@ -121,18 +151,24 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
     row.kinetic_energy = st.kinetic_energy;
     row.max_speed = st.max_speed;
     row.wall_seconds = wall_seconds;
+    row.stokes_iterations = st.stokes.iterations;
+    row.stokes_change = st.stokes.change;
+    row.stokes_divergence = st.stokes.divergence;
     csv_->write_row(row);
   }
+  if (convergence_)
+    convergence_->write(s.step_count(), st.stokes.change_history, st.stokes.divergence_history);
   // Due when the time reaches the next multiple of the interval, within a
   // small fraction of dt of rounding.
   if (opt_.interval > 0 && s.time() >= next_time_ - 1e-6 * s.params().dt) {
     while (next_time_ <= s.time() + 1e-6 * s.params().dt) next_time_ += opt_.interval;
-    snapshot(p, s.time(), s.step_count());
+    snapshot(p, s.time(), s.step_count(), &s);
   }
 }
 
 std::string Recorder::write_failure(const Particles& p, real time, long step) {
   if (csv_) csv_->flush();
+  if (convergence_) convergence_->flush();
   if (!opt_.snapshots) return "";
   SnapshotMeta meta = opt_.meta;
   meta.time = time;
@@ -143,8 +179,9 @@ std::string Recorder::write_failure(const Particles& p, real time, long step) {
 }
 
 void Recorder::finish(const Solver& s, const Particles& p) {
-  if (last_snapshot_step_ != s.step_count()) snapshot(p, s.time(), s.step_count());
+  if (last_snapshot_step_ != s.step_count()) snapshot(p, s.time(), s.step_count(), &s);
   if (csv_) csv_->flush();
+  if (convergence_) convergence_->flush();
 }
 
 }  // namespace glacier

@@ -62,8 +62,8 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   // The analytic surface speed; without viscosity there is none, and the
   // free-fall speed over the depth stands in.
   const bool flows = sp.nu > 0 || sp.friction.on() || sp.regime == Regime::Stokes;
-  sc.velocity_scale = flows ? std::abs(film_velocity(f, sp, f.depth()))
-                                                    : std::sqrt(sp.gravity.norm() * f.depth());
+  sc.velocity_scale =
+      flows ? std::abs(film_velocity(f, sp, f.depth())) : std::sqrt(sp.gravity.norm() * f.depth());
   // The Stokes solve's first viscosity, where the ice starts at rest: at the
   // mean shear of the analytic profile.
   if (sp.regime == Regime::Stokes) {
@@ -492,24 +492,24 @@ void read_stokes(const Config& cfg, SceneType type, SolverParams& sp) {
   const std::string by = " with physics.regime = stokes";
   if (type != SceneType::Film)
     throw ConfigError(where + ": physics.regime = stokes is not supported by scene.type = " +
-                      cfg.string_value("scene.type") + "; allowed there: inertial (the Stokes "
+                      cfg.string_value("scene.type") +
+                      "; allowed there: inertial (the Stokes "
                       "regime runs the film scene)");
   reject_unused(cfg, {"physics.nu", "viscosity.", "scales."},
                 by + " (the viscosity is the rheology's, the units metres, years and pascals)");
   if (sp.clusters)
-    throw ConfigError(cfg.setting("clusters.enabled").origin +
-                      ": clusters.enabled = true" + by +
+    throw ConfigError(cfg.setting("clusters.enabled").origin + ": clusters.enabled = true" + by +
                       " is not supported (the group formation is a model of the inertial step); "
                       "set clusters.enabled = false");
   RheologyParams& r = sp.rheology;
-  r.law = cfg.choice<RheologyLaw>("rheology.law",
-                                  {{"newtonian", RheologyLaw::Newtonian}, {"glen", RheologyLaw::Glen}});
-  r.mean = cfg.choice<PairMean>("rheology.pair_mean",
-                                {{"harmonic", PairMean::Harmonic}, {"arithmetic", PairMean::Arithmetic}});
+  r.law = cfg.choice<RheologyLaw>(
+      "rheology.law", {{"newtonian", RheologyLaw::Newtonian}, {"glen", RheologyLaw::Glen}});
+  r.mean = cfg.choice<PairMean>("rheology.pair_mean", {{"harmonic", PairMean::Harmonic},
+                                                       {"arithmetic", PairMean::Arithmetic}});
   if (r.law == RheologyLaw::Newtonian) {
-    reject_unused(cfg, {"rheology.n", "rheology.A", "rheology.temperature",
-                        "rheology.strain_rate_floor"},
-                  "with rheology.law = newtonian");
+    reject_unused(
+        cfg, {"rheology.n", "rheology.A", "rheology.temperature", "rheology.strain_rate_floor"},
+        "with rheology.law = newtonian");
     r.viscosity = cfg.real_value("rheology.viscosity");
     if (!(r.viscosity > 0))
       throw ConfigError(cfg.setting("rheology.viscosity").origin +
@@ -523,9 +523,9 @@ void read_stokes(const Config& cfg, SceneType type, SolverParams& sp) {
     r.A = cfg.real_value("rheology.A");
     const bool given_t = cfg.setting("rheology.temperature").origin != "default";
     if (r.A > 0 && given_t)
-      throw ConfigError(cfg.setting("rheology.A").origin + ": rheology.A = " +
-                        cfg.setting("rheology.A").value + " and rheology.temperature = " +
-                        cfg.setting("rheology.temperature").value +
+      throw ConfigError(cfg.setting("rheology.A").origin +
+                        ": rheology.A = " + cfg.setting("rheology.A").value +
+                        " and rheology.temperature = " + cfg.setting("rheology.temperature").value +
                         " both given: the rate factor is one or the other; remove one");
     if (!(r.A > 0)) {
       if (r.n != 3)
@@ -533,8 +533,7 @@ void read_stokes(const Config& cfg, SceneType type, SolverParams& sp) {
                           ": rheology.n = " + cfg.setting("rheology.n").value +
                           " with the rate factor from rheology.temperature: Cuffey & "
                           "Paterson's relation is for n = 3; give rheology.A");
-      r.A = rate_factor_cuffey_paterson(cfg.real_value("rheology.temperature")) *
-            kSecondsPerYear;
+      r.A = rate_factor_cuffey_paterson(cfg.real_value("rheology.temperature")) * kSecondsPerYear;
     }
   }
   StokesParams& st = sp.stokes;

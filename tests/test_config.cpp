@@ -159,6 +159,17 @@ TEST_CASE("every declared choice of every choice key maps, in every scene", "[co
         if (p.key == "scene.accuracy") apply_accuracy_preset(cfg);
         // A sliding law needs its coefficient, here derived from a speed.
         if (p.key == "friction.law" && value != "off") cfg.set("friction.speed", "1", "default");
+        // The Stokes regime runs the film (elsewhere it is refused, test_stokes), and the
+        // rheology's choices are read in it alone; Glen's law needs its A.
+        const bool stokes =
+            (p.key == "physics.regime" && value == "stokes") || p.key.rfind("rheology.", 0) == 0;
+        if (stokes && scene != "film") continue;
+        if (stokes) {
+          cfg.set("physics.regime", "stokes", "default");
+          if (p.key != "rheology.law") cfg.set("rheology.law", "glen", "default");
+          cfg.set("rheology.A", "1e-16", "default");
+          cfg.set("rheology.viscosity", "1e6", "default");
+        }
         CHECK_NOTHROW(scene_params(cfg));
         ++mapped;
       }

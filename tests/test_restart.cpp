@@ -127,6 +127,9 @@ TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]
   SECTION("the seed scene: inflow, outflow, clusters and fluidization") {
     check_restart("obstacle_slope.ini", {}, 150);
   }
+  SECTION("the Glen slab: the Stokes solve warm-started from the saved pressure") {
+    check_restart("glen_slab.ini", {}, 8);
+  }
 }
 
 TEST_CASE("1 and 2 threads, and two runs, give the same result to the bit", "[restart][threads]") {
@@ -146,6 +149,20 @@ TEST_CASE("1 and 2 threads, and two runs, give the same result to the bit", "[re
   omp_set_num_threads(before);
   require_identical(one, two);
   require_identical(two, again);  // and run to run: the spread is zero
+}
+
+TEST_CASE("the Stokes regime gives the same result to the bit on 1 and 2 threads",
+          "[restart][threads][stokes]") {
+  auto run_with = [&](int threads) {
+    omp_set_num_threads(threads);
+    Scene sc = scene("glen_slab.ini", {});
+    run_scene(sc, nullptr, 0, {}, 6);
+    return sc.particles;
+  };
+  const int before = omp_get_max_threads();
+  const Particles one = run_with(1), two = run_with(2);
+  omp_set_num_threads(before);
+  require_identical(one, two);
 }
 
 TEST_CASE("only keys that change the physics count as a difference", "[restart][config]") {

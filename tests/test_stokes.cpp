@@ -177,14 +177,16 @@ TEST_CASE("Glen with n = 1 and A = 1/(2 mu) reproduces the Newtonian film", "[st
   sp.rheology.viscosity = mu;
   const SlabRun stokes_newtonian = solve_slab(f, sp);
   // Both within the film's own tolerance (2 % relative L2, test_solver), and
-  // layer by layer within 2 % of u_s of each other; n = 1 is the Newtonian
-  // law exactly, so the Stokes solves agree to their tolerance.
+  // layer by layer within 1 % of u_s of each other (measured 0.4 %: the
+  // Stokes operator divides by the Morris moment, 1.3 % on this lattice, the
+  // inertial one does not); n = 1 is the Newtonian law exactly, so the Stokes
+  // solves agree to their tolerance.
   INFO("inertial L2 " << newtonian.rel_l2 << ", Glen n = 1 L2 " << glen.profile.rel_l2);
   CHECK(newtonian.rel_l2 < 0.02);
   CHECK(glen.profile.rel_l2 < 0.02);
   REQUIRE(glen.profile.u.size() == newtonian.u.size());
   for (std::size_t k = 0; k < newtonian.u.size(); ++k) {
-    CHECK(glen.profile.u[k] / kSecondsPerYear == Approx(newtonian.u[k]).margin(0.02));
+    CHECK(glen.profile.u[k] / kSecondsPerYear == Approx(newtonian.u[k]).margin(0.01));
     CHECK(glen.profile.u[k] == Approx(stokes_newtonian.profile.u[k]).epsilon(1e-5));
   }
 }
@@ -209,7 +211,8 @@ TEST_CASE("the Glen slab converges over n from 1 to 4 and the floor from 1e-10 t
     }
 }
 
-TEST_CASE("a slab on a flat bed stays at rest under its hydrostatic pressure", "[stokes][extremes]") {
+TEST_CASE("a slab on a flat bed stays at rest under its hydrostatic pressure",
+          "[stokes][extremes]") {
   // No down-slope gravity: zero strain rate everywhere (the floor alone sets
   // the viscosity). Measured: the largest speed 3.3e-5 of the scene's scale
   // (the speed |g| would drive down a slope, 82 m/a; discretization, not

@@ -32,6 +32,14 @@
 
 namespace glacier {
 
+/// A per-particle scalar a snapshot carries beside the particles' own fields
+/// (the Stokes regime's pressure, viscosity and strain rate), written as a
+/// dataset of its name and listed in the attribute `fields`.
+struct ScalarField {
+  std::string name;
+  std::vector<real> values;  ///< one per particle (empty where only the name was read)
+};
+
 struct SnapshotMeta {
   double time = 0;
   long step = 0;
@@ -41,6 +49,10 @@ struct SnapshotMeta {
   /// The gravity the run uses, in its units (derived where the config derives
   /// it: slope.gravity = balance or froude); written as the attribute `gravity`.
   Vec3 gravity = Vec3::Zero();
+  /// The units of the run, written as the attribute `units` ("run" where the
+  /// config's own; the Stokes regime's SI units otherwise).
+  std::string units = "run";
+  std::vector<ScalarField> fields;      ///< extra per-particle scalars
   std::optional<RestartState> restart;  ///< the solver and scene state beside the particles
 };
 
@@ -71,8 +83,9 @@ class XdmfSeries {
  public:
   explicit XdmfSeries(std::string xmf_path);
 
-  /// Records one snapshot; adding the same h5 path again replaces its entry.
-  void add(const std::string& h5_path, double time, Index n);
+  /// Records one snapshot and the extra scalar datasets it holds; adding the
+  /// same h5 path again replaces its entry.
+  void add(const std::string& h5_path, double time, Index n, std::vector<std::string> fields = {});
 
   /// (Re)writes the whole `.xmf` atomically (temp file + rename).
   void write() const;
@@ -82,6 +95,7 @@ class XdmfSeries {
     std::string h5_path;
     double time;
     Index n;
+    std::vector<std::string> fields;
   };
   std::string xmf_path_;
   std::vector<Entry> entries_;
@@ -109,6 +123,30 @@ struct DiagnosticsRow {
   double kinetic_energy = 0;
   double max_speed = 0;  ///< largest fluid particle speed
   double wall_seconds = 0;
+  int stokes_iterations = 0;     ///< Stokes regime: outer iterations (0 in the inertial one)
+  double stokes_change = 0;      ///< Stokes: the last relative velocity change
+  double stokes_divergence = 0;  ///< Stokes: the last h |div u| / |u|
+};
+
+/// A CSV file the writers below hold open (closed with them).
+struct FileCloser {
+  void operator()(std::FILE* f) const { std::fclose(f); }
+};
+using CsvFile = std::unique_ptr<std::FILE, FileCloser>;
+
+/// The Stokes solve's convergence, one row per outer iteration of every step:
+/// step, iteration, velocity change, divergence (stokes_convergence.csv).
+class StokesConvergenceCsv {
+ public:
+  /// Creates (truncates) `path`, or, with step >= 0, continues it after that
+  /// step like DiagnosticsCsv; throws IoError.
+  explicit StokesConvergenceCsv(const std::string& path, long step = -1);
+  void write(long step, const std::vector<real>& change, const std::vector<real>& divergence);
+  void flush();
+
+ private:
+  std::string path_;
+  CsvFile file_;
 };
 
 /// Per-step diagnostics, one CSV row per step, reals at full precision.
@@ -127,11 +165,8 @@ class DiagnosticsCsv {
   void flush();
 
  private:
-  struct FileCloser {
-    void operator()(std::FILE* f) const { std::fclose(f); }
-  };
   std::string path_;
-  std::unique_ptr<std::FILE, FileCloser> file_;
+  CsvFile file_;
 };
 
 }  // namespace glacier

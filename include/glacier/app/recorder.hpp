@@ -26,7 +26,15 @@ struct RecorderOptions {
   /// removed), the series rebuilt from them, the diagnostics cut after its
   /// step and appended to.
   std::optional<RestartState> resume;
+  /// The Stokes regime: snapshots carry the solve's pressure (kPa), viscosity
+  /// (Pa a) and strain rate (a^-1), and stokes_convergence.csv its residuals.
+  bool stokes = false;
 };
+
+/// The extra fields of a snapshot of particles `p` after a step of `s`: in the
+/// Stokes regime pressure_kpa, viscosity and strain_rate (0 on boundary
+/// particles but the walls' extrapolated pressure); none otherwise.
+std::vector<ScalarField> solver_fields(const Solver& s, const Particles& p);
 
 class Recorder {
  public:
@@ -58,14 +66,16 @@ class Recorder {
   std::string xmf_path() const;
   std::string failure_path() const;
   std::string diagnostics_path() const;
+  std::string convergence_path() const;
 
  private:
-  void snapshot(const Particles& p, real time, long step);
+  void snapshot(const Particles& p, real time, long step, const Solver* s = nullptr);
 
   RecorderOptions opt_;
   std::function<RestartState()> source_;
   std::optional<XdmfSeries> series_;
   std::unique_ptr<DiagnosticsCsv> csv_;
+  std::unique_ptr<StokesConvergenceCsv> convergence_;
   std::vector<std::string> written_;
   int next_index_ = 0;
   real next_time_ = 0;

@@ -40,9 +40,9 @@ enum class PairMean { Harmonic, Arithmetic };
 
 struct RheologyParams {
   RheologyLaw law = RheologyLaw::Newtonian;
-  real viscosity = 0;  ///< Newtonian eta [Pa a]
-  real n = 3;          ///< Glen's exponent
-  real A = 0;          ///< Glen's rate factor [Pa^-n a^-1]
+  real viscosity = 0;       ///< Newtonian eta [Pa a]
+  real n = 3;               ///< Glen's exponent
+  real A = 0;               ///< Glen's rate factor [Pa^-n a^-1]
   real rate_floor = 1e-10;  ///< e_0 [a^-1]
   PairMean mean = PairMean::Harmonic;
 
@@ -122,8 +122,8 @@ struct VelocityGradientTerm {
 inline void effective_strain_rate2(const Particles& p, const std::vector<Vec3>& u,
                                    const NeighborList& nl, const NeighborGrid& grid,
                                    const CubicSpline& kernel, Exec exec, bool mirrored,
-                                   const FrictionParams& slide, const Vec3* normal,
-                                   const real* rho, std::vector<real>& e2) {
+                                   const FrictionParams& slide, const Vec3* normal, const real* rho,
+                                   std::vector<real>& e2) {
   e2.assign(static_cast<std::size_t>(p.size()), 0);
   const VelocityGradientTerm term{p.kind.data(), p.id.data(), p.mass.data(), rho,
                                   u.data(),      mirrored,    &slide,        normal};

@@ -264,8 +264,8 @@ class StokesSolver {
   /// list within the support. The last solve's pressure (same layout) is the
   /// first guess, and p.v the velocity's.
   StokesStats solve(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
-                    const CubicSpline& kernel, const RheologyParams& rheo, real rho0,
-                    const Vec3& g, WallVelocity mode, const StokesParams& prm, Exec exec,
+                    const CubicSpline& kernel, const RheologyParams& rheo, real rho0, const Vec3& g,
+                    WallVelocity mode, const StokesParams& prm, Exec exec,
                     const StokesBed& bed = {}) {
     StokesStats st;
     const Index n = p.size();
@@ -293,8 +293,8 @@ class StokesSolver {
     const real* rrho = rest_rho_.data();
     auto volume = [&](Index i) { return p.mass[i] / rho0; };
     auto dot = [&](const std::vector<Vec3>& x, const std::vector<Vec3>& y) {
-      return parallel_sum(exec, n,
-                          [&](Index i) { return is_fluid(i) ? volume(i) * x[i].dot(y[i]) : real(0); });
+      return parallel_sum(
+          exec, n, [&](Index i) { return is_fluid(i) ? volume(i) * x[i].dot(y[i]) : real(0); });
     };
 
     // The bed under a friction law: each fluid particle's normal and area share.
@@ -328,17 +328,19 @@ class StokesSolver {
       m.M = Mat3::Zero();
       m = sum_whole_list(c, mterm, i, m);
       moment_[i] = {m.xx, m.yy, m.zz, m.xy, m.xz, m.yz};
-      renorm_[i] = std::abs(m.M.determinant()) > real(1e-3) ? Mat3(m.M.inverse()) : Mat3::Identity();
+      renorm_[i] =
+          std::abs(m.M.determinant()) > real(1e-3) ? Mat3(m.M.inverse()) : Mat3::Identity();
       // The free surface: a particle whose kernel is short of ice by more
       // than a tenth (on a lattice at h = s the top layer holds 0.80 of it,
       // the next 1.00) carries the surface's pressure, 0.
       free_[i] = m.volume + volume(i) * kernel.W(0) < kFreeSurface ? 1 : 0;
       if (free_[i]) pressure_[i] = 0;
     });
-    const real volume_total = parallel_sum(exec, n, [&](Index i) { return is_fluid(i) ? volume(i) : real(0); });
-    const bool at_rest =
-        parallel_max(exec, fluid, 0, [&](Index i) { return is_fluid(i) ? p.v[i].norm() : real(0); }) ==
-        0;
+    const real volume_total =
+        parallel_sum(exec, n, [&](Index i) { return is_fluid(i) ? volume(i) : real(0); });
+    const bool at_rest = parallel_max(exec, fluid, 0, [&](Index i) {
+                           return is_fluid(i) ? p.v[i].norm() : real(0);
+                         }) == 0;
     for (int k = 0; k < prm.max_iterations; ++k) {
       // 1. The viscosity at the current velocity (the first from the scene's
       // rate where the ice is at rest).
@@ -357,17 +359,21 @@ class StokesSolver {
       const WallPressureTerm wterm{p.kind.data(), pressure_.data(), g};
       whole_list_pass(
           c, p, exec, ParticleSet::wet_boundary(p, nl), wterm,
-          [](Index) { return WallPressureTerm::Sum{0, 0, 0}; },
+          [](Index) {
+            return WallPressureTerm::Sum{0, 0, 0};
+          },
           [&](Index i, const WallPressureTerm::Sum& s) {
             pressure_[i] = s.w > 0 ? (s.p + rho0 * s.head) / s.w : real(0);
           });
       // 3. The velocity system: rows, drag, right-hand side.
-      const StokesRowTerm row{eta2,          rho0,          &rheo,
-                              p.mass.data(), p.kind.data(), p.id.data(),
-                              p.v.data(),    eta_.data(),   rate_.data(),
-                              grad_rate_.data(), moment_.data(), pressure_.data(),
-                              kappa,         &slide,        first_.data(),
-                              coef_.data()};
+      const StokesRowTerm row{eta2,           rho0,
+                              &rheo,          p.mass.data(),
+                              p.kind.data(),  p.id.data(),
+                              p.v.data(),     eta_.data(),
+                              rate_.data(),   grad_rate_.data(),
+                              moment_.data(), pressure_.data(),
+                              kappa,          &slide,
+                              first_.data(),  coef_.data()};
       parallel_for(exec, n, [&](Index i) {
         u_[i] = p.v[i];
         if (!is_fluid(i)) {
@@ -459,8 +465,7 @@ class StokesSolver {
         p.v[i] = Vec3(state_[k4], state_[k4 + 1], state_[k4 + 2]);
         pressure_[i] = state_[k4 + 3];
       });
-      const real unorm =
-          std::max(std::sqrt(unorm2), prm.velocity_scale * std::sqrt(volume_total));
+      const real unorm = std::max(std::sqrt(unorm2), prm.velocity_scale * std::sqrt(volume_total));
       st.change = unorm > 0 ? std::sqrt(du2) / unorm : std::sqrt(du2);
       st.divergence = unorm > 0 ? kernel.h * std::sqrt(div2) / unorm : std::sqrt(div2);
       st.change_history.push_back(st.change);
@@ -512,15 +517,13 @@ class StokesSolver {
 
   std::size_t bytes() const {
     return (pressure_.capacity() + eta_.capacity() + e2_.capacity() + rate_.capacity() +
-            a_.capacity() +
-            s_.capacity() + drag_.capacity() + area_.capacity() + div_.capacity()) *
+            a_.capacity() + s_.capacity() + drag_.capacity() + area_.capacity() + div_.capacity()) *
                sizeof(real) +
            (normal_.capacity() + b_.capacity() + u_.capacity() + grad_rate_.capacity()) *
                sizeof(Vec3) +
            moment_.capacity() * sizeof(std::array<real, 6>) + renorm_.capacity() * sizeof(Mat3) +
-           free_.capacity() +
-           first_.capacity() * sizeof(Index) +
-           coef_.capacity() * sizeof(real) + cg_.bytes() + mixer_.bytes() +
+           free_.capacity() + first_.capacity() * sizeof(Index) + coef_.capacity() * sizeof(real) +
+           cg_.bytes() + mixer_.bytes() +
            (state_.capacity() + image_.capacity() + weight_.capacity()) * sizeof(real);
   }
 
@@ -529,7 +532,7 @@ class StokesSolver {
   std::vector<real> pressure_, eta_, e2_, rate_, a_, s_, drag_, area_, div_, rest_rho_;
   std::vector<Vec3> normal_, b_, u_, grad_rate_;
   std::vector<std::array<real, 6>> moment_;
-  std::vector<Mat3> renorm_;  ///< B_i = M_i^-1 (MorrisMomentTerm)
+  std::vector<Mat3> renorm_;        ///< B_i = M_i^-1 (MorrisMomentTerm)
   std::vector<std::uint8_t> free_;  ///< 1: a free-surface particle, p = 0
   static constexpr real kFreeSurface = real(0.9);
   std::vector<Index> first_;  ///< fluid particle i's coefficients: coef_[first_[i] ..]

@@ -26,12 +26,12 @@ enum class ViscosityMethod { Off, Explicit, Implicit };
 enum class Regime { Inertial, Stokes };
 
 struct SolverParams {
-  real h = 1;      ///< smoothing length [length]; kernel support 2h
-  real rho0 = 1;   ///< rest density [mass/length^3]
+  real h = 1;     ///< smoothing length [length]; kernel support 2h
+  real rho0 = 1;  ///< rest density [mass/length^3]
   Regime regime = Regime::Inertial;
   RheologyParams rheology;  ///< Stokes: the ice's viscosity law
   StokesParams stokes;      ///< Stokes: the solve's settings
-  real dt = 0.01;  ///< time step [time]
+  real dt = 0.01;           ///< time step [time]
   Vec3 gravity = Vec3(0, 0, -1);
   ViscosityMethod viscosity = ViscosityMethod::Explicit;
   real nu = 0;                       ///< kinematic viscosity [length^2/time]

@@ -136,7 +136,7 @@ class Solver {
     return st;
   }
 
- /// The Stokes solve's pressure [Pa], every particle (empty before the first
+  /// The Stokes solve's pressure [Pa], every particle (empty before the first
   /// step of the Stokes regime).
   const std::vector<real>& pressure() const { return stokes_.pressure(); }
   /// Its viscosity [Pa a] and squared effective strain rate [a^-2], fluid particles.
@@ -160,9 +160,9 @@ class Solver {
     ++density_passes_;
     x_old_ = p.x;
     const StokesBed bed{&prm_.friction, bed_column_weight_};
-    const StokesStats ss = stokes_.solve(p, list_, grid_, kernel_, prm_.rheology, prm_.rho0,
-                                         prm_.gravity, prm_.wall_velocity, prm_.stokes, prm_.exec,
-                                         bed);
+    const StokesStats ss =
+        stokes_.solve(p, list_, grid_, kernel_, prm_.rheology, prm_.rho0, prm_.gravity,
+                      prm_.wall_velocity, prm_.stokes, prm_.exec, bed);
     st.viscosity_iterations = ss.cg_iterations;
     st.viscosity_residual = ss.divergence;
     st.viscosity_converged = ss.converged;
