@@ -2,16 +2,19 @@
 // and at each instant the velocity u and the pressure p of the ice solve
 //   -div(eta grad u) + grad p = rho0 g,   div u = 0,
 // with eta the rheology's (rheology.hpp), a no-slip bed or a friction law on
-// it, and a free surface. In SPH, per unit volume, on every fluid particle i:
+// it, and a free surface. In SPH, per unit volume, on every fluid particle i
+// (V_j = m_j / rho0, ice being incompressible):
 //   sum_j c_ij (u_i - u_j) + (grad p)_i = rho0 g,
-//   c_ij = -V_j 2 eta_ij F_ij >= 0,  F_ij = r_ij . grad_i W_ij / (r_ij^2 + 0.01 h^2),
-// the Morris Laplacian with the pair viscosity eta_ij (RheologyParams::pair);
-//   (grad p)_i = rho_i sum_j m_j (p_i / rho_i^2 + p_j / rho_j^2) grad_i W_ij,
-//   (div u)_i = (1 / rho_i) sum_j m_j (u_j - u_i) . grad_i W_ij.
+//   c_ij = -V_j 2 eta_ij F_ij / N_ij >= 0,  F_ij = r_ij . grad_i W_ij / (r_ij^2 + 0.01 h^2),
+// the Morris Laplacian with the pair viscosity eta_ij (RheologyParams::pair),
+// divided by its second moment along the pair N_ij (MorrisMomentTerm);
+//   (grad p)_i = B_i sum_j V_j (p_j - p_i) grad_i W_ij,
+//   (div u)_i = tr(sum_j V_j (u_j - u_i) (x) grad_i W_ij B_i),
+// B_i the renormalization (exact for linear fields on any arrangement).
 // V_i c_ij is symmetric, so the velocity operator is self-adjoint in the
 // volume-weighted inner product <x, y> = sum_i V_i x_i . y_i and the
-// conjugate gradient solves it; the divergence is minus the adjoint of the
-// gradient in it, so the coupled system is a symmetric saddle point.
+// conjugate gradient solves it. A free-surface particle (its kernel holds
+// less than 0.9 of ice) has p = 0 and no divergence constraint.
 //
 // One solve is an outer loop, each iteration:
 //   1. eta_i from the strain rate of the current u (Picard; Newtonian: fixed);
@@ -21,14 +24,16 @@
 //   3. u from the velocity system at the current p and eta (conjugate
 //      gradient, Jacobi preconditioned, from the current u);
 //   4. p_i <- p_i - omega eta_i (div u)_i (Uzawa: for a uniform eta the Schur
-//      complement of the continuous problem is 1 / eta).
+//      complement of the continuous problem is 1 / eta), and (u, p) mixed
+//      with the last iterates by Anderson acceleration (core/anderson.hpp).
 // It stops when the relative change of u and the divergence h |div u| / |u|
-// (both volume-weighted norms) are below the tolerance. Boundary walls enter
-// the velocity system with their own (mirrored) velocity, as in the implicit
-// viscosity (implicit_viscosity.hpp). A bed under a friction law keeps its
-// wall term along the bed normal only (no flow through it, no shear stress
-// from it), and the law's traction beta^2 phi(|u_t|) A_i / V_i acts on the
-// tangential velocity, phi taken at the current u (Picard).
+// (both volume-weighted norms, |u| at least the scene's velocity scale) are
+// below the tolerance. Boundary walls enter the velocity system with their
+// own (mirrored) velocity, as in the implicit viscosity
+// (implicit_viscosity.hpp). A bed under a friction law keeps its wall term
+// along the bed normal only (no flow through it, no shear stress from it),
+// and the law's traction beta^2 phi(|u_t|) A_i / V_i acts on the tangential
+// velocity, phi taken at the current u (Picard).
 #pragma once
 
 #include <algorithm>
