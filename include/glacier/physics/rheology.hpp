@@ -8,8 +8,8 @@
 // The strain rate comes from the SPH velocity gradient with the kernel
 // gradient renormalized (Bonet & Lok 1999): grad u_i = (sum_j V_j (u_j - u_i)
 // (x) grad_i W_ij) B_i, B_i = (sum_j V_j (x_j - x_i) (x) grad_i W_ij)^-1 over
-// i's fluid neighbours, exact for a linear field even where the support is cut
-// by the free surface or the bed.
+// i's neighbours (walls at their mirrored velocity, a friction bed left out),
+// exact for a linear field even where the support is cut by the free surface.
 #pragma once
 
 #include <Eigen/Dense>
