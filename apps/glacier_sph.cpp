@@ -644,6 +644,7 @@ void report(Session& s, const Options& o, const RunOutcome& out, const Recorder&
 
 int main(int argc, char** argv) {
   glacier::configure_allocator();
+  glacier::skip_hdf5_exit_cleanup();
   Options o;
   if (const std::optional<int> done = parse_command_line(argc, argv, o)) return *done;
   try {

@@ -650,6 +650,8 @@ std::string relative_to(const std::string& target, const fs::path& folder) {
 
 // ---------------------------------------------------------------- snapshots
 
+void skip_hdf5_exit_cleanup() { H5dont_atexit(); }
+
 void write_snapshot(const std::string& path, const Particles& p, const SnapshotMeta& meta) {
   check_field_sizes(p);
   const std::string tmp = path + ".tmp";

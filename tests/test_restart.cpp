@@ -392,5 +392,17 @@ TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so
     std::snprintf(name, sizeof name, "snapshot_%06d.h5", k);
     if (xmf.find(name) != std::string::npos) CHECK(fs::exists(out / name));
   }
-  if (tmpfs) test::run_shell("umount " + dir.string());
+  // The Glen slab's larger snapshots make the write fail at another place
+  // (closing a dataset): HDF5's own exit handler crashed there before the
+  // executable turned it off (skip_hdf5_exit_cleanup).
+  if (tmpfs) {
+    fs::remove_all(out);
+    const fs::path out2 = dir / "glen";
+    const test::AppRun g = test::run_app(kConfigs + "glen_slab.ini --quiet --set time.end=10 " +
+                                         "--set output.interval=0.1 --set output.dir=" +
+                                         out2.string());
+    INFO("glen slab: " << g.err);
+    CHECK(g.exit_code == kExitIo);
+    test::run_shell("umount " + dir.string());
+  }
 }

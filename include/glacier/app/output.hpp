@@ -61,6 +61,14 @@ struct SnapshotData {
   SnapshotMeta meta;
 };
 
+/// Keeps the HDF5 library from closing its files when the process exits. A
+/// write that fails for a full disk can leave a file HDF5 cannot close; its
+/// own exit handler then crashes (a segmentation fault inside H5F__close_cb,
+/// HDF5 1.10) instead of the run ending with its I/O error's exit code. The
+/// executable calls this before any HDF5 use; every snapshot it writes is
+/// closed, or removed, by write_snapshot itself.
+void skip_hdf5_exit_cleanup();
+
 /// Writes `path` atomically: the data goes to `path + ".tmp"`, which is renamed
 /// over `path` only once complete, so a crash never leaves a half-written
 /// snapshot under the final name. Throws IoError (temp file removed) on failure.
