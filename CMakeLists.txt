@@ -79,7 +79,7 @@ endif()
 
 # Compiled support: scenes, the run loop, I/O.
 add_library(glacier_app STATIC src/scenes.cpp src/slope.cpp src/run.cpp src/config.cpp src/output.cpp
-            src/recorder.cpp src/restart.cpp)
+            src/recorder.cpp src/restart.cpp src/run_summary.cpp)
 add_library(glacier::app ALIAS glacier_app)
 target_include_directories(glacier_app PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
                                               $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)

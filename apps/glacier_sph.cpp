@@ -22,6 +22,7 @@
 #include "glacier/app/recorder.hpp"
 #include "glacier/app/restart.hpp"
 #include "glacier/app/run.hpp"
+#include "glacier/app/run_summary.hpp"
 #include "glacier/core/error.hpp"
 #include "glacier/core/kernel.hpp"
 #include "glacier/git_revision.hpp"  // generated at build time: cmake/git_revision.cmake
@@ -418,6 +419,11 @@ struct Session {
   Scene sc;
   std::ofstream log_file;
   std::ostream* log = nullptr;  ///< the log file, where --log names one
+  /// OUTPUT_DIR/summary.json once the output folder is checked ("" before),
+  /// and what it will say: the run loop keeps its step and time current.
+  std::string report_path;
+  RunReport report;
+  std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
 
   // To stdout and the log.
   void say(const std::string& text) {
@@ -511,6 +517,9 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
   os << "restarting from " << path << ": step " << r->step << ", t = " << r->time << ", "
      << s.sc.particles.size() << " particles\n";
   s.say(os.str());
+  s.report.restarted_from = path;
+  s.report.steps = r->step;
+  s.report.time = r->time;
   return r;
 }
 
@@ -565,6 +574,8 @@ RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOption
     rec.after_step(solver, p, st, st.dt_limit, wall);
     last_step = solver.step_count();
     last_time = solver.time();
+    s.report.steps = last_step;
+    s.report.time = last_time;
     progress.update(solver, st, p, wall, st.last);
     if (st.last) {
       rec.finish(solver, p);
@@ -637,7 +648,10 @@ void report_particles(std::ostream& done, const Scene& sc, const RunSummary& sum
          << sc.particles.count(Kind::Fluid) << " ice)\n";
 }
 
-// Phase 5, the report: the run's summary, then the scene's own epilogue.
+void write_report(Session& s);
+
+// Phase 5, the report: the run's summary, then the scene's own epilogue, and
+// summary.json.
 void report(Session& s, const Options& o, const RunOutcome& out, const Recorder& rec,
             const RecorderOptions& ro) {
   std::ostringstream done;
@@ -645,6 +659,40 @@ void report(Session& s, const Options& o, const RunOutcome& out, const Recorder&
   report_particles(done, s.sc, out.sum);
   if (s.sc.epilogue) s.sc.epilogue(s.sc.particles, done, o.profile_csv);
   s.say(done.str());
+  RunReport& r = s.report;
+  r.status = "finished";
+  r.exit_code = kExitOk;
+  const RunSummary& sum = out.sum;
+  r.worst_density_error = sum.worst_density_error;
+  r.peak_speed = sum.peak_speed;
+  r.moving_particle_steps_per_second =
+      sum.wall_seconds > 0 ? sum.fluid_particle_steps / sum.wall_seconds : 0.0;
+  if (s.sc.measures) r.measures = s.sc.measures(s.sc.particles);
+  write_report(s);
+}
+
+// summary.json as the run stands (its particle counts and wall time now).
+void write_report(Session& s) {
+  if (s.report_path.empty()) return;
+  s.report.particles = static_cast<long>(s.sc.particles.size());
+  s.report.moving_particles = static_cast<long>(s.sc.particles.count(Kind::Fluid));
+  s.report.wall_seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - s.started).count();
+  write_run_report(s.report_path, s.report);
+}
+
+// The report of a run that stopped with `e`: written where the output folder
+// was reached; a failure to write it is a warning, the run's own error stands.
+void write_failed_report(Session& s, const Error& e) {
+  if (s.report_path.empty()) return;
+  s.report.status = e.exit_code() == kExitInterrupted ? "interrupted" : "failed";
+  s.report.exit_code = e.exit_code();
+  s.report.error = e.what();
+  try {
+    write_report(s);
+  } catch (const Error& w) {
+    std::cerr << "glacier_sph: warning: " << w.what() << "\n";
+  }
 }
 
 }  // namespace
@@ -654,21 +702,29 @@ int main(int argc, char** argv) {
   glacier::skip_hdf5_exit_cleanup();
   Options o;
   if (const std::optional<int> done = parse_command_line(argc, argv, o)) return *done;
+  Session s;
   try {
-    Session s;
     set_up(s, o);
     if (o.dry_run) return kExitOk;
     RecorderOptions ro = recorder_options(s.cfg, s.sc, o);
     const std::optional<RestartState> from = restart(s, o, ro);
     Recorder rec(ro);
+    // The folder is checked: from here on summary.json says how the run stands.
+    s.report.scene = s.cfg.string_value("scene.type");
+    s.report.config = o.config_path;
+    s.report.end_time = s.sc.end_time;
+    s.report_path = (std::filesystem::path(ro.dir) / "summary.json").string();
+    write_report(s);
     const RunOutcome out = run(s, o, rec, ro, from);
     report(s, o, out, rec, ro);
     return kExitOk;
   } catch (const Error& e) {
     std::cerr << "\nglacier_sph: error: " << e.what() << "\n";
+    write_failed_report(s, e);
     return e.exit_code();
   } catch (const std::exception& e) {
     std::cerr << "\nglacier_sph: internal error: " << e.what() << "\n";
+    write_failed_report(s, Error(e.what(), kExitInternal));
     return kExitInternal;
   }
 }

@@ -161,6 +161,12 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
         out << prof.x[k] << "," << prof.u[k] << "," << prof.w[k] << "\n";
       if (!out) throw IoError("writing the profile file '" + profile_csv + "' failed");
     };
+    sc.measures = [f](const Particles& end) {
+      const SurfaceProfile prof = measure_surface(end, f);
+      return std::vector<SceneMeasure>{{"surface_speed_mean", prof.mean},
+                                       {"surface_speed_min", prof.min},
+                                       {"surface_speed_max", prof.max}};
+    };
     return sc;
   }
   sc.epilogue = [f, sp](const Particles& end, std::ostream& os, const std::string& profile_csv) {
@@ -176,6 +182,15 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
     for (std::size_t k = 0; k < prof.z.size(); ++k)
       out << prof.z[k] << "," << prof.u[k] << "," << prof.u_exact[k] << "\n";
     if (!out) throw IoError("writing the profile file '" + profile_csv + "' failed");
+  };
+  sc.measures = [f, sp](const Particles& end) {
+    const FilmProfile prof = measure_film(end, f, sp);
+    std::vector<SceneMeasure> m{{"film_rel_l2", prof.rel_l2}};
+    if (!prof.u.empty()) {
+      m.push_back({"surface_speed", prof.u.back()});
+      m.push_back({"surface_speed_exact", prof.u_exact.back()});
+    }
+    return m;
   };
   return sc;
 }
@@ -312,6 +327,9 @@ Scene make_dam_break(const DamBreakSetup& d, const SolverParams& params, real en
     os << std::defaultfloat << std::setprecision(5)
        << "dam break surge front (fluid below z = " << front_height
        << ") at x = " << surge_front(end, front_height) << "\n";
+  };
+  sc.measures = [front_height](const Particles& end) {
+    return std::vector<SceneMeasure>{{"surge_front", surge_front(end, front_height)}};
   };
   return sc;
 }

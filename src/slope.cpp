@@ -254,6 +254,22 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
   sc.length_scale = d;  // the reference length L: one particle diameter
   sc.thickness = H;
   sc.spacing = d;
+  // The group formation's state at the end: how much of the ice is fluid, and
+  // the largest cluster's share of it (scripts/seed_observations.py measures
+  // the paper's observations from the snapshots).
+  sc.measures = [](const Particles& end) {
+    long ice = 0, fluid = 0, largest = 0;
+    for (Index i = 0; i < end.size(); ++i) {
+      if (end.kind[i] != Kind::Fluid) continue;
+      ++ice;
+      if (end.cluster[i] == kNoCluster) ++fluid;
+      else largest = std::max<long>(largest, end.cluster_size[i]);
+    }
+    const double n = ice > 0 ? double(ice) : 1.0;
+    return std::vector<SceneMeasure>{{"ice_particles", double(ice)},
+                                     {"ice_fluid_fraction", fluid / n},
+                                     {"largest_cluster_share", largest / n}};
+  };
   return sc;
 }
 

@@ -26,6 +26,15 @@ Scene scene(const std::string& config, const std::vector<std::string>& sets) {
   return make_scene(load_config(kConfigs + config, sets));
 }
 
+using Catch::Matchers::Contains;
+
+std::string read_text(const fs::path& p) {
+  std::ifstream in(p);
+  std::ostringstream os;
+  os << in.rdbuf();
+  return os.str();
+}
+
 // Positions and velocities equal to the last bit, and the same particles.
 void require_identical(const Particles& a, const Particles& b) {
   REQUIRE(a.size() == b.size());
@@ -315,7 +324,15 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
                                        args + dir.string())
                        .exit_code;
     INFO("signal " << sig << ": exit status " << rc);
-    if (std::string(sig) == "TERM") CHECK(rc == kExitInterrupted);
+    // summary.json: SIGTERM's stop is reported; SIGKILL leaves "running".
+    const std::string stopped = read_text(dir / "summary.json");
+    if (std::string(sig) == "TERM") {
+      CHECK(rc == kExitInterrupted);
+      CHECK_THAT(stopped, Contains("\"status\": \"interrupted\"") &&
+                              Contains("\"exit_code\": 5") && Contains("SIGTERM received"));
+    } else {
+      CHECK_THAT(stopped, Contains("\"status\": \"running\""));
+    }
     // Nothing under a final name is half-written.
     CHECK(check_complete_snapshots(dir) >= 1);
     REQUIRE(test::run_app(args + dir.string() + " --resume").exit_code == kExitOk);
@@ -323,6 +340,11 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
     const SnapshotData resumed = read_snapshot(newest(dir).string());
     require_identical(straight.particles, resumed.particles);
     CHECK(resumed.meta.step == straight.meta.step);
+    const std::string done = read_text(dir / "summary.json");
+    CHECK_THAT(done, Contains("\"status\": \"finished\"") &&
+                         Contains("\"steps\": " + std::to_string(straight.meta.step) + ",") &&
+                         Contains("\"restarted_from\": \"" + dir.string() + "/snapshot_") &&
+                         Contains("\"largest_cluster_share\": "));
   }
 }
 

@@ -162,6 +162,16 @@ TEST_CASE("a watchdog stop writes the failing state beside the last good snapsho
   long rows = -1;
   for (std::string line; std::getline(csv, line);) ++rows;
   CHECK(rows == bad.meta.step - 1);
+  // summary.json says so, with the step the run got to (the one before the failing one).
+  {
+    std::ifstream in(out / "summary.json");
+    const std::string summary((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    CHECK_THAT(summary, Catch::Contains("\"status\": \"failed\"") &&
+                            Catch::Contains("\"exit_code\": 4") &&
+                            Catch::Contains("\"steps\": " + std::to_string(bad.meta.step - 1) +
+                                            ",") &&
+                            Catch::Contains("watchdog: particle id"));
+  }
   // A successful rerun into the folder leaves no failure snapshot behind.
   const test::AppRun again = test::run_app(std::string(GLACIER_SOURCE_DIR) +
                                            "/configs/film.ini --quiet --overwrite --set "

@@ -24,6 +24,16 @@ class Config;
 using SceneEpilogue = std::function<void(const Particles& end, std::ostream& summary,
                                          const std::string& profile_csv)>;
 
+/// One number a scene measures at the end of a run, for the machine-readable
+/// run summary (summary.json's "measures"): the film's L2 error, the dam
+/// break's surge front. `name` is a stable identifier (snake_case, the unit
+/// in it where there is one).
+struct SceneMeasure {
+  std::string name;
+  double value = 0;
+};
+using SceneMeasures = std::function<std::vector<SceneMeasure>(const Particles& end)>;
+
 struct Scene {
   std::string name;
   Particles particles;
@@ -40,6 +50,7 @@ struct Scene {
   std::optional<EscapeBound> escape;  ///< fluid that leaves it is removed (set by make_scene)
   std::uint64_t next_id = 0;          ///< the id the next inserted particle gets
   SceneEpilogue epilogue;             ///< the scene's own closing lines, where it has any
+  SceneMeasures measures;             ///< the numbers of its closing lines, where it has any
 };
 
 // Each builder takes its scene's geometry, the spacing among it, and the
