@@ -263,6 +263,9 @@ std::string newest_snapshot(const std::string& dir, const std::string& prefix) {
   std::sort(found.rbegin(), found.rend());
   for (const auto& [index, path] : found) {
     try {
+      Index n = 0;
+      read_snapshot_meta(path, n);                     // a damaged file throws
+      if (!snapshot_is_restart_point(path)) continue;  // output.restart_every
       if (read_snapshot(path).meta.restart) return path;
     } catch (const IoError& e) {
       std::cerr << "glacier_sph: --resume: skipping " << path << ": " << e.what() << "\n";
@@ -356,7 +359,8 @@ void declare_options(CLI::App& app, Options& o, std::map<std::string, std::strin
                "run a fixed time.dt above a stability limit (a warning instead of exit code 2; for "
                "experiments)");
   app.add_option("--restart", o.restart_path,
-                 "continue the run from this snapshot (every snapshot is a restart point)");
+                 "continue the run from this snapshot (a restart point: every snapshot, or every "
+                 "output.restart_every-th)");
   app.add_flag("--resume", o.resume,
                "continue from the newest complete snapshot in output.dir (or start afresh when "
                "there is none)");
@@ -470,6 +474,14 @@ RecorderOptions recorder_options(const Config& cfg, const Scene& sc, const Optio
   ro.interval = cfg.real_value("output.interval");
   ro.snapshots = cfg.bool_value("output.snapshots");
   ro.diagnostics = cfg.bool_value("output.diagnostics");
+  ro.restart_every = static_cast<int>(cfg.int_value("output.restart_every"));
+  const OutputFields fields =
+      parse_output_fields(cfg.string_value("output.fields"), cfg.setting("output.fields").origin,
+                          sc.solver.regime == Regime::Stokes);
+  ro.meta.layout.fields = fields.particle;
+  ro.extra_fields = fields.extra;
+  ro.meta.layout.compression = static_cast<int>(cfg.int_value("output.compression"));
+  ro.meta.layout.compress_above = cfg.int_value("output.compress_above");
   ro.overwrite = o.overwrite;
   ro.meta.config_text = cfg.to_ini();
   ro.meta.version = GLACIER_VERSION;
@@ -490,10 +502,16 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
   std::string path = o.restart_path;
   if (o.resume && path.empty()) path = newest_snapshot(ro.dir, ro.prefix);
   if (path.empty()) return std::nullopt;
+  {
+    Index n = 0;
+    const SnapshotMeta m = read_snapshot_meta(path, n);  // a damaged file throws
+    if (!snapshot_is_restart_point(path))
+      throw IoError("snapshot '" + path +
+                    "' holds no restart state: it is no restart point (output.restart_every), "
+                    "or was written by glacier_sph " +
+                    m.version + ", before snapshots were restart points");
+  }
   SnapshotData data = read_snapshot(path);
-  if (!data.meta.restart)
-    throw IoError("snapshot '" + path + "' holds no restart state (written by glacier_sph " +
-                  data.meta.version + ", before snapshots were restart points)");
   std::vector<ConfigDifference> diffs;
   try {
     diffs = physics_differences(data.meta.config_text, s.cfg.to_ini());
@@ -561,7 +579,6 @@ RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOption
     return restart_state(sc, fresh);
   });
   if (!restart) rec.start(sc.particles);
-  install_stop_handlers();
   Progress progress(o.quiet, o.progress_s, s.log, sc.end_time);
   const auto t0 = std::chrono::steady_clock::now();
   RunOutcome out;
@@ -702,11 +719,14 @@ int main(int argc, char** argv) {
   glacier::skip_hdf5_exit_cleanup();
   Options o;
   if (const std::optional<int> done = parse_command_line(argc, argv, o)) return *done;
+  // From the start: a SIGINT or SIGTERM while the scene is built or a restart
+  // read stops the run after its first step, with its state written.
+  install_stop_handlers();
   Session s;
   try {
     set_up(s, o);
+    RecorderOptions ro = recorder_options(s.cfg, s.sc, o);  // checks the output keys
     if (o.dry_run) return kExitOk;
-    RecorderOptions ro = recorder_options(s.cfg, s.sc, o);
     const std::optional<RestartState> from = restart(s, o, ro);
     Recorder rec(ro);
     // The folder is checked: from here on summary.json says how the run stands.
@@ -715,6 +735,10 @@ int main(int argc, char** argv) {
     s.report.end_time = s.sc.end_time;
     s.report_path = (std::filesystem::path(ro.dir) / "summary.json").string();
     write_report(s);
+    if (g_stop_signal != 0)
+      throw Error(std::string(g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM") +
+                      " received before the first step: nothing simulated; --resume continues",
+                  kExitInterrupted);
     const RunOutcome out = run(s, o, rec, ro, from);
     report(s, o, out, rec, ro);
     return kExitOk;

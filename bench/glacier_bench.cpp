@@ -5,6 +5,10 @@
 //   glacier_bench neighbors         the neighbour search alone: bin + list
 //                                   (the whole list, and the half list the
 //                                   solver builds for its split passes)
+//   glacier_bench snapshot FILE     the output choices on the particles of a
+//                                   snapshot: bytes and write seconds for each
+//                                   output.compression, output.fields all or
+//                                   position + velocity, restart point or not
 // The output stage is timed apart: one snapshot of the final state per run.
 // Each measurement is repeated; thread counts alternate within each repeat so
 // that the runs compared are measured side by side, and the speedup is the
@@ -26,6 +30,7 @@
 #include <fstream>
 #include <iomanip>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <random>
 #include <sstream>
@@ -393,6 +398,89 @@ int bench_neighbors(long n, double neighbours, const std::vector<int>& threads, 
   return kExitOk;
 }
 
+// The output choices (output.compression, output.compress_above,
+// output.fields, output.restart_every) on the particles of one snapshot: each
+// layout written `repeats` times in turn (side by side), its bytes, and the
+// median write and read seconds.
+int bench_snapshot(const std::string& file, int repeats, const std::string& csv) {
+  const SnapshotData data = read_snapshot(file);
+  const Particles& p = data.particles;
+  struct Layout {
+    std::string name;
+    int compression;
+    long above;
+    bool slim, restart;
+  };
+  const long never = std::numeric_limits<long>::max();
+  const std::vector<Layout> layouts{
+      {"contiguous, all, restart point", 0, never, false, true},
+      {"gzip 1 (default), all, restart point", 1, 4096, false, true},
+      {"gzip 4, all, restart point", 4, 4096, false, true},
+      {"gzip 9, all, restart point", 9, 4096, false, true},
+      {"contiguous, position+velocity", 0, never, true, false},
+      {"gzip 1, position+velocity", 1, 4096, true, false},
+      {"gzip 1, position+velocity, restart point", 1, 4096, true, true},
+  };
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("glacier_bench_snapshot_" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  std::map<std::string, std::vector<double>> write_s, read_s;
+  std::map<std::string, double> bytes;
+  Table table;
+  table.columns = {"repeat", "layout", "bytes", "write_s", "read_s"};
+  for (int rep = 0; rep < repeats; ++rep)
+    for (std::size_t k = 0; k < layouts.size(); ++k) {
+      const Layout& l = layouts[k];
+      SnapshotMeta meta = data.meta;
+      meta.layout.compression = l.compression;
+      meta.layout.compress_above = l.above;
+      if (l.slim) meta.layout.fields = {"velocity"};
+      if (!l.restart) meta.restart.reset();
+      else if (!meta.restart) meta.restart = RestartState{};
+      const std::string path = (dir / ("layout" + std::to_string(k) + ".h5")).string();
+      const auto t0 = std::chrono::steady_clock::now();
+      write_snapshot(path, p, meta);
+      const auto t1 = std::chrono::steady_clock::now();
+      double rs = 0;
+      if (l.restart) {
+        const auto r0 = std::chrono::steady_clock::now();
+        const SnapshotData back = read_snapshot(path);
+        rs = std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
+        if (back.particles.size() != p.size()) throw std::logic_error("snapshot read back short");
+      }
+      const double ws = std::chrono::duration<double>(t1 - t0).count();
+      write_s[l.name].push_back(ws);
+      read_s[l.name].push_back(rs);
+      bytes[l.name] = static_cast<double>(std::filesystem::file_size(path));
+      Row r{{"repeat", rep}, {"layout", static_cast<double>(k)}, {"bytes", bytes[l.name]},
+            {"write_s", ws}, {"read_s", rs}};
+      table.rows.emplace_back("snapshot", r);
+    }
+  std::filesystem::remove_all(dir);
+  if (!csv.empty()) table.write_csv(csv, "bench");
+  auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  const double base = bytes[layouts[1].name];
+  const double base_w = median(write_s[layouts[1].name]);
+  std::cout << "snapshot output: " << p.size() << " particles of " << file << ", medians of "
+            << repeats << " writes\n"
+            << "| layout | bytes | bytes per particle | of the default | write s | of the default "
+               "| read s |\n| --- | --- | --- | --- | --- | --- | --- |\n";
+  for (const Layout& l : layouts) {
+    const double w = median(write_s[l.name]);
+    std::cout << "| " << l.name << " | " << static_cast<long>(bytes[l.name]) << " | "
+              << std::fixed << std::setprecision(1) << bytes[l.name] / std::max<Index>(1, p.size())
+              << " | " << std::setprecision(2) << bytes[l.name] / base << " | "
+              << std::setprecision(4) << w << " | " << std::setprecision(2) << w / base_w << " | ";
+    if (l.restart) std::cout << std::setprecision(4) << median(read_s[l.name]);
+    else std::cout << "-";
+    std::cout << " |\n" << std::defaultfloat;
+  }
+  return kExitOk;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -434,6 +522,12 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1.0, 1000.0))
       ->capture_default_str();
 
+  auto* snap = app.add_subcommand(
+      "snapshot", "the output choices on a snapshot's particles: bytes, write and read seconds");
+  std::string snapshot_file;
+  snap->add_option("file", snapshot_file, "a snapshot (its particles are written again)")
+      ->required();
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -446,6 +540,7 @@ int main(int argc, char** argv) {
     }
   try {
     if (*scene) return bench_scene(config, sets, threads, repeats, max_steps, end, csv);
+    if (*snap) return bench_snapshot(snapshot_file, repeats, csv);
     return bench_neighbors(particles, neighbours, threads, repeats, csv);
   } catch (const Error& e) {
     std::cerr << "glacier_bench: error: " << e.what() << "\n";

@@ -542,6 +542,21 @@ std::vector<ParamSpec> output_specs() {
           bool_param("output.snapshots", "true", "write HDF5 snapshots and their XDMF series")),
       free_on_restart(
           bool_param("output.diagnostics", "true", "write diagnostics.csv, one row per step")),
+      free_on_restart(string_param(
+          "output.fields", "all",
+          "what a snapshot holds beside position: all, or a list of velocity, density, mass, "
+          "kind, cluster_id, cluster_size, id, and in the Stokes regime pressure_kpa, viscosity, "
+          "strain_rate; a restart point keeps the particle fields left out in its restart group")),
+      free_on_restart(int_param("output.compression", "1", 0, 9,
+                                "gzip level of the chunked datasets (with the shuffle filter); "
+                                "0: chunked but not compressed")),
+      free_on_restart(int_param("output.compress_above", "4096", 0, 1e12,
+                                "datasets of more rows (particles) than this are chunked and "
+                                "compressed; smaller ones are stored contiguous")),
+      free_on_restart(int_param("output.restart_every", "1", 1, 1e9,
+                                "every this many snapshots is a restart point (and always the "
+                                "last one, or the one a SIGINT/SIGTERM stop writes); the others "
+                                "hold output.fields alone")),
   };
 }
 

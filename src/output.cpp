@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
@@ -27,10 +28,15 @@ namespace fs = std::filesystem;
 static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 must be three packed doubles");
 static_assert(sizeof(Kind) == sizeof(std::uint8_t), "Kind is stored as uint8");
 
-// Below this many particles compression saves little and chunk bookkeeping
-// costs more than it saves, so small snapshots stay contiguous.
-constexpr hsize_t kChunkThreshold = 4096;
+// Rows per chunk of a chunked dataset (SnapshotLayout::compress_above says
+// which are chunked).
 constexpr hsize_t kChunkRows = 16384;
+
+// How a dataset is stored: contiguous, or chunked with shuffle and gzip.
+struct Storage {
+  hsize_t chunk_above = 4096;
+  int gzip = 1;
+};
 
 // Owns one HDF5 identifier, so every early exit (an exception) closes it.
 class Handle {
@@ -127,7 +133,7 @@ void rename_into_place(const std::string& tmp, const std::string& path) {
 // ---------------------------------------------------------------- writing
 
 void write_dataset(hid_t file, const char* name, hid_t file_type, hid_t mem_type, const void* data,
-                   hsize_t n, hsize_t cols, const std::string& path) {
+                   hsize_t n, hsize_t cols, const std::string& path, const Storage& storage) {
   const std::string ds_name = std::string("dataset '") + name + "'";
   const hsize_t dims[2] = {n, cols};
   const int rank = cols > 0 ? 2 : 1;
@@ -135,11 +141,14 @@ void write_dataset(hid_t file, const char* name, hid_t file_type, hid_t mem_type
                          "creating the dataspace of " + ds_name);
   Handle dcpl = checked(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, path,
                         "creating the properties of " + ds_name);
-  if (n > kChunkThreshold) {
+  if (n > storage.chunk_above) {
     const hsize_t chunk[2] = {std::min(n, kChunkRows), cols};
     check(H5Pset_chunk(dcpl.get(), rank, chunk), path, "chunking " + ds_name);
-    check(H5Pset_shuffle(dcpl.get()), path, "setting the shuffle filter of " + ds_name);
-    check(H5Pset_deflate(dcpl.get(), 1), path, "setting deflate on " + ds_name);
+    if (storage.gzip > 0) {
+      check(H5Pset_shuffle(dcpl.get()), path, "setting the shuffle filter of " + ds_name);
+      check(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(storage.gzip)), path,
+            "setting deflate on " + ds_name);
+    }
   }
   Handle ds =
       checked(H5Dcreate2(file, name, file_type, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT),
@@ -200,14 +209,44 @@ void check_field_sizes(const Particles& p) {
   if (!same) throw std::logic_error("write_snapshot: particle fields differ in length");
 }
 
-void write_restart_group(hid_t f, const RestartState& r, hsize_t n, const std::string& path) {
+// The particle datasets of `names` (of particle_field_names()) into `loc`.
+void write_particle_fields(hid_t loc, const Particles& p, const std::vector<std::string>& names,
+                           const std::string& path, const Storage& st) {
+  const hsize_t n = p.x.size();
+  for (const std::string& name : names) {
+    const char* c = name.c_str();
+    if (name == "velocity")
+      write_dataset(loc, c, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
+                    p.v.empty() ? nullptr : p.v.front().data(), n, 3, path, st);
+    else if (name == "density")
+      write_dataset(loc, c, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, p.rho.data(), n, 0, path, st);
+    else if (name == "mass")
+      write_dataset(loc, c, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, p.mass.data(), n, 0, path, st);
+    else if (name == "kind")
+      write_dataset(loc, c, H5T_STD_U8LE, H5T_NATIVE_UINT8, p.kind.data(), n, 0, path, st);
+    else if (name == "cluster_id")
+      write_dataset(loc, c, H5T_STD_I32LE, H5T_NATIVE_INT32, p.cluster.data(), n, 0, path, st);
+    else if (name == "cluster_size")
+      write_dataset(loc, c, H5T_STD_I32LE, H5T_NATIVE_INT32, p.cluster_size.data(), n, 0, path,
+                    st);
+    else if (name == "id")
+      write_dataset(loc, c, H5T_STD_U64LE, H5T_NATIVE_UINT64, p.id.data(), n, 0, path, st);
+    else
+      throw std::logic_error("write_snapshot: '" + name + "' is not a particle dataset");
+  }
+}
+
+void write_restart_group(hid_t f, const RestartState& r, const Particles& p,
+                         const SnapshotLayout& layout, const std::string& path,
+                         const Storage& st) {
+  const hsize_t n = p.x.size();
   Handle g = checked(H5Gcreate2(f, "restart", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
                      path, "creating the group 'restart'");
   auto vec3_rows = [&](const char* name, const std::vector<Vec3>& v) {
     if (!v.empty() && v.size() != n)
       throw std::logic_error(std::string("write_snapshot: restart ") + name + " of wrong length");
     write_dataset(g.get(), name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
-                  v.empty() ? nullptr : v.front().data(), v.size(), 3, path);
+                  v.empty() ? nullptr : v.front().data(), v.size(), 3, path, st);
   };
   vec3_rows("list_position", r.list_position);
   vec3_rows("viscosity_increment", r.viscosity_increment);
@@ -215,7 +254,12 @@ void write_restart_group(hid_t f, const RestartState& r, hsize_t n, const std::s
     throw std::logic_error("write_snapshot: restart stokes_pressure of wrong length");
   if (!r.stokes_pressure.empty())
     write_dataset(g.get(), "stokes_pressure", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
-                  r.stokes_pressure.data(), r.stokes_pressure.size(), 0, path);
+                  r.stokes_pressure.data(), r.stokes_pressure.size(), 0, path, st);
+  // What the restart needs that the root does not hold.
+  std::vector<std::string> left_out;
+  for (const std::string& name : particle_field_names())
+    if (!layout.holds(name)) left_out.push_back(name);
+  write_particle_fields(g.get(), p, left_out, path, st);
   auto i64 = [&](const char* name, std::int64_t v) {
     write_scalar_attribute(g.get(), name, H5T_STD_I64LE, H5T_NATIVE_INT64, &v, path);
   };
@@ -254,22 +298,23 @@ void write_snapshot_file(const std::string& tmp, const std::string& path, const 
                         path, "cannot create the temporary file '" + tmp + "'");
   const hid_t f = file.get();
 
-  auto vec3 = [](const std::vector<Vec3>& v) -> const void* {
-    return v.empty() ? nullptr : v.front().data();
-  };
-  write_dataset(f, "position", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, vec3(p.x), n, 3, path);
-  write_dataset(f, "velocity", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, vec3(p.v), n, 3, path);
-  write_dataset(f, "density", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, p.rho.data(), n, 0, path);
-  write_dataset(f, "mass", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, p.mass.data(), n, 0, path);
-  write_dataset(f, "kind", H5T_STD_U8LE, H5T_NATIVE_UINT8, p.kind.data(), n, 0, path);
-  write_dataset(f, "cluster_id", H5T_STD_I32LE, H5T_NATIVE_INT32, p.cluster.data(), n, 0, path);
-  write_dataset(f, "cluster_size", H5T_STD_I32LE, H5T_NATIVE_INT32, p.cluster_size.data(), n, 0,
-                path);
-  write_dataset(f, "id", H5T_STD_U64LE, H5T_NATIVE_UINT64, p.id.data(), n, 0, path);
+  const SnapshotLayout& layout = meta.layout;
+  Storage st;
+  st.chunk_above = static_cast<hsize_t>(std::max(0L, layout.compress_above));
+  st.gzip = layout.compression;
+  if (st.gzip > 0 && n > st.chunk_above && H5Zfilter_avail(H5Z_FILTER_DEFLATE) <= 0)
+    throw IoError("snapshot '" + path +
+                  "': this HDF5 library has no gzip (deflate) filter; set output.compression = 0");
+  write_dataset(f, "position", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
+                p.x.empty() ? nullptr : p.x.front().data(), n, 3, path, st);
+  std::vector<std::string> root;
+  for (const std::string& name : particle_field_names())
+    if (layout.holds(name)) root.push_back(name);
+  write_particle_fields(f, p, root, path, st);
   std::vector<std::int64_t> connectivity(n);
   for (hsize_t i = 0; i < n; ++i) connectivity[i] = static_cast<std::int64_t>(i);
   write_dataset(f, "connectivity", H5T_STD_I64LE, H5T_NATIVE_INT64, connectivity.data(), n, 0,
-                path);
+                path, st);
 
   const std::int64_t step = meta.step;
   const std::int64_t count = static_cast<std::int64_t>(n);
@@ -288,12 +333,12 @@ void write_snapshot_file(const std::string& tmp, const std::string& path, const 
     if (fd.values.size() != n)
       throw std::logic_error("write_snapshot: field " + fd.name + " of wrong length");
     write_dataset(f, fd.name.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, fd.values.data(), n, 0,
-                  path);
+                  path, st);
     names += (names.empty() ? "" : ",") + fd.name;
   }
   if (!names.empty()) write_string_attribute(f, "fields", names, path);
 
-  if (meta.restart) write_restart_group(f, *meta.restart, n, path);
+  if (meta.restart) write_restart_group(f, *meta.restart, p, layout, path, st);
 
   check(H5Fflush(f, H5F_SCOPE_GLOBAL), path, "flushing '" + tmp + "'");
   check(file.close(), path, "closing '" + tmp + "'");
@@ -505,6 +550,9 @@ SnapshotMeta read_snapshot_meta_file(const std::string& path, Index& n_out) {
   if (count < 0) fail(path, "attribute 'particle_count' is negative");
   n_out = static_cast<Index>(count);
   read_units_and_fields(f, path, m);
+  m.layout.fields.clear();
+  for (const std::string& name : particle_field_names())
+    if (H5Lexists(f, name.c_str(), H5P_DEFAULT) > 0) m.layout.fields.push_back(name);
   return m;
 }
 
@@ -532,13 +580,35 @@ SnapshotData read_snapshot_file(const std::string& path) {
   p.id.resize(sn);
   auto vec3 = [](std::vector<Vec3>& v) -> void* { return v.empty() ? nullptr : v.front().data(); };
   read_dataset(f, "position", H5T_FLOAT, H5T_NATIVE_DOUBLE, vec3(p.x), n, 3, path);
-  read_dataset(f, "velocity", H5T_FLOAT, H5T_NATIVE_DOUBLE, vec3(p.v), n, 3, path);
-  read_dataset(f, "density", H5T_FLOAT, H5T_NATIVE_DOUBLE, p.rho.data(), n, 0, path);
-  read_dataset(f, "mass", H5T_FLOAT, H5T_NATIVE_DOUBLE, p.mass.data(), n, 0, path);
-  read_dataset(f, "kind", H5T_INTEGER, H5T_NATIVE_UINT8, p.kind.data(), n, 0, path);
-  read_dataset(f, "cluster_id", H5T_INTEGER, H5T_NATIVE_INT32, p.cluster.data(), n, 0, path);
-  read_dataset(f, "cluster_size", H5T_INTEGER, H5T_NATIVE_INT32, p.cluster_size.data(), n, 0, path);
-  read_dataset(f, "id", H5T_INTEGER, H5T_NATIVE_UINT64, p.id.data(), n, 0, path);
+  // Each particle dataset at the root, or where output.fields left it out, in
+  // the restart group.
+  std::optional<Handle> group;
+  if (H5Lexists(f, "restart", H5P_DEFAULT) > 0)
+    group.emplace(checked(H5Gopen2(f, "restart", H5P_DEFAULT), H5Gclose, path,
+                          "cannot open the group 'restart'"));
+  SnapshotMeta& m = out.meta;
+  m.layout.fields.clear();
+  auto where = [&](const char* name) {
+    if (H5Lexists(f, name, H5P_DEFAULT) > 0) {
+      m.layout.fields.emplace_back(name);
+      return f;
+    }
+    if (group && H5Lexists(group->get(), name, H5P_DEFAULT) > 0) return group->get();
+    fail(path, std::string("dataset '") + name + "' is missing" +
+                   (group ? " (at the root and in the restart group)"
+                          : " (output.fields left it out, and the snapshot is no restart point)"));
+  };
+  read_dataset(where("velocity"), "velocity", H5T_FLOAT, H5T_NATIVE_DOUBLE, vec3(p.v), n, 3, path);
+  read_dataset(where("density"), "density", H5T_FLOAT, H5T_NATIVE_DOUBLE, p.rho.data(), n, 0,
+               path);
+  read_dataset(where("mass"), "mass", H5T_FLOAT, H5T_NATIVE_DOUBLE, p.mass.data(), n, 0, path);
+  read_dataset(where("kind"), "kind", H5T_INTEGER, H5T_NATIVE_UINT8, p.kind.data(), n, 0, path);
+  read_dataset(where("cluster_id"), "cluster_id", H5T_INTEGER, H5T_NATIVE_INT32,
+               p.cluster.data(), n, 0, path);
+  read_dataset(where("cluster_size"), "cluster_size", H5T_INTEGER, H5T_NATIVE_INT32,
+               p.cluster_size.data(), n, 0, path);
+  read_dataset(where("id"), "id", H5T_INTEGER, H5T_NATIVE_UINT64, p.id.data(), n, 0, path);
+  group.reset();
   for (Kind k : p.kind) {
     if (k != Kind::Fluid && k != Kind::Boundary) {
       fail(path, "dataset 'kind' holds " + std::to_string(static_cast<int>(k)) +
@@ -547,7 +617,6 @@ SnapshotData read_snapshot_file(const std::string& path) {
   }
   if (p.kept_v_prev) p.v_prev = p.v;
 
-  SnapshotMeta& m = out.meta;
   m.time = read_scalar_attribute<double>(f, "time", H5T_FLOAT, H5T_NATIVE_DOUBLE, path);
   m.step = static_cast<long>(
       read_scalar_attribute<std::int64_t>(f, "step", H5T_INTEGER, H5T_NATIVE_INT64, path));
@@ -650,6 +719,26 @@ std::string relative_to(const std::string& target, const fs::path& folder) {
 
 // ---------------------------------------------------------------- snapshots
 
+const std::vector<std::string>& particle_field_names() {
+  static const std::vector<std::string> names{"velocity", "density",      "mass", "kind",
+                                              "cluster_id", "cluster_size", "id"};
+  return names;
+}
+
+bool SnapshotLayout::holds(const std::string& name) const {
+  return std::find(fields.begin(), fields.end(), name) != fields.end();
+}
+
+bool snapshot_is_restart_point(const std::string& path) {
+  QuietHdf5Errors quiet;
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) return false;
+  const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return false;
+  Handle file(f, H5Fclose);
+  return H5Lexists(f, "restart", H5P_DEFAULT) > 0;
+}
+
 void skip_hdf5_exit_cleanup() { H5dont_atexit(); }
 
 void write_snapshot(const std::string& path, const Particles& p, const SnapshotMeta& meta) {
@@ -681,14 +770,15 @@ SnapshotMeta read_snapshot_meta(const std::string& path, Index& n) {
 XdmfSeries::XdmfSeries(std::string xmf_path) : xmf_path_(std::move(xmf_path)) {}
 
 void XdmfSeries::add(const std::string& h5_path, double time, Index n,
-                     std::vector<std::string> fields) {
+                     std::vector<std::string> fields, std::vector<std::string> particle_fields) {
+  if (particle_fields.empty()) particle_fields = particle_field_names();
   for (Entry& e : entries_) {
     if (e.h5_path == h5_path) {
-      e = Entry{h5_path, time, n, std::move(fields)};
+      e = Entry{h5_path, time, n, std::move(fields), std::move(particle_fields)};
       return;
     }
   }
-  entries_.push_back(Entry{h5_path, time, n, std::move(fields)});
+  entries_.push_back(Entry{h5_path, time, n, std::move(fields), std::move(particle_fields)});
 }
 
 void XdmfSeries::write() const {
@@ -724,11 +814,15 @@ void XdmfSeries::write() const {
       << "        <Geometry GeometryType=\"XYZ\">\n";
     item("position", "Float", 8, true);
     x << "        </Geometry>\n";
-    attribute("velocity", "Float", 8, true);
-    attribute("density", "Float", 8, false);
-    attribute("kind", "UInt", 1, false);
-    attribute("cluster_id", "Int", 4, false);
-    attribute("cluster_size", "Int", 4, false);
+    auto has = [&](const char* name) {
+      return std::find(e.particle_fields.begin(), e.particle_fields.end(), name) !=
+             e.particle_fields.end();
+    };
+    if (has("velocity")) attribute("velocity", "Float", 8, true);
+    if (has("density")) attribute("density", "Float", 8, false);
+    if (has("kind")) attribute("kind", "UInt", 1, false);
+    if (has("cluster_id")) attribute("cluster_id", "Int", 4, false);
+    if (has("cluster_size")) attribute("cluster_size", "Int", 4, false);
     for (const std::string& name : e.fields) attribute(name.c_str(), "Float", 8, false);
     x << "      </Grid>\n";
   }

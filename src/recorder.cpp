@@ -1,5 +1,6 @@
 #include "glacier/app/recorder.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -11,6 +12,54 @@
 namespace glacier {
 
 namespace fs = std::filesystem;
+
+OutputFields parse_output_fields(const std::string& value, const std::string& origin,
+                                 bool stokes) {
+  const std::vector<std::string> extra{"pressure_kpa", "viscosity", "strain_rate"};
+  OutputFields out;
+  std::vector<std::string> names;
+  std::string word;
+  for (const char c : value + ",") {
+    if (c == ',' || c == ' ' || c == '\t') {
+      if (!word.empty()) names.push_back(word);
+      word.clear();
+    } else {
+      word += c;
+    }
+  }
+  if (names.size() == 1 && names[0] == "all") {
+    out.particle = particle_field_names();
+    if (stokes) out.extra = extra;
+    return out;
+  }
+  auto listed = [](const std::vector<std::string>& v, const std::string& n) {
+    return std::find(v.begin(), v.end(), n) != v.end();
+  };
+  std::string allowed = "all, or a list of position";
+  for (const std::string& n : particle_field_names()) allowed += ", " + n;
+  for (const std::string& n : extra) allowed += ", " + n;
+  for (const std::string& n : names) {
+    if (n == "position") continue;  // always written
+    if (listed(particle_field_names(), n)) {
+      if (!listed(out.particle, n)) out.particle.push_back(n);
+    } else if (listed(extra, n)) {
+      if (!stokes)
+        throw ConfigError(origin + ": output.fields = \"" + value + "\": " + n +
+                          " is a field of the Stokes regime (physics.regime = stokes) only");
+      if (!listed(out.extra, n)) out.extra.push_back(n);
+    } else {
+      throw ConfigError(origin + ": output.fields = \"" + value + "\": '" + n +
+                        "' is not a snapshot field; allowed: " + allowed +
+                        " (pressure_kpa, viscosity, strain_rate: Stokes regime only)");
+    }
+  }
+  // In the order of particle_field_names(), as written.
+  std::vector<std::string> ordered;
+  for (const std::string& n : particle_field_names())
+    if (listed(out.particle, n)) ordered.push_back(n);
+  out.particle = ordered;
+  return out;
+}
 
 std::vector<ScalarField> solver_fields(const Solver& s, const Particles& p) {
   const std::size_t n = static_cast<std::size_t>(p.size());
@@ -62,7 +111,7 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)) {
         const SnapshotMeta m = read_snapshot_meta(path, n);
         std::vector<std::string> names;
         for (const ScalarField& f : m.fields) names.push_back(f.name);
-        series_->add(path, m.time, n, names);
+        series_->add(path, m.time, n, names, m.layout.fields);
         written_.push_back(path);
       }
       for (int k = r.snapshot_index + 1; fs::exists(snapshot_path(k)); ++k)
@@ -99,13 +148,19 @@ std::string Recorder::convergence_path() const {
   return (fs::path(opt_.dir) / "stokes_convergence.csv").string();
 }
 
-void Recorder::snapshot(const Particles& p, real time, long step, const Solver* s) {
+void Recorder::snapshot(const Particles& p, real time, long step, const Solver* s, bool last) {
   if (!opt_.snapshots) return;
   SnapshotMeta meta = opt_.meta;
   meta.time = time;
   meta.step = step;
-  if (s) meta.fields = solver_fields(*s, p);
-  if (source_) {
+  if (s) {
+    for (ScalarField& f : solver_fields(*s, p))
+      if (std::find(opt_.extra_fields.begin(), opt_.extra_fields.end(), f.name) !=
+          opt_.extra_fields.end())
+        meta.fields.push_back(std::move(f));
+  }
+  const bool restart_point = last || next_index_ % std::max(1, opt_.restart_every) == 0;
+  if (source_ && restart_point) {
     meta.restart = source_();
     meta.restart->snapshot_index = next_index_;
     meta.restart->next_snapshot_time = next_time_;
@@ -114,10 +169,11 @@ void Recorder::snapshot(const Particles& p, real time, long step, const Solver* 
   write_snapshot(path, p, meta);
   std::vector<std::string> names;
   for (const ScalarField& f : meta.fields) names.push_back(f.name);
-  series_->add(path, time, p.size(), names);
+  series_->add(path, time, p.size(), names, meta.layout.fields);
   series_->write();
   written_.push_back(path);
   last_snapshot_step_ = step;
+  last_restart_point_ = meta.restart.has_value();
   if (csv_) csv_->flush();
   if (convergence_) convergence_->flush();
 }
@@ -162,7 +218,7 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
   // small fraction of dt of rounding.
   if (opt_.interval > 0 && s.time() >= next_time_ - 1e-6 * s.params().dt) {
     while (next_time_ <= s.time() + 1e-6 * s.params().dt) next_time_ += opt_.interval;
-    snapshot(p, s.time(), s.step_count(), &s);
+    snapshot(p, s.time(), s.step_count(), &s, st.last);
   }
 }
 
@@ -179,7 +235,15 @@ std::string Recorder::write_failure(const Particles& p, real time, long step) {
 }
 
 void Recorder::finish(const Solver& s, const Particles& p) {
-  if (last_snapshot_step_ != s.step_count()) snapshot(p, s.time(), s.step_count(), &s);
+  // The run's last snapshot is a restart point: where this step's scheduled
+  // one is not (output.restart_every), it is written again, as one.
+  if (last_snapshot_step_ == s.step_count() && !last_restart_point_ && source_ &&
+      !written_.empty()) {
+    --next_index_;
+    written_.pop_back();
+    last_snapshot_step_ = -1;
+  }
+  if (last_snapshot_step_ != s.step_count()) snapshot(p, s.time(), s.step_count(), &s, true);
   if (csv_) csv_->flush();
   if (convergence_) convergence_->flush();
 }

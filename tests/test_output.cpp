@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "glacier/app/output.hpp"
+#include "glacier/app/restart.hpp"
 #include "glacier/core/error.hpp"
 
 using namespace glacier;
@@ -368,5 +369,88 @@ TEST_CASE("the diagnostics CSV throws IoError naming an unwritable path", "[outp
     FAIL("no IoError");
   } catch (const IoError& e) {
     REQUIRE(std::string(e.what()).find(path) != std::string::npos);
+  }
+}
+
+TEST_CASE("output.fields: a restart point keeps what the root leaves out, and reads in full",
+          "[output][layout]") {
+  TempDir dir;
+  const Particles p = sample_particles(50);
+  SnapshotMeta meta = sample_meta();
+  meta.layout.fields = {"velocity", "cluster_id"};
+  // No restart group: the root holds position, connectivity and the two fields alone.
+  write_snapshot(dir.file("slim.h5"), p, meta);
+  {
+    const hid_t f = H5Fopen(dir.file("slim.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    REQUIRE(f >= 0);
+    for (const char* name : {"position", "connectivity", "velocity", "cluster_id"})
+      CHECK(H5Lexists(f, name, H5P_DEFAULT) > 0);
+    for (const char* name : {"density", "mass", "kind", "cluster_size", "id", "restart"})
+      CHECK(H5Lexists(f, name, H5P_DEFAULT) == 0);
+    H5Fclose(f);
+  }
+  CHECK_FALSE(snapshot_is_restart_point(dir.file("slim.h5")));
+  CHECK_THAT(message_of(dir.file("slim.h5")),
+             Catch::Contains("dataset 'density' is missing") &&
+                 Catch::Contains("output.fields left it out"));
+  Index n = 0;
+  CHECK(read_snapshot_meta(dir.file("slim.h5"), n).layout.fields ==
+        std::vector<std::string>{"velocity", "cluster_id"});
+  // A restart point: the rest in its restart group, and a full read.
+  meta.restart = RestartState{};
+  write_snapshot(dir.file("point.h5"), p, meta);
+  CHECK(snapshot_is_restart_point(dir.file("point.h5")));
+  const SnapshotData d = read_snapshot(dir.file("point.h5"));
+  require_same(p, d.particles);
+  CHECK(d.meta.layout.fields == std::vector<std::string>{"velocity", "cluster_id"});
+  const hid_t f = H5Fopen(dir.file("point.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  REQUIRE(f >= 0);
+  CHECK(H5Lexists(f, "density", H5P_DEFAULT) == 0);
+  CHECK(H5Lexists(f, "restart/density", H5P_DEFAULT) > 0);
+  CHECK(H5Lexists(f, "restart/velocity", H5P_DEFAULT) == 0);  // at the root, not twice
+  H5Fclose(f);
+}
+
+TEST_CASE("output.compression and compress_above: chunked, gzipped at the level, or contiguous",
+          "[output][layout]") {
+  TempDir dir;
+  const Particles p = sample_particles(3000);
+  // The gzip level of a dataset, 0 where it has no deflate filter; -1 contiguous.
+  auto level_of = [](const std::string& path, const char* name) {
+    const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    const hid_t ds = H5Dopen2(f, name, H5P_DEFAULT);
+    const hid_t dcpl = H5Dget_create_plist(ds);
+    int level = -1;
+    if (H5Pget_layout(dcpl) == H5D_CHUNKED) {
+      level = 0;
+      for (int k = 0; k < H5Pget_nfilters(dcpl); ++k) {
+        unsigned flags = 0, values[4] = {0, 0, 0, 0};
+        std::size_t nvalues = 4;
+        if (H5Pget_filter2(dcpl, static_cast<unsigned>(k), &flags, &nvalues, values, 0, nullptr,
+                           nullptr) == H5Z_FILTER_DEFLATE)
+          level = static_cast<int>(values[0]);
+      }
+    }
+    H5Pclose(dcpl);
+    H5Dclose(ds);
+    H5Fclose(f);
+    return level;
+  };
+  struct Case {
+    int compression;
+    long above;
+    int expected;  // level_of for every dataset
+  };
+  for (const Case c : {Case{1, 4096, -1}, Case{1, 2999, 1}, Case{9, 0, 9}, Case{0, 0, 0}}) {
+    SnapshotMeta meta = sample_meta();
+    meta.layout.compression = c.compression;
+    meta.layout.compress_above = c.above;
+    const std::string path =
+        dir.file("c" + std::to_string(c.compression) + "_" + std::to_string(c.above) + ".h5");
+    write_snapshot(path, p, meta);
+    INFO("compression " << c.compression << ", compress_above " << c.above);
+    for (const char* name : {"position", "velocity", "density", "kind", "id", "connectivity"})
+      CHECK(level_of(path, name) == c.expected);
+    require_same(p, read_snapshot(path).particles);
   }
 }

@@ -241,7 +241,7 @@ TEST_CASE("a key flagged as changing the physics is a difference, any other is n
       CHECK(d.empty());
     }
   }
-  CHECK(free == 6);  // time.end and the five output keys
+  CHECK(free == 10);  // time.end and the nine output keys
   CHECK(physics > 60);
   // A key the snapshot has and no declaration knows counts as changing the physics.
   const auto gone =
@@ -427,4 +427,41 @@ TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so
     CHECK(g.exit_code == kExitIo);
     test::run_shell("umount " + dir.string());
   }
+}
+
+TEST_CASE("output.fields and restart_every: --resume continues from the newest restart point",
+          "[restart][layout][app]") {
+  // The film to t = 0.05 with a snapshot every 0.01: 0 .. 5 (the last at
+  // t = 0.050625), position and velocity alone but in restart points 0, 3
+  // and the last.
+  const fs::path base = fs::temp_directory_path() / "glacier_restart_every";
+  fs::remove_all(base);
+  const std::string args = kConfigs + "film.ini --quiet --set time.end=0.05 " +
+                           "--set output.interval=0.01 --set output.fields=position,velocity " +
+                           "--set output.restart_every=3 --set output.dir=";
+  REQUIRE(test::run_app(args + (base / "straight").string()).exit_code == kExitOk);
+  const SnapshotData straight = read_snapshot(newest(base / "straight").string());
+  for (int k = 0; k <= 5; ++k) {
+    char name[32];
+    std::snprintf(name, sizeof name, "snapshot_%06d.h5", k);
+    INFO(name);
+    CHECK(snapshot_is_restart_point((base / "straight" / name).string()) ==
+          (k == 0 || k == 3 || k == 5));
+  }
+  // A snapshot that is no restart point is refused as one.
+  const test::AppRun refused =
+      test::run_app(args + (base / "other").string() + " --restart " +
+                    (base / "straight" / "snapshot_000004.h5").string());
+  CHECK(refused.exit_code == kExitIo);
+  CHECK_THAT(refused.err, Contains("snapshot_000004.h5") && Contains("holds no restart state"));
+  // A run that got to snapshot 4 (its last one lost): --resume takes 3.
+  fs::copy(base / "straight", base / "cut");
+  fs::remove(base / "cut" / "snapshot_000005.h5");
+  const test::AppRun resumed = test::run_app(args + (base / "cut").string() + " --resume");
+  REQUIRE(resumed.exit_code == kExitOk);
+  CHECK_THAT(resumed.out, Contains("restarting from " + (base / "cut").string() +
+                                   "/snapshot_000003.h5"));
+  const SnapshotData end = read_snapshot(newest(base / "cut").string());
+  require_identical(straight.particles, end.particles);
+  CHECK(end.meta.step == straight.meta.step);
 }

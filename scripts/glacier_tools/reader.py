@@ -1,10 +1,13 @@
 """Reading glacier_sph snapshots (HDF5) and diagnostics (CSV).
 
 Snapshot layout (see include/glacier/app/output.hpp): datasets position (N x 3),
-velocity (N x 3), density, mass, kind (0 fluid, 1 boundary), cluster_id
-(-1 for fluid), cluster_size, id, connectivity; attributes time, step,
-particle_count, config, version, git_revision, gravity (3 components; absent
-in snapshots written before it was added).
+connectivity, and those of output.fields (all by default): velocity (N x 3),
+density, mass, kind (0 fluid, 1 boundary), cluster_id (-1 for fluid),
+cluster_size, id; attributes time, step, particle_count, config, version,
+git_revision, gravity (3 components; absent in snapshots written before it was
+added). A restart point keeps the particle datasets output.fields left out in
+its group `restart`, and the reader takes them from there; a snapshot that is
+no restart point holds only what output.fields chose (`Snapshot.root_fields`).
 """
 from __future__ import annotations
 
@@ -29,16 +32,21 @@ class Snapshot:
     fields: dict = field(default_factory=dict)
     gravity: object = None  # numpy array of 3, or None where the snapshot has none
 
+    root_fields: tuple = FIELDS  # the particle datasets at the file's root (output.fields)
+
     def __len__(self):
-        return len(self.fields["id"])
+        return len(self.fields["position"])
 
     def __getitem__(self, name):
+        if name not in self.fields:
+            raise KeyError(f"{self.path}: holds no '{name}' (output.fields left it out, and the "
+                           f"snapshot is no restart point; it holds {sorted(self.fields)})")
         return self.fields[name]
 
     @property
     def fluid(self):
         """Mask of fluid (ice) particles."""
-        return self.fields["kind"] == 0
+        return self["kind"] == 0
 
     def settings(self) -> dict:
         """The run's resolved configuration as {"section.key": "value"}."""
@@ -81,15 +89,23 @@ def read_snapshot(path: str) -> Snapshot:
     except OSError as e:
         raise ValueError(f"{path}: not a readable HDF5 snapshot ({e})") from e
     with f:
-        missing = [name for name in FIELDS if name not in f]
-        if missing:
-            raise ValueError(f"{path}: missing datasets {missing}")
-        data = {name: f[name][()] for name in FIELDS}
+        if "position" not in f:
+            raise ValueError(f"{path}: missing dataset 'position'")
+        root = tuple(name for name in FIELDS if name in f)
+        data = {name: f[name][()] for name in root}
+        group = f["restart"] if "restart" in f else None
+        for name in FIELDS:
+            if name not in data and group is not None:
+                if name not in group:
+                    raise ValueError(f"{path}: dataset '{name}' is missing (at the root and in "
+                                     "the restart group)")
+                data[name] = group[name][()]
         a = f.attrs
         snap = Snapshot(path=path, time=float(a["time"]), step=int(a["step"]),
                         config=_text(a["config"]), version=_text(a["version"]),
                         git_revision=_text(a["git_revision"]), fields=data,
-                        gravity=a["gravity"][()] if "gravity" in a else None)
+                        gravity=a["gravity"][()] if "gravity" in a else None,
+                        root_fields=root)
         n = int(a["particle_count"])
     if any(len(v) != n for v in data.values()):
         raise ValueError(f"{path}: datasets disagree with particle_count = {n}")

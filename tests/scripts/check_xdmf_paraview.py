@@ -6,11 +6,15 @@ field ranges the HDF5 snapshots hold; renders the last step to a PNG.
         [RANGES [PNG]]
 
 RANGES: a file with one line per time step, "density_min density_max
-speed_max" (from the HDF5, by h5py). PNG: where to render the last step
+speed_max [ARRAYS]" (from the HDF5, by h5py; nan where the step has no density;
+ARRAYS, comma-separated, the arrays the step holds where output.fields chose
+fewer than all). PNG: where to render the last step
 (off-screen; under xvfb-run where there is no display). Exit 0 when it holds,
 1 (with a message) when it does not.
 """
+import math
 import sys
+from math import nan
 
 from paraview.simple import OpenDataFile  # noqa: E402
 
@@ -22,7 +26,7 @@ def main():
     expected = []
     if len(sys.argv) > 4:
         with open(sys.argv[4]) as f:
-            expected = [tuple(float(v) for v in line.split()) for line in f if line.strip()]
+            expected = [line.split() for line in f if line.strip()]
         if len(expected) != steps:
             sys.exit(f"{sys.argv[4]}: {len(expected)} lines for {steps} time steps")
     reader = OpenDataFile(path)
@@ -34,7 +38,10 @@ def main():
     if len(times) != steps:
         sys.exit(f"expected {steps} time steps, ParaView shows {len(times)}")
     speeds = []
-    for t in times:
+    for k, t in enumerate(times):
+        want = ARRAYS
+        if expected and len(expected[k]) > 3:
+            want = tuple(expected[k][3].split(","))
         reader.UpdatePipeline(t)
         info = reader.GetDataInformation()
         points = info.GetNumberOfPoints()
@@ -44,17 +51,22 @@ def main():
         print(f"t = {t:g}: {points} points, {cells} cells, arrays {arrays}")
         if points != n or cells != n:
             sys.exit(f"t = {t:g}: expected {n} points and cells")
-        missing = [a for a in ARRAYS if a not in arrays]
-        if missing:
-            sys.exit(f"t = {t:g}: arrays missing: {missing}")
-        rng = reader.PointData["kind"].GetRange()
-        if rng[0] < 0 or rng[1] > 1:
-            sys.exit(f"kind out of range: {rng}")
+        missing = [a for a in want if a not in arrays]
+        extra = [a for a in arrays if a not in want and a in ARRAYS]
+        if missing or extra:
+            sys.exit(f"t = {t:g}: arrays missing: {missing}, not in the snapshot: {extra}")
+        if "kind" in want:
+            rng = reader.PointData["kind"].GetRange()
+            if rng[0] < 0 or rng[1] > 1:
+                sys.exit(f"kind out of range: {rng}")
         speeds.append(max(abs(c) for c in reader.PointData["velocity"].GetRange(-1)))
         if expected:
-            k = len(speeds) - 1
-            got = (*reader.PointData["density"].GetRange(), speeds[-1])
-            for name, a, b in zip(("density min", "density max", "speed max"), got, expected[k]):
+            density = reader.PointData["density"].GetRange() if "density" in want else (nan, nan)
+            got = (*density, speeds[-1])
+            hdf5 = [float(v) for v in expected[k][:3]]
+            for name, a, b in zip(("density min", "density max", "speed max"), got, hdf5):
+                if math.isnan(b) and math.isnan(a):
+                    continue
                 if abs(a - b) > 1e-9 * max(1.0, abs(b)):
                     sys.exit(f"t = {t:g}: {name} {a!r} in ParaView, {b!r} in the HDF5")
     # The series is a real time series: the flow starts at rest and moves later.

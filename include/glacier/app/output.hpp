@@ -1,14 +1,17 @@
 // Snapshot output: HDF5 particle snapshots, the XDMF series that lets ParaView
 // read them as one time series, and the per-step diagnostics CSV.
 //
-// Snapshot layout (one HDF5 file per snapshot, everything at the root):
-//   datasets   position (N x 3 double), velocity (N x 3 double), density (N double),
-//              mass (N double), kind (N uint8), cluster_id (N int32),
-//              cluster_size (N int32), id (N uint64), connectivity (N int64, 0..N-1)
+// Snapshot layout (one HDF5 file per snapshot):
+//   datasets   position (N x 3 double), connectivity (N int64, 0..N-1), and those
+//              of output.fields (all by default): velocity (N x 3 double),
+//              density (N double), mass (N double), kind (N uint8), cluster_id
+//              (N int32), cluster_size (N int32), id (N uint64)
 //   attributes time (double), step (int64), particle_count (int64),
 //              config, version, git_revision (fixed-length strings)
-//   group restart (when the run wrote one): datasets list_position (M x 3,
-//              M = N or 0), viscosity_increment (M x 3, M = N or 0); attributes
+//   group restart (a restart point, output.restart_every): datasets list_position
+//              (M x 3, M = N or 0), viscosity_increment (M x 3, M = N or 0),
+//              stokes_pressure (Stokes regime), the particle datasets output.fields
+//              left out of the root; attributes
 //              step, time, dt, since_sort, next_id, inflow_tracking,
 //              inflow_last_first, inflow_inserted, inflow_layers, inflow_skipped,
 //              outflow_removed, escaped, snapshot_index, next_snapshot_time
@@ -40,6 +43,25 @@ struct ScalarField {
   std::vector<real> values;  ///< one per particle (empty where only the name was read)
 };
 
+/// The particle datasets a snapshot can hold beside `position` (always written,
+/// with `connectivity`: they are the XDMF geometry), in the order written:
+/// velocity, density, mass, kind, cluster_id, cluster_size, id.
+const std::vector<std::string>& particle_field_names();
+
+/// What a snapshot holds at its root and how its datasets are stored
+/// (output.fields, output.compression, output.compress_above).
+struct SnapshotLayout {
+  /// The particle datasets at the root, of particle_field_names(); all by default.
+  /// A restart point (a snapshot with `restart`) keeps the ones left out in
+  /// its restart group, so that it still restarts.
+  std::vector<std::string> fields = particle_field_names();
+  int compression = 1;  ///< gzip (deflate) level of chunked datasets, 1-9; 0: none
+  /// Datasets of more rows than this are chunked (with the shuffle filter and
+  /// gzip where compression > 0); smaller ones stay contiguous.
+  long compress_above = 4096;
+  bool holds(const std::string& name) const;
+};
+
 struct SnapshotMeta {
   double time = 0;
   long step = 0;
@@ -53,6 +75,9 @@ struct SnapshotMeta {
   /// config's own; the Stokes regime's SI units otherwise).
   std::string units = "run";
   std::vector<ScalarField> fields;      ///< extra per-particle scalars
+  /// Written: the root's particle datasets and the storage. Read: the
+  /// particle datasets found at the root (the storage left at its defaults).
+  SnapshotLayout layout;
   std::optional<RestartState> restart;  ///< the solver and scene state beside the particles
 };
 
@@ -74,9 +99,15 @@ void skip_hdf5_exit_cleanup();
 /// snapshot under the final name. Throws IoError (temp file removed) on failure.
 void write_snapshot(const std::string& path, const Particles& p, const SnapshotMeta& meta);
 
-/// Reads a snapshot written by write_snapshot. A missing, truncated or foreign
-/// file, or datasets of inconsistent shape, throw IoError naming the file.
+/// Reads a snapshot written by write_snapshot. A particle dataset left out of
+/// the root (output.fields) is read from the restart group. A missing,
+/// truncated or foreign file, datasets of inconsistent shape, or a particle
+/// dataset in neither place, throw IoError naming the file.
 SnapshotData read_snapshot(const std::string& path);
+
+/// Whether the snapshot is a restart point (holds the group `restart`); false
+/// for a file that cannot be opened as HDF5.
+bool snapshot_is_restart_point(const std::string& path);
 
 /// The attributes of a snapshot (time, step, particle count in `n`), without
 /// its datasets; throws IoError like read_snapshot.
@@ -91,9 +122,11 @@ class XdmfSeries {
  public:
   explicit XdmfSeries(std::string xmf_path);
 
-  /// Records one snapshot and the extra scalar datasets it holds; adding the
-  /// same h5 path again replaces its entry.
-  void add(const std::string& h5_path, double time, Index n, std::vector<std::string> fields = {});
+  /// Records one snapshot, the extra scalar datasets it holds, and which of
+  /// the particle datasets are at its root (`particle_fields`; empty: all);
+  /// adding the same h5 path again replaces its entry.
+  void add(const std::string& h5_path, double time, Index n, std::vector<std::string> fields = {},
+           std::vector<std::string> particle_fields = {});
 
   /// (Re)writes the whole `.xmf` atomically (temp file + rename).
   void write() const;
@@ -104,6 +137,7 @@ class XdmfSeries {
     double time;
     Index n;
     std::vector<std::string> fields;
+    std::vector<std::string> particle_fields;
   };
   std::string xmf_path_;
   std::vector<Entry> entries_;

@@ -20,7 +20,12 @@ struct RecorderOptions {
   bool snapshots = true;
   bool diagnostics = true;
   bool overwrite = false;  ///< allow a folder that already holds this prefix's snapshots
-  SnapshotMeta meta;       ///< config text, version and revision stored in every snapshot
+  SnapshotMeta meta;       ///< config text, version, revision and layout of every snapshot
+  /// Every this many snapshots (by index: 0, n, 2n, ...) is a restart point,
+  /// and always the last one (the end, or a SIGINT/SIGTERM stop).
+  int restart_every = 1;
+  /// The Stokes fields snapshots carry (output.fields), of solver_fields' names.
+  std::vector<std::string> extra_fields{"pressure_kpa", "viscosity", "strain_rate"};
   /// Continue the output of a run restarted from this restart point: the
   /// snapshots up to its index are kept (later ones, an abandoned future,
   /// removed), the series rebuilt from them, the diagnostics cut after its
@@ -30,6 +35,21 @@ struct RecorderOptions {
   /// (Pa a) and strain rate (a^-1), and stokes_convergence.csv its residuals.
   bool stokes = false;
 };
+
+/// output.fields read: the particle datasets a snapshot holds at its root
+/// (SnapshotLayout::fields) and the Stokes fields it carries.
+struct OutputFields {
+  std::vector<std::string> particle;
+  std::vector<std::string> extra;
+};
+
+/// Parses output.fields: `all`, or a list (commas or spaces) of position (always
+/// written), velocity, density, mass, kind, cluster_id, cluster_size, id, and
+/// in the Stokes regime pressure_kpa, viscosity, strain_rate. Another name, or a
+/// Stokes field outside that regime, is a ConfigError naming the key, the
+/// value, the names allowed and `origin` (file:line).
+OutputFields parse_output_fields(const std::string& value, const std::string& origin,
+                                 bool stokes);
 
 /// The extra fields of a snapshot of particles `p` after a step of `s`: in the
 /// Stokes regime pressure_kpa, viscosity and strain_rate (0 on boundary
@@ -69,7 +89,8 @@ class Recorder {
   std::string convergence_path() const;
 
  private:
-  void snapshot(const Particles& p, real time, long step, const Solver* s = nullptr);
+  void snapshot(const Particles& p, real time, long step, const Solver* s = nullptr,
+                bool last = false);
 
   RecorderOptions opt_;
   std::function<RestartState()> source_;
@@ -78,6 +99,7 @@ class Recorder {
   std::unique_ptr<StokesConvergenceCsv> convergence_;
   std::vector<std::string> written_;
   int next_index_ = 0;
+  bool last_restart_point_ = false;  ///< whether the latest snapshot is a restart point
   real next_time_ = 0;
   long last_snapshot_step_ = -1;
 };
