@@ -79,6 +79,13 @@ if(NOT GLACIER_SANITIZE)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_seed_scripts.sh
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
   set_tests_properties(seed_scene_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  # scripts/batch.py: a sweep of four film runs interrupted with SIGTERM and
+  # resumed (finished runs skipped, the others continued, the result bit-equal
+  # to an uninterrupted run), and bad sweeps refused.
+  add_test(NAME batch_script
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_batch_check.sh
+                   $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(batch_script PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
   # The benchmark and the trade-off sweep run and write complete results.
   if(TARGET glacier_bench)
     add_test(NAME bench_and_tradeoff_scripts
