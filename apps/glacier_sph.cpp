@@ -449,6 +449,8 @@ void set_up(Session& s, const Options& o) {
   if (o.threads > 0) omp_set_num_threads(o.threads);
   s.sc = make_scene(s.cfg);
   s.sc.solver.exec = o.serial ? Exec::Serial : Exec::Parallel;
+  // A Stokes step can take minutes: its solve looks at the stop flag too.
+  s.sc.solver.stokes.stop_requested = [] { return g_stop_signal != 0; };
   if (!o.log_path.empty()) {
     s.log_file.open(o.log_path);
     if (!s.log_file) throw IoError("cannot write the log file '" + o.log_path + "'");
@@ -612,6 +614,15 @@ RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOption
   };
   try {
     out.sum = run_scene(sc, nullptr, 0, on_step, 0, restart ? &*restart : nullptr);
+  } catch (const InterruptedError& e) {
+    // Inside a step: it is abandoned, and the run keeps the snapshots written.
+    std::ostringstream os;
+    os << (g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM") << " received: " << e.what() << " "
+       << last_step + 1 << ", which is abandoned; the last snapshot is "
+       << (rec.written().empty() ? std::string("(none)") : rec.written().back())
+       << "; continue with --resume (from the newest restart point)";
+    if (s.log) *s.log << os.str() << "\n" << std::flush;
+    throw Error(os.str(), kExitInterrupted);
   } catch (const NumericalError& e) {
     const std::string what = with_failure_state(e, rec, sc, last_step, last_time);
     if (s.log) *s.log << "error: " << what << "\n" << std::flush;

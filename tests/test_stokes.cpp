@@ -257,6 +257,23 @@ TEST_CASE("a Stokes solve that does not converge stops the step clearly", "[stok
                         Catch::Contains("stokes.max_iterations"));
 }
 
+TEST_CASE("a stop asked for inside the Stokes solve abandons it at the next outer iteration",
+          "[stokes][signals]") {
+  const FilmSetup f = slab(16);
+  SolverParams sp = glen_solver(f);
+  int asked = 0;
+  sp.stokes.stop_requested = [&asked] { return ++asked > 3; };
+  Scene sc = make_film(f, sp, sp.dt);
+  Solver solver(sc.solver);
+  CHECK_THROWS_AS(solver.step(sc.particles), InterruptedError);
+  CHECK(asked == 4);  // asked before each outer iteration: three ran
+  CHECK(solver.step_count() == 0);
+  sp.stokes.stop_requested = [] { return false; };
+  Scene sc2 = make_film(f, sp, sp.dt);
+  Solver solver2(sc2.solver);
+  CHECK(solver2.step(sc2.particles).stokes.iterations > 3);
+}
+
 TEST_CASE("the Stokes keys are checked", "[stokes][config]") {
   const std::string base =
       "[scene]\ntype = film\nlayers = 8\nwidth = 6\nwall_layers = 3\nspacing = 12.5\n"

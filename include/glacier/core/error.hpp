@@ -53,4 +53,12 @@ class NumericalError : public Error {
   double time_;
 };
 
+/// A stop asked for (SIGINT, SIGTERM) inside a step that takes long (the
+/// Stokes solve): the step is abandoned, its particles are not those of a
+/// finished step, and the run keeps what it wrote before it.
+class InterruptedError : public Error {
+ public:
+  explicit InterruptedError(const std::string& what) : Error(what, kExitInterrupted) {}
+};
+
 }  // namespace glacier

@@ -50,11 +50,14 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "glacier/core/anderson.hpp"
 #include "glacier/core/conjugate_gradient.hpp"
+#include "glacier/core/error.hpp"
 #include "glacier/core/kernel.hpp"
 #include "glacier/core/parallel.hpp"
 #include "glacier/core/particles.hpp"
@@ -84,6 +87,9 @@ struct StokesParams {
   /// The scene's velocity scale [m/a]: the convergence tests divide by the
   /// larger of |u| and it, so that they mean something where the ice is at rest.
   real velocity_scale = 0;
+  /// Asked before each outer iteration: true abandons the solve with an
+  /// InterruptedError (the executable's SIGINT/SIGTERM flag); none: never.
+  std::function<bool()> stop_requested;
 };
 
 struct StokesStats {
@@ -440,6 +446,9 @@ class StokesSolver {
                            return is_fluid(i) ? p.v[i].norm() : real(0);
                          }) == 0;
     for (int k = 0; k < prm.max_iterations; ++k) {
+      if (prm.stop_requested && prm.stop_requested())
+        throw InterruptedError("stopped in the Stokes solve, at outer iteration " +
+                               std::to_string(k) + " of the step");
       // 1. The viscosity at the current velocity (the first from the scene's
       // rate where the ice is at rest).
       const bool full = prm.full_stress;
