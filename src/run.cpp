@@ -57,12 +57,26 @@ double memory_estimate_bytes(const Scene& sc) {
   // the allocator and transients, which brings it above the peaks measured in
   // the dam break (docs/performance.md).
   // The implicit viscosity adds its seven vectors and one scalar (176).
-  const double listed = 1.5 * static_cast<double>(sc.particles.count(Kind::Fluid));
+  // The Stokes solve (stokes.hpp) holds per particle ten reals, five vectors,
+  // the renormalization matrix, the moments, its offsets and flags (529), the
+  // conjugate gradient's four vectors (96), the outer loop's packed (u, p) and
+  // weights (96) and Anderson's two histories of anderson_depth packed
+  // states (64 each); the full stress its two matrices, a vector and a real
+  // (176). Per fluid list entry: a coefficient (8), and with the full stress a
+  // gradient weight (24).
+  const double fluid = static_cast<double>(sc.particles.count(Kind::Fluid));
+  const double listed = 1.5 * fluid;
   const double implicit = sc.solver.viscosity == ViscosityMethod::Implicit ? 176.0 : 0.0;
   const double v_prev = sc.solver.clusters ? 24.0 : 0.0;
+  double stokes = 0, stokes_entries = 0;
+  if (sc.solver.regime == Regime::Stokes) {
+    const bool full = sc.solver.stokes.full_stress;
+    stokes = 529.0 + 96.0 + 96.0 + 64.0 * sc.solver.stokes.anderson_depth + (full ? 176.0 : 0.0);
+    stokes_entries = fluid * listed_neighbours(sc) * (full ? 32.0 : 8.0);
+  }
   return 1.4 * (static_cast<double>(sc.particles.size()) *
-                    (81.0 + v_prev + 32.0 + 48.0 + 32.0 + 24.0 + implicit) +
-                listed * 8.0 * listed_neighbours(sc));
+                    (81.0 + v_prev + 32.0 + 48.0 + 32.0 + 24.0 + implicit + stokes) +
+                listed * 8.0 * listed_neighbours(sc) + stokes_entries);
 }
 
 std::string explain_failure(const NumericalError& e) {
