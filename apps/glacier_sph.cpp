@@ -548,6 +548,15 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
 std::string with_failure_state(const NumericalError& e, Recorder& rec, const Scene& sc,
                                long last_step, double last_time) {
   std::string what = explain_failure(e);
+  if (const auto* sc_err = dynamic_cast<const StokesConvergenceError*>(&e)) {
+    try {
+      rec.write_failed_solve(e.step(), sc_err->stats().change_history,
+                             sc_err->stats().divergence_history);
+      what += "\n  its outer iterations are in " + rec.convergence_path();
+    } catch (const Error& w) {
+      what += std::string("\n  its outer iterations could not be written: ") + w.what();
+    }
+  }
   try {
     // An error that does not know its step failed in the step after the last one seen.
     const long step = e.step() >= 0 ? e.step() : last_step + 1;
@@ -746,6 +755,10 @@ int main(int argc, char** argv) {
     s.report.end_time = s.sc.end_time;
     s.report_path = (std::filesystem::path(ro.dir) / "summary.json").string();
     write_report(s);
+    // The resolved config beside the output, for tools that cannot read the
+    // snapshots' attribute (scripts/paraview_views.py under pvpython).
+    write_text_atomically((std::filesystem::path(ro.dir) / "config.ini").string(),
+                          s.cfg.to_ini());
     if (g_stop_signal != 0)
       throw Error(std::string(g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM") +
                       " received before the first step: nothing simulated; --resume continues",

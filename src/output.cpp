@@ -683,6 +683,8 @@ std::string csv_field(const std::string& s) {
   return out + '"';
 }
 
+}  // namespace
+
 void write_text_atomically(const std::string& path, const std::string& text) {
   const std::string tmp = path + ".tmp";
   std::FILE* f = std::fopen(tmp.c_str(), "wb");
@@ -702,6 +704,8 @@ void write_text_atomically(const std::string& path, const std::string& text) {
     throw;
   }
 }
+
+namespace {
 
 // The path of `target` as seen from `folder`, with '/' separators; just the
 // file name when both are in the same folder.

@@ -222,6 +222,13 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
   }
 }
 
+void Recorder::write_failed_solve(long step, const std::vector<real>& change,
+                                  const std::vector<real>& divergence) {
+  if (!convergence_) return;
+  convergence_->write(step, change, divergence);
+  convergence_->flush();
+}
+
 std::string Recorder::write_failure(const Particles& p, real time, long step) {
   if (csv_) csv_->flush();
   if (convergence_) convergence_->flush();

@@ -60,6 +60,16 @@ foreach(mode IN ITEMS h5py paraview)
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
   set_tests_properties(output_opens_in_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
 endforeach()
+# scripts/paraview_views.py: the seed scene's top, bed and side views rendered in
+# ParaView from a short obstacle-slope run's XDMF series (skipped, exit 77,
+# without pvpython, or without a display and Xvfb). Not in the sanitizer build,
+# as seed_scene_scripts: the run is covered there by test_slope.
+if(NOT GLACIER_SANITIZE)
+  add_test(NAME seed_views_in_paraview
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_paraview_views_check.sh
+                   $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(seed_views_in_paraview PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+endif()
 
 # The installed package, used by a project outside the tree. Not in the
 # instrumented builds: their library needs the sanitizer's runtime, which the

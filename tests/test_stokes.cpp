@@ -255,6 +255,18 @@ TEST_CASE("a Stokes solve that does not converge stops the step clearly", "[stok
   CHECK_THROWS_WITH(solver2.step(sc2.particles),
                     Catch::Contains("did not converge in 3 outer iterations") &&
                         Catch::Contains("stokes.max_iterations"));
+  // The error carries the outer loop's history, for stokes_convergence.csv.
+  Scene sc3 = make_film(f, sp, sp.dt);
+  Solver solver3(sc3.solver);
+  try {
+    solver3.step(sc3.particles);
+    FAIL("no error");
+  } catch (const StokesConvergenceError& e) {
+    CHECK(e.step() == 1);
+    CHECK(e.stats().change_history.size() == 3u);
+    CHECK(e.stats().divergence_history.size() == 3u);
+    CHECK(e.stats().change_history.back() == e.stats().change);
+  }
 }
 
 TEST_CASE("a stop asked for inside the Stokes solve abandons it at the next outer iteration",

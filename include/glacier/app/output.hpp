@@ -99,6 +99,10 @@ void skip_hdf5_exit_cleanup();
 /// snapshot under the final name. Throws IoError (temp file removed) on failure.
 void write_snapshot(const std::string& path, const Particles& p, const SnapshotMeta& meta);
 
+/// Writes `text` to `path` atomically (a temporary file, synced, renamed over
+/// it); throws IoError naming the file.
+void write_text_atomically(const std::string& path, const std::string& text);
+
 /// Reads a snapshot written by write_snapshot. A particle dataset left out of
 /// the root (output.fields) is read from the restart group. A missing,
 /// truncated or foreign file, datasets of inconsistent shape, or a particle

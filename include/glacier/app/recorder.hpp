@@ -76,6 +76,11 @@ class Recorder {
   /// The final state (written unless the last step already wrote it); flushes.
   void finish(const Solver& s, const Particles& p);
 
+  /// The outer iterations of a step whose Stokes solve failed, into
+  /// stokes_convergence.csv (where the run writes it); flushed.
+  void write_failed_solve(long step, const std::vector<real>& change,
+                          const std::vector<real>& divergence);
+
   /// The state a numerical failure left, as PREFIX_failure.h5 beside the
   /// snapshots (not in the series); flushes the diagnostics. Returns the
   /// path, or "" when snapshots are off.

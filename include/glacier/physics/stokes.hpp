@@ -53,6 +53,7 @@
 #include <functional>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "glacier/core/anderson.hpp"
@@ -101,6 +102,19 @@ struct StokesStats {
   real rate_min = 0, rate_max = 0;  ///< effective strain rate over the fluid [a^-1]
   real eta_min = 0, eta_max = 0;    ///< viscosity over the fluid [Pa a]
   std::vector<real> change_history, divergence_history;  ///< per outer iteration
+};
+
+/// A Stokes solve that did not converge in stokes.max_iterations: the step
+/// stops, and the outer loop's history goes with the error, for the run's
+/// stokes_convergence.csv.
+class StokesConvergenceError : public NumericalError {
+ public:
+  StokesConvergenceError(const std::string& what, long step, double time, StokesStats stats)
+      : NumericalError(what, step, time), stats_(std::move(stats)) {}
+  const StokesStats& stats() const noexcept { return stats_; }
+
+ private:
+  StokesStats stats_;
 };
 
 /// The friction law of the bed in the Stokes system (none where `law` is null).

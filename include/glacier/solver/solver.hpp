@@ -173,7 +173,7 @@ class Solver {
       os << "the Stokes solve did not converge in " << ss.iterations
          << " outer iterations (stokes.max_iterations): velocity change " << ss.change
          << ", divergence " << ss.divergence << ", stokes.tolerance " << prm_.stokes.tolerance;
-      throw NumericalError(os.str(), steps_ + 1, time_ + prm_.dt);
+      throw StokesConvergenceError(os.str(), steps_ + 1, time_ + prm_.dt, ss);
     }
     const real dt = prm_.dt;
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
