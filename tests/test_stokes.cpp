@@ -35,8 +35,12 @@ FilmSetup slab(int layers) {
   return f;
 }
 
+// The slab's solver: the Laplacian form, exact on the slab and 6-8 times
+// cheaper than the full stress, as configs/glen_slab.ini has it (the full
+// stress on the slab has a test of its own below).
 SolverParams glen_solver(const FilmSetup& f, real n = 3) {
   SolverParams sp;
+  sp.stokes.full_stress = false;
   sp.regime = Regime::Stokes;
   sp.h = f.spacing;
   sp.rho0 = 910;
