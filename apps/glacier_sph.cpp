@@ -427,6 +427,9 @@ struct Session {
   /// and what it will say: the run loop keeps its step and time current.
   std::string report_path;
   RunReport report;
+  /// The largest per-step max density error and fluid speed of the whole run
+  /// so far (seeded from a restart point), for the restart points and summary.json.
+  double worst_density_error = 0, peak_speed = 0;
   std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
 
   // To stdout and the log.
@@ -538,6 +541,8 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
      << s.sc.particles.size() << " particles\n";
   s.say(os.str());
   s.report.restarted_from = path;
+  s.worst_density_error = r->worst_density_error;
+  s.peak_speed = r->peak_speed;
   s.report.steps = r->step;
   s.report.time = r->time;
   return r;
@@ -585,9 +590,16 @@ RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOption
   Scene& sc = s.sc;
   const Solver* current = nullptr;  // the run's solver, once it has taken a step
   rec.set_restart_source([&] {
-    if (current) return restart_state(sc, *current);
-    Solver fresh(sc.solver);  // before the first step: the scene as built
-    return restart_state(sc, fresh);
+    RestartState r;
+    if (current) {
+      r = restart_state(sc, *current);
+    } else {
+      Solver fresh(sc.solver);  // before the first step: the scene as built
+      r = restart_state(sc, fresh);
+    }
+    r.worst_density_error = s.worst_density_error;
+    r.peak_speed = s.peak_speed;
+    return r;
   });
   if (!restart) rec.start(sc.particles);
   Progress progress(o.quiet, o.progress_s, s.log, sc.end_time);
@@ -599,6 +611,8 @@ RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOption
     const double wall =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     current = &solver;
+    s.worst_density_error = std::max<double>(s.worst_density_error, st.max_density_error);
+    s.peak_speed = std::max<double>(s.peak_speed, st.max_speed);
     rec.after_step(solver, p, st, st.dt_limit, wall);
     last_step = solver.step_count();
     last_time = solver.time();
@@ -700,8 +714,9 @@ void report(Session& s, const Options& o, const RunOutcome& out, const Recorder&
   r.status = "finished";
   r.exit_code = kExitOk;
   const RunSummary& sum = out.sum;
-  r.worst_density_error = sum.worst_density_error;
-  r.peak_speed = sum.peak_speed;
+  // Over the whole run, a restart's earlier part included.
+  r.worst_density_error = std::max<double>(sum.worst_density_error, s.worst_density_error);
+  r.peak_speed = std::max<double>(sum.peak_speed, s.peak_speed);
   r.moving_particle_steps_per_second =
       sum.wall_seconds > 0 ? sum.fluid_particle_steps / sum.wall_seconds : 0.0;
   if (s.sc.measures) r.measures = s.sc.measures(s.sc.particles);

@@ -622,22 +622,6 @@ def measures_of(summary):
     return m if isinstance(m, dict) else {}
 
 
-def whole_run_maxima(folder, summary):
-    """worst_density_error and peak_speed over the whole run. glacier_sph's
-    summary covers its last invocation; for a resumed run they are taken
-    from diagnostics.csv, which holds every step once."""
-    worst, peak = summary.get("worst_density_error"), summary.get("peak_speed")
-    if not summary.get("restarted_from"):
-        return worst, peak
-    try:
-        with open(os.path.join(folder, "diagnostics.csv"), newline="") as f:
-            rows = list(csv.DictReader(f))
-        return (max(float(r["max_density_error"]) for r in rows),
-                max(float(r["max_speed"]) for r in rows))
-    except (OSError, KeyError, ValueError):
-        return worst, peak
-
-
 def table_rows(sw, bf, runs, state):
     measure_names = []
     for r in runs:
@@ -652,7 +636,8 @@ def table_rows(sw, bf, runs, state):
         wall = entry.get("wall_seconds")
         if wall is None:
             wall = s.get("wall_seconds")
-        worst, peak = whole_run_maxima(bf.run_dir(r), s) if s else (None, None)
+        # Over the whole run: a resumed run's summary carries the part before it.
+        worst, peak = s.get("worst_density_error"), s.get("peak_speed")
         row = [r.name] + [v for _, v in r.values] + [
             r.status, r.exit_code, round(wall, 3) if isinstance(wall, float) else wall,
             s.get("time"), s.get("steps"), worst, peak]

@@ -283,6 +283,8 @@ void write_restart_group(hid_t f, const RestartState& r, const Particles& p,
   i64("escaped", r.escaped);
   i64("snapshot_index", r.snapshot_index);
   f64("next_snapshot_time", r.next_snapshot_time);
+  f64("worst_density_error", r.worst_density_error);
+  f64("peak_speed", r.peak_speed);
   check(g.close(), path, "closing the group 'restart'");
 }
 
@@ -516,6 +518,9 @@ RestartState read_restart_group(hid_t f, hsize_t n, const std::string& path) {
   r.escaped = static_cast<long>(i64("escaped"));
   r.snapshot_index = static_cast<int>(i64("snapshot_index"));
   r.next_snapshot_time = f64("next_snapshot_time");
+  // The summary's maxima so far (absent from snapshots before they were kept: 0).
+  if (H5Aexists(g.get(), "worst_density_error") > 0) r.worst_density_error = f64("worst_density_error");
+  if (H5Aexists(g.get(), "peak_speed") > 0) r.peak_speed = f64("peak_speed");
   if (r.step < 0 || !(r.time >= 0) || !(r.dt >= 0) || r.since_sort < 0 || r.snapshot_index < 0)
     fail(path, "the group 'restart' holds a negative or non-finite step, time, dt or index");
   return r;

@@ -341,6 +341,16 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
     require_identical(straight.particles, resumed.particles);
     CHECK(resumed.meta.step == straight.meta.step);
     const std::string done = read_text(dir / "summary.json");
+    // The whole run's maxima, the part before the stop included: the straight run's.
+    const std::string whole = read_text(base / "straight" / "summary.json");
+    for (const char* key : {"\"worst_density_error\": ", "\"peak_speed\": "}) {
+      const auto line = [&](const std::string& text) {
+        const std::size_t at = text.find(key);
+        return at == std::string::npos ? std::string() : text.substr(at, text.find('\n', at) - at);
+      };
+      CHECK(!line(whole).empty());
+      CHECK(line(done) == line(whole));
+    }
     CHECK_THAT(done, Contains("\"status\": \"finished\"") &&
                          Contains("\"steps\": " + std::to_string(straight.meta.step) + ",") &&
                          Contains("\"restarted_from\": \"" + dir.string() + "/snapshot_") &&

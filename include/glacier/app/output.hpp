@@ -14,7 +14,8 @@
 //              left out of the root; attributes
 //              step, time, dt, since_sort, next_id, inflow_tracking,
 //              inflow_last_first, inflow_inserted, inflow_layers, inflow_skipped,
-//              outflow_removed, escaped, snapshot_index, next_snapshot_time
+//              outflow_removed, escaped, snapshot_index, next_snapshot_time,
+//              worst_density_error, peak_speed (the run's so far)
 // `connectivity` exists only for the XDMF Polyvertex topology; `mass` is there
 // so that a restart can rebuild the particles without the scene builder. The
 // previous velocities of fluidization are the velocities (a snapshot is taken

@@ -21,6 +21,11 @@ struct RestartState : SolverState {
   long escaped = 0;
   int snapshot_index = 0;         ///< index k of the snapshot PREFIX_k.h5 holding this state
   double next_snapshot_time = 0;  ///< when the next snapshot is due
+  /// The run's summary so far (summary.json): the largest per-step max density
+  /// error and fluid speed up to this state, so that a resumed run reports the
+  /// whole run's (0 in snapshots written before they were kept).
+  double worst_density_error = 0;
+  double peak_speed = 0;
 };
 
 /// One config key whose value differs between a snapshot and the run that

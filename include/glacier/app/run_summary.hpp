@@ -25,7 +25,9 @@ struct RunReport {
   double end_time = 0;    ///< time.end
   double wall_seconds = 0;  ///< this invocation's wall time
   long particles = 0, moving_particles = 0;  ///< at the end
-  /// The summary's numbers, where the run finished (over this invocation's steps).
+  /// The summary's numbers, where the run finished: the worst density error and
+  /// the peak speed over the whole run (a restart's earlier part included), the
+  /// throughput over this invocation's steps.
   std::optional<double> worst_density_error, peak_speed, moving_particle_steps_per_second;
   std::vector<SceneMeasure> measures;  ///< the scene's own (Scene::measures), where it finished
 };
