@@ -497,7 +497,7 @@ std::vector<ParamSpec> stokes_specs() {
                  "omega of the Uzawa update p <- p - omega eta div u", true),
       int_param("stokes.anderson_depth", "8", 0, 50,
                 "the outer loop's Anderson acceleration: iterates mixed (0: the plain "
-                "iteration, some ten times slower)"),
+                "iteration, 8.4 times the outer iterations on the Glen slab)"),
       choice_param("stokes.stress", {"full", "laplacian"},
                    "the viscous stress: full, div(2 eta D) with its transposed part "
                    "(grad u)^T grad eta taken at the outer loop's last velocity and the free "

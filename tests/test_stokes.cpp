@@ -290,6 +290,23 @@ TEST_CASE("a stop asked for inside the Stokes solve abandons it at the next oute
   CHECK(solver2.step(sc2.particles).stokes.iterations > 3);
 }
 
+TEST_CASE("StokesParams' defaults are the config's", "[stokes][config]") {
+  const fs::path path = write_ini("defaults.ini",
+                                  "[scene]\ntype = film\nlayers = 8\nwidth = 6\nwall_layers = 3\n"
+                                  "spacing = 12.5\n[physics]\nregime = stokes\nrho0 = 910\n"
+                                  "gravity = 1.7 0 -9.66\n[rheology]\nlaw = glen\nA = 1e-16\n"
+                                  "[time]\ndt = 0.1\nend = 0.1\n");
+  const StokesParams from_config = make_scene(load_config(path.string(), {})).solver.stokes;
+  const StokesParams plain;
+  CHECK(plain.tolerance == from_config.tolerance);
+  CHECK(plain.max_iterations == from_config.max_iterations);
+  CHECK(plain.cg_tolerance == from_config.cg_tolerance);
+  CHECK(plain.cg_max_iterations == from_config.cg_max_iterations);
+  CHECK(plain.pressure_step == from_config.pressure_step);
+  CHECK(plain.anderson_depth == from_config.anderson_depth);
+  CHECK(plain.full_stress == from_config.full_stress);
+}
+
 TEST_CASE("the Stokes keys are checked", "[stokes][config]") {
   const std::string base =
       "[scene]\ntype = film\nlayers = 8\nwidth = 6\nwall_layers = 3\nspacing = 12.5\n"

@@ -72,12 +72,13 @@
 namespace glacier {
 
 struct StokesParams {
+  // The defaults are the config's (stokes.*; test_stokes checks they agree).
   real tolerance = 1e-6;     ///< outer loop: relative velocity change and h |div u| / |u|
-  int max_iterations = 500;  ///< outer (Picard and Uzawa) iterations
+  int max_iterations = 200;  ///< outer (Picard and Uzawa) iterations
   real cg_tolerance = 1e-9;  ///< velocity system: |r|_V <= this |b|_V
   int cg_max_iterations = 5000;
   real pressure_step = 1;  ///< omega of the Uzawa update
-  int anderson_depth = 5;  ///< iterates the outer loop's Anderson acceleration mixes (0: none)
+  int anderson_depth = 8;  ///< iterates the outer loop's Anderson acceleration mixes (0: none)
   /// The viscous stress: the full div(2 eta D), its transposed part T in the
   /// system, with the free surface's normal stress; or div(eta grad u) alone,
   /// exact where eta varies only across the flow (the slab).
