@@ -41,6 +41,10 @@ import os
 import sys
 import xml.etree.ElementTree as ET
 
+# The project's reader of the resolved config (numpy only; pvpython has it).
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from glacier_tools.reader import parse_config_text  # noqa: E402
+
 PROG = "paraview_views.py"
 VIEWS = ("top", "bed", "side")
 FLUID_BLUE = (0.05, 0.1, 0.45)
@@ -55,22 +59,6 @@ class Refused(Exception):
 
 
 # --- the run's resolved config ----------------------------------------------------------------
-
-
-def parse_config_text(text):
-    """The resolved configuration (INI with `# origin` comments) as
-    {"section.key": "value"}, as scripts/glacier_tools reads it."""
-    out, section = {}, ""
-    for raw in text.splitlines():
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        if line.startswith("[") and line.endswith("]"):
-            section = line[1:-1].strip()
-            continue
-        key, _, value = line.partition("=")
-        out[f"{section}.{key.strip()}"] = value.strip().strip('"')
-    return out
 
 
 def read_config(h5path):

@@ -82,19 +82,9 @@ for p in sorted(glob.glob(sys.argv[1] + "/snapshot_[0-9]*.h5")):
 '
   "$py" -c "$ranges" "$out" > "$work/ranges"
   "$py" -c "$ranges" "$slim" > "$work/slim_ranges"
-  # Rendering needs a display: a virtual one (Xvfb, 24-bit, for OpenGL) where
-  # there is none. Xvfb picks a free display number and writes it to fd 3 once
-  # it accepts connections (-displayfd): its socket appears before that, and a
-  # client that connects on the socket alone can be refused on a loaded machine.
-  if [ -z "${DISPLAY:-}" ]; then
-    command -v Xvfb > /dev/null || { echo "SKIP: no display and no Xvfb (apt-get install xvfb)"; exit 77; }
-    Xvfb -displayfd 3 -screen 0 1024x768x24 -nolisten tcp 3> "$work/display" > "$work/xvfb.log" 2>&1 &
-    xvfb=$!
-    trap 'kill "$xvfb" 2> /dev/null || true; rm -rf "$work"' EXIT
-    for _ in $(seq 300); do [ -s "$work/display" ] && break; sleep 0.1; done
-    [ -s "$work/display" ] || { cat "$work/xvfb.log"; echo "Xvfb did not start"; exit 1; }
-    export DISPLAY=":$(tr -d '[:space:]' < "$work/display")"
-  fi
+  # Rendering needs a display: a virtual one where there is none.
+  . "$src/tests/scripts/virtual_display.sh"
+  start_virtual_display "$work"
   pvpython "$src/tests/scripts/check_xdmf_paraview.py" "$out/snapshot.xmf" 468 3 \
     "$work/ranges" "$work/view.png"
   test "$(stat -c %s "$work/view.png")" -gt 2000 || { echo "the rendered image is empty"; exit 1; }

@@ -14,20 +14,9 @@ if ! command -v pvpython > /dev/null; then
 fi
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-# A display: a virtual one (Xvfb) where there is none, as in run_output_check.sh
-# (-displayfd: Xvfb writes its display number once it accepts connections).
-if [ -z "${DISPLAY:-}" ]; then
-  if ! command -v Xvfb > /dev/null; then
-    echo "SKIP: no display and no Xvfb (apt-get install xvfb)"
-    exit 77
-  fi
-  Xvfb -displayfd 3 -screen 0 1024x768x24 -nolisten tcp 3> "$work/display" > "$work/xvfb.log" 2>&1 &
-  xvfb=$!
-  trap 'kill "$xvfb" 2> /dev/null || true; rm -rf "$work"' EXIT
-  for _ in $(seq 300); do [ -s "$work/display" ] && break; sleep 0.1; done
-  [ -s "$work/display" ] || { cat "$work/xvfb.log"; echo "Xvfb did not start"; exit 1; }
-  export DISPLAY=":$(tr -d '[:space:]' < "$work/display")"
-fi
+# A display: a virtual one (Xvfb) where there is none.
+. "$src/tests/scripts/virtual_display.sh"
+start_virtual_display "$work"
 # The seed scene, short (run_seed_scripts.sh's): snapshots at t = 0, 200, 400.
 # One thread: on a loaded machine OpenMP's waiting threads would slow it down.
 out="$work/slope run"
