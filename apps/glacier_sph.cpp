@@ -755,7 +755,7 @@ int main(int argc, char** argv) {
   Options o;
   if (const std::optional<int> done = parse_command_line(argc, argv, o)) return *done;
   // From the start: a SIGINT or SIGTERM while the scene is built or a restart
-  // read stops the run after its first step, with its state written.
+  // read stops the run before its first step (exit code 5).
   install_stop_handlers();
   Session s;
   try {
