@@ -499,10 +499,11 @@ std::vector<ParamSpec> stokes_specs() {
                 "the outer loop's Anderson acceleration: iterates mixed (0: the plain "
                 "iteration, 8.4 times the outer iterations on the Glen slab)"),
       choice_param("stokes.stress", {"full", "laplacian"},
-                   "the viscous stress: full, div(2 eta D) with its transposed part "
-                   "(grad u)^T grad eta taken at the outer loop's last velocity and the free "
-                   "surface's normal stress in its pressure; laplacian, div(eta grad u) alone, "
-                   "exact only where eta varies across the flow alone (the slab)"),
+                   "the viscous stress: full, div(2 eta D), the Morris sum with the transposed "
+                   "part div(eta (grad u)^T) in the velocity system and the free surface's "
+                   "normal stress 2 eta n.D.n in its pressure and its traction; laplacian, "
+                   "div(eta grad u) alone, exact only where eta varies across the flow alone "
+                   "(the slab)"),
   };
 }
 

@@ -57,8 +57,8 @@ double memory_estimate_bytes(const Scene& sc) {
   // the allocator and transients, which brings it above the peaks measured in
   // the dam break (docs/performance.md).
   // The implicit viscosity adds its seven vectors and one scalar (176).
-  // The Stokes solve (stokes.hpp) holds per particle ten reals, five vectors,
-  // the renormalization matrix, the moments, its offsets and flags (529), the
+  // The Stokes solve (stokes.hpp) holds per particle eleven reals, six vectors,
+  // the renormalization matrix, the moments, its offsets and flags (561), the
   // conjugate gradient's four vectors (96), the outer loop's packed (u, p) and
   // weights (96) and Anderson's two histories of anderson_depth packed
   // states (64 each); the full stress its two matrices, a vector and a real
@@ -71,7 +71,7 @@ double memory_estimate_bytes(const Scene& sc) {
   double stokes = 0, stokes_entries = 0;
   if (sc.solver.regime == Regime::Stokes) {
     const bool full = sc.solver.stokes.full_stress;
-    stokes = 529.0 + 96.0 + 96.0 + 64.0 * sc.solver.stokes.anderson_depth + (full ? 176.0 : 0.0);
+    stokes = 561.0 + 96.0 + 96.0 + 64.0 * sc.solver.stokes.anderson_depth + (full ? 176.0 : 0.0);
     stokes_entries = fluid * listed_neighbours(sc) * (full ? 32.0 : 8.0);
   }
   return 1.4 * (static_cast<double>(sc.particles.size()) *

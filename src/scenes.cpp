@@ -138,6 +138,7 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
     }
     sp.stokes.initial_rate = sc.velocity_scale / f.depth();
     sp.stokes.velocity_scale = sc.velocity_scale;
+    sp.stokes.spacing = s;
   }
   sc.length_scale = f.depth();
   sc.thickness = f.depth();

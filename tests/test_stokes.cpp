@@ -381,6 +381,43 @@ SurfaceProfile ismip_b(real L, int layers, const std::string& stress) {
   return measure_surface(sc.particles, f);
 }
 
+// The finite-element reference's surface velocity at L [km]
+// (docs/data/reference/ismip_hom_b_fe.csv: L_km, x_over_L, u_s), as
+// (x / L, u_s) points from 0 to 1.
+std::vector<std::pair<real, real>> ismip_reference(real L_km) {
+  std::ifstream in(fs::path(GLACIER_SOURCE_DIR) / "docs" / "data" / "reference" /
+                   "ismip_hom_b_fe.csv");
+  std::vector<std::pair<real, real>> pts;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#' || line[0] == 'L') continue;
+    std::istringstream row(line);
+    real L = 0, x = 0, u = 0;
+    char comma = 0;
+    row >> L >> comma >> x >> comma >> u;
+    if (L == L_km) pts.emplace_back(x, u);
+  }
+  return pts;
+}
+
+// The relative L2 difference of a surface profile from the reference,
+// interpolated linearly to each column (as scripts/ismip_hom_b.py).
+real ismip_difference(const SurfaceProfile& prof, real L,
+                      const std::vector<std::pair<real, real>>& ref) {
+  real num = 0, den = 0;
+  for (std::size_t k = 0; k < prof.u.size(); ++k) {
+    const real x = prof.x[k] / L;
+    std::size_t b = 1;
+    while (b + 1 < ref.size() && ref[b].first < x) ++b;
+    const auto& [xa, ua] = ref[b - 1];
+    const auto& [xb, ub] = ref[b];
+    const real u = ua + (ub - ua) * (x - xa) / (xb - xa);
+    num += (prof.u[k] - u) * (prof.u[k] - u);
+    den += u * u;
+  }
+  return std::sqrt(num / den);
+}
+
 // x / L of the profile's largest and smallest speed.
 std::pair<real, real> extremes(const SurfaceProfile& p, real L) {
   std::size_t hi = 0, lo = 0;
@@ -393,8 +430,10 @@ std::pair<real, real> extremes(const SurfaceProfile& p, real L) {
 }  // namespace
 
 TEST_CASE("the full stress leaves the Glen slab as the Laplacian has it", "[stokes][physics]") {
-  // On the slab u = u(z) x: div(eta (grad u)^T) = 0, so the transposed part
-  // of the stress must add nothing but rounding.
+  // On the slab u = u(z) x: div(eta (grad u)^T) = 0 and n.D.n = 0 at the
+  // surface, so the transposed part of the stress and the surface's normal
+  // stress must add nothing beyond the solve's tolerance (1e-6 in the change
+  // and the divergence; measured 2e-6 at the bed, where u is smallest).
   const FilmSetup f = slab(8);
   SolverParams sp = glen_solver(f);
   sp.stokes.full_stress = false;
@@ -403,7 +442,7 @@ TEST_CASE("the full stress leaves the Glen slab as the Laplacian has it", "[stok
   const SlabRun full = solve_slab(f, sp);
   REQUIRE(lap.profile.u.size() == full.profile.u.size());
   for (std::size_t k = 0; k < lap.profile.u.size(); ++k)
-    CHECK(full.profile.u[k] == Approx(lap.profile.u[k]).epsilon(1e-6));
+    CHECK(full.profile.u[k] == Approx(lap.profile.u[k]).epsilon(1e-5));
 }
 
 TEST_CASE("ISMIP-HOM B at L = 5 km: the full stress carries the ice over the bump",
@@ -427,6 +466,31 @@ TEST_CASE("ISMIP-HOM B at L = 5 km: the full stress carries the ice over the bum
   const auto [lhi, llo] = extremes(lap, L);
   INFO("Laplacian: mean " << lap.mean << ", max at " << lhi << ", min at " << llo);
   CHECK(lhi > 0.5);  // the test tells the two apart
+}
+
+TEST_CASE("ISMIP-HOM B at L = 10 km matches full Stokes within 3 %", "[stokes][physics][slow]") {
+  // The finite-element reference's x-average is 19.16 m/a (the published
+  // full-Stokes ensemble's median about 19.2), from 12.19 over the thin ice
+  // to 22.43 over the thick. Measured at 8 particles deep and a tolerance of
+  // 1e-4: relative L2 difference 1.67 %, x-average 1.2 % low (16 particles
+  // deep: 0.5 %, docs/validation.md). The bounds, 3 % and 2.5 %, are under
+  // twice that; without the surface's viscous normal
+  // traction (docs/model.md §1.16) the difference was 10.9 % and the average
+  // 10 % low, with a surface pressure of 0 the average 14 % high.
+  const real L = 10000;
+  const auto ref = ismip_reference(10);
+  REQUIRE(ref.size() == 21);
+  real ref_mean = 0;
+  for (std::size_t k = 0; k + 1 < ref.size(); ++k) ref_mean += ref[k].second;
+  ref_mean /= static_cast<real>(ref.size() - 1);
+  const SurfaceProfile full = ismip_b(L, 8, "full");
+  const real diff = ismip_difference(full, L, ref);
+  INFO("mean " << full.mean << " (reference " << ref_mean << "), max " << full.max << ", min "
+               << full.min << ", L2 difference " << diff);
+  CHECK(diff < 0.03);
+  CHECK(full.mean == Approx(ref_mean).epsilon(0.025));
+  const auto [hi, lo] = extremes(full, L);
+  CHECK(lo < 0.35);  // the slowest ice over the thin ice, x / L = 0.25
 }
 
 TEST_CASE("friction.beta2 takes an expression of the bed position", "[stokes][config]") {

@@ -86,6 +86,10 @@ struct StokesParams {
   /// The strain rate the first viscosity is taken at when the ice is at rest
   /// (the scene's velocity over its thickness) [a^-1].
   real initial_rate = 1;
+  /// The lattice spacing across the free surface [m]: each surface particle's
+  /// share of the surface is spacing^2 times its missing kernel fraction over
+  /// surface_column_weight's (0: the kernel's h stands in).
+  real spacing = 0;
   /// The scene's velocity scale [m/a]: the convergence tests divide by the
   /// larger of |u| and it, so that they mean something where the ice is at rest.
   real velocity_scale = 0;
@@ -160,6 +164,33 @@ struct MorrisMomentTerm {
     s.yz += w * q.dy * q.dz;
   }
 };
+
+/// A particle whose kernel holds less than this fraction of ice (sum V_j W_ij,
+/// itself included) is a free-surface one: 0.80 for the top layer of a lattice
+/// at h = s, 1.00 for the next.
+inline constexpr real kFreeSurfaceFraction = real(0.9);
+
+/// Gamma_s: the missing kernel fraction 1 - sum_j V_j W_ij (itself included)
+/// summed over a column of lattice sites at depths (k + 1/2) s under a flat
+/// free surface, over the sites that count as free-surface ones (the kernel
+/// holds less than kFreeSurfaceFraction of ice). A free-surface particle's
+/// share of the surface is s^2 (1 - sum V_j W_ij) / Gamma_s, so that a lattice
+/// column holds s^2 (docs/model.md §1.16).
+inline real surface_column_weight(const CubicSpline& kernel, real s) {
+  const int reach = static_cast<int>(std::ceil(kernel.support() / s)) + 1;
+  real sum = 0;
+  for (int k = 0; k <= reach; ++k) {
+    real held = 0;
+    for (int c = 0; c <= k + reach; ++c)
+      for (int a = -reach; a <= reach; ++a)
+        for (int b = -reach; b <= reach; ++b) {
+          const real dz = real(c - k) * s;
+          held += s * s * s * kernel.W(std::sqrt(real(a * a + b * b) * s * s + dz * dz));
+        }
+    if (held < kFreeSurfaceFraction) sum += 1 - held;
+  }
+  return sum;
+}
 
 /// r^T T r / r^2 for the moment T stored as {xx, yy, zz, xy, xz, yz}.
 inline real moment_along(const std::array<real, 6>& T, real dx, real dy, real dz, real r2) {
@@ -382,6 +413,8 @@ class StokesSolver {
     drag_.assign(sn, 0);
     normal_.assign(sn, Vec3::Zero());
     surface_normal_.assign(sn, Vec3::Zero());
+    surface_share_.assign(sn, 0);
+    traction_.assign(sn, Vec3::Zero());
     area_.assign(sn, 0);
     b_.resize(sn);
     u_.resize(sn);
@@ -425,6 +458,8 @@ class StokesSolver {
     for (Index i = 0; i < n; ++i) first_[i + 1] = first_[i] + (is_fluid(i) ? nl.counts[i] : 0);
     coef_.assign(static_cast<std::size_t>(first_[sn]), 0);
     const MorrisMomentTerm mterm{eta2, p.mass.data(), rho0};
+    const real s_across = prm.spacing > 0 ? prm.spacing : kernel.h;
+    const real gamma_s = prm.full_stress ? surface_column_weight(kernel, s_across) : real(1);
     parallel_for(exec, n, [&](Index i) {
       if (!is_fluid(i)) return;
       MorrisMomentTerm::Sum m{};
@@ -434,12 +469,16 @@ class StokesSolver {
       moment_[i] = {m.xx, m.yy, m.zz, m.xy, m.xz, m.yz};
       renorm_[i] =
           std::abs(m.M.determinant()) > real(1e-3) ? Mat3(m.M.inverse()) : Mat3::Identity();
-      // The free surface: a particle whose kernel is short of ice by more
-      // than a tenth (on a lattice at h = s the top layer holds 0.80 of it,
-      // the next 1.00) carries the surface's pressure, 0.
-      free_[i] = m.volume + volume(i) * kernel.W(0) < kFreeSurface ? 1 : 0;
+      // The free surface (kFreeSurfaceFraction) carries the surface's
+      // pressure, 0 until the full stress sets it.
+      const real held = m.volume + volume(i) * kernel.W(0);
+      free_[i] = held < kFreeSurfaceFraction ? 1 : 0;
       if (free_[i]) pressure_[i] = 0;
       if (free_[i] && m.dvolume.norm() > 0) surface_normal_[i] = -m.dvolume / m.dvolume.norm();
+      // Its share of the surface per unit volume, A_i / V_i.
+      if (free_[i]) {
+        surface_share_[i] = s_across * s_across * (1 - held) / (gamma_s * volume(i));
+      }
     });
     if (prm.full_stress) {
       dw_.assign(coef_.size(), Vec3::Zero());
@@ -480,11 +519,17 @@ class StokesSolver {
       });
       scalar_gradient(p, rate_, nl, grid, kernel, exec, rrho, grad_rate_);
       if (full) {
-        // The free surface's normal stress, from the same u as eta.
+        // The free surface's normal stress, from the same u as eta: the
+        // pressure, and the viscous normal traction on the particle's share
+        // of the surface, which neither the Morris sum nor T carries (both
+        // take no flux through the missing part of the kernel), so that the
+        // surface's normal stress 2 eta n.D.n - p vanishes.
         parallel_for(exec, n, [&](Index i) {
           if (!is_fluid(i) || !free_[i]) return;
           const Vec3& nrm = surface_normal_[i];
-          pressure_[i] = 2 * eta_[i] * nrm.dot(grad_u_[i] * nrm);  // n.D.n = n.(grad u) n
+          const real normal_stress = 2 * eta_[i] * nrm.dot(grad_u_[i] * nrm);  // n.(grad u) n
+          pressure_[i] = normal_stress;
+          traction_[i] = normal_stress * surface_share_[i] * nrm;
         });
       }
       // 2. The walls' pressure.
@@ -523,7 +568,7 @@ class StokesSolver {
         // arrangement (the symmetric SPH gradient is not: on a sheared lattice
         // it pushes along the shear, and its zeroth-order part, p_i sum V_j
         // grad W, is noise times the full depth's pressure in the bulk).
-        b_[i] = rho0 * g - renorm_[i] * s.dp + s.wall_rhs;
+        b_[i] = rho0 * g - renorm_[i] * s.dp + s.wall_rhs + traction_[i];
         if (area_[i] > 0) {
           const Vec3& nrm = normal_[i];
           const real speed = (p.v[i] - p.v[i].dot(nrm) * nrm).norm();
@@ -679,9 +724,9 @@ class StokesSolver {
   std::size_t bytes() const {
     return (pressure_.capacity() + eta_.capacity() + e2_.capacity() + rate_.capacity() +
             a_.capacity() + s_.capacity() + drag_.capacity() + area_.capacity() + div_.capacity() +
-            eta_t_.capacity()) *
+            eta_t_.capacity() + surface_share_.capacity()) *
                sizeof(real) +
-           (normal_.capacity() + surface_normal_.capacity() + b_.capacity() + u_.capacity() +
+           (normal_.capacity() + surface_normal_.capacity() + traction_.capacity() + b_.capacity() + u_.capacity() +
             grad_rate_.capacity() + dw_.capacity() + raw_.capacity()) *
                sizeof(Vec3) +
            (grad_u_.capacity() + tau_.capacity()) * sizeof(Mat3) +
@@ -695,6 +740,8 @@ class StokesSolver {
   static constexpr real kInfinity = std::numeric_limits<real>::infinity();
   std::vector<real> pressure_, eta_, e2_, rate_, a_, s_, drag_, area_, div_, rest_rho_;
   std::vector<Vec3> normal_, surface_normal_, b_, u_, grad_rate_;
+  std::vector<Vec3> traction_;     ///< the free surface's viscous normal traction [Pa/m]
+  std::vector<real> surface_share_;  ///< a free-surface particle's A_i / V_i [1/m]
   // The full stress (StressGradientTerm): grad u of the current iterate, each
   // entry's w_e, each particle's s and tau.
   std::vector<Mat3> grad_u_, tau_;
@@ -703,7 +750,6 @@ class StokesSolver {
   std::vector<std::array<real, 6>> moment_;
   std::vector<Mat3> renorm_;        ///< B_i = M_i^-1 (MorrisMomentTerm)
   std::vector<std::uint8_t> free_;  ///< 1: a free-surface particle, p = 0
-  static constexpr real kFreeSurface = real(0.9);
   std::vector<Index> first_;  ///< fluid particle i's coefficients: coef_[first_[i] ..]
   std::vector<real> coef_;
   CgBuffers cg_;
