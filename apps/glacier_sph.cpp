@@ -313,7 +313,7 @@ class Progress {
        << std::setprecision(2) << sps * fluid << " moving particle-steps/s  ETA " << std::fixed
        << std::setprecision(0) << eta << " s  particles " << fluid << " moving + " << n - fluid
        << " fixed  clusters " << st.clusters << "  density error " << std::scientific
-       << std::setprecision(2) << st.max_density_error;
+       << std::setprecision(2) << st.final_max_density_error;
     if (bar_due) {
       const int width = 24, filled = static_cast<int>(frac * width);
       std::cout << "\r[" << std::string(filled, '#') << std::string(width - filled, '.') << "] "
@@ -611,7 +611,7 @@ RunOutcome run(Session& s, const Options& o, Recorder& rec, const RecorderOption
     const double wall =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     current = &solver;
-    s.worst_density_error = std::max<double>(s.worst_density_error, st.max_density_error);
+    s.worst_density_error = std::max<double>(s.worst_density_error, st.final_max_density_error);
     s.peak_speed = std::max<double>(s.peak_speed, st.max_speed);
     rec.after_step(solver, p, st, st.dt_limit, wall);
     last_step = solver.step_count();

@@ -849,7 +849,8 @@ DiagnosticsCsv::DiagnosticsCsv(const std::string& path)
   if (std::fputs("step,time,dt,dt_limit,n_fluid,n_boundary,iterations,max_density_error,"
                  "mean_density_error,viscosity_iterations,viscosity_residual,clusters,"
                  "largest_cluster,cluster_particles,fluidized,inserted,removed,kinetic_energy,"
-                 "max_speed,wall_seconds,stokes_iterations,stokes_change,stokes_divergence\n",
+                 "max_speed,wall_seconds,stokes_iterations,stokes_change,stokes_divergence,"
+                 "final_max_density_error,final_mean_density_error\n",
                  file_.get()) < 0) {
     throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
   }
@@ -887,12 +888,12 @@ void DiagnosticsCsv::write_row(const DiagnosticsRow& r) {
   const int written = std::fprintf(
       file_.get(),
       "%ld,%.17g,%.17g,%s,%ld,%ld,%d,%.17g,%.17g,%d,%.17g,%ld,%ld,%ld,%ld,%ld,%ld,%.17g,%.17g,"
-      "%.17g,%d,%.17g,%.17g\n",
+      "%.17g,%d,%.17g,%.17g,%.17g,%.17g\n",
       r.step, r.time, r.dt, csv_field(r.dt_limit).c_str(), r.n_fluid, r.n_boundary, r.iterations,
       r.max_density_error, r.mean_density_error, r.viscosity_iterations, r.viscosity_residual,
       r.clusters, r.largest_cluster, r.cluster_particles, r.fluidized, r.inserted, r.removed,
       r.kinetic_energy, r.max_speed, r.wall_seconds, r.stokes_iterations, r.stokes_change,
-      r.stokes_divergence);
+      r.stokes_divergence, r.final_max_density_error, r.final_mean_density_error);
   if (written < 0)
     throw IoError("writing the diagnostics file '" + path_ + "' failed: " + std::strerror(errno));
 }

@@ -210,6 +210,8 @@ void Recorder::after_step(const Solver& s, const Particles& p, const StepStats& 
     row.stokes_iterations = st.stokes.iterations;
     row.stokes_change = st.stokes.change;
     row.stokes_divergence = st.stokes.divergence;
+    row.final_max_density_error = st.final_max_density_error;
+    row.final_mean_density_error = st.final_mean_density_error;
     csv_->write_row(row);
   }
   if (convergence_)

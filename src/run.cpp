@@ -141,8 +141,8 @@ void add_step(RunSummary& sum, const StepStats& st, const Particles& p) {
   sum.removed += st.removed;
   sum.escaped += st.escaped;
   sum.last = st;
-  sum.worst_density_error = std::max(sum.worst_density_error, st.max_density_error);
-  sum.mean_of_mean_density_error += st.mean_density_error;
+  sum.worst_density_error = std::max(sum.worst_density_error, st.final_max_density_error);
+  sum.mean_of_mean_density_error += st.final_mean_density_error;
   sum.most_iterations = std::max(sum.most_iterations, st.iterations);
   sum.peak_speed = std::max(sum.peak_speed, st.max_speed);
   sum.total_iterations += st.iterations;

@@ -353,10 +353,11 @@ TEST_CASE("the diagnostics CSV has the header and one line per row", "[output]")
           "step,time,dt,dt_limit,n_fluid,n_boundary,iterations,max_density_error,"
           "mean_density_error,viscosity_iterations,viscosity_residual,clusters,largest_cluster,"
           "cluster_particles,fluidized,inserted,removed,kinetic_energy,max_speed,wall_seconds,"
-          "stokes_iterations,stokes_change,stokes_divergence");
+          "stokes_iterations,stokes_change,stokes_divergence,final_max_density_error,"
+          "final_mean_density_error");
   REQUIRE(lines[1] ==
           "1,0.10000000000000001,0.10000000000000001,fixed,100,20,4,"
-          "0.33333333333333331,0,0,0,2,50,90,3,7,5,0,0,0,0,0,0");
+          "0.33333333333333331,0,0,0,2,50,90,3,7,5,0,0,0,0,0,0,0,0");
   REQUIRE(lines[2].find(",\"viscous, capped\",") != std::string::npos);
   REQUIRE(lines[3].rfind("3,0.30000000000000004,", 0) == 0);
 }

@@ -411,7 +411,10 @@ TEST_CASE("a disk that fills during the run: a clear I/O error, the snapshots so
       test::run_app_under(tmpfs ? "" : "bash -c 'ulimit -f 300; exec \"$0\" \"$@\"'", args);
   INFO((tmpfs ? "tmpfs" : "ulimit -f") << ": " << r.err);
   CHECK(r.exit_code == kExitIo);
-  CHECK_THAT(r.err, Catch::Contains("snapshot '") || Catch::Contains("diagnostics"));
+  // The write that fails names its file: a snapshot, the series (snapshot.xmf)
+  // or the diagnostics, whichever crosses the limit first.
+  CHECK_THAT(r.err, Catch::Contains(out.string()) &&
+                        (Catch::Contains("snapshot") || Catch::Contains("diagnostics")));
   // Every snapshot under a final name, and every one the series lists, reads;
   // the failed write left no temporary file behind.
   bool tmp_left = false;

@@ -347,6 +347,47 @@ TEST_CASE("a short run of the shipped obstacle_slope config forms clusters and f
   CHECK(in_clusters > fluid);  // most ice is still in clusters this early
 }
 
+TEST_CASE("the density error is reported where the clusters' rigid moves leave the ice",
+          "[slope][clusters]") {
+  // The correction measures the density error at its last iterate; with
+  // clusters, their rigid moves come after it. final_max_density_error must
+  // be the error at the step's final positions: here against a brute-force
+  // density sum over every pair (y periodic), at every tenth step.
+  Scene sc = make_scene(
+      load_config(std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini",
+                  {"slope.length=30", "pillar.x=14"}));
+  Solver solver(sc.solver);
+  Particles& p = sc.particles;
+  const CubicSpline& kernel = solver.kernel();
+  const real width = sc.solver.domain_hi.y() - sc.solver.domain_lo.y();
+  const bool clamp = sc.solver.correction_params.clamp;
+  const real rho0 = sc.solver.rho0;
+  int moved = 0, checked = 0;
+  for (int step = 1; step <= 60; ++step) {
+    const StepStats st = solver.step(p);
+    if (st.final_max_density_error != st.max_density_error) ++moved;
+    if (step % 10 != 0) continue;
+    real worst = 0;
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      real rho = 0;
+      for (Index j = 0; j < p.size(); ++j) {
+        Vec3 d = p.x[i] - p.x[j];
+        d.y() -= width * std::round(d.y() / width);
+        rho += p.mass[j] * kernel.W(d.norm());
+      }
+      const real c = rho / rho0 - 1;
+      worst = std::max(worst, std::abs(clamp ? std::max(c, real(0)) : c));
+    }
+    INFO("step " << step << ": brute force " << worst << ", reported "
+                 << st.final_max_density_error << ", the correction's " << st.max_density_error);
+    CHECK(st.final_max_density_error == Approx(worst).margin(1e-12));
+    ++checked;
+  }
+  CHECK(checked == 6);
+  CHECK(moved > 0);  // the clusters did move particles after the correction
+}
+
 TEST_CASE("the shipped config derives Re = 1585 from its scales", "[slope][config]") {
   const Config cfg =
       load_config(std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini", {});

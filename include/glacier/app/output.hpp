@@ -173,6 +173,8 @@ struct DiagnosticsRow {
   int stokes_iterations = 0;     ///< Stokes regime: outer iterations (0 in the inertial one)
   double stokes_change = 0;      ///< Stokes: the last relative velocity change
   double stokes_divergence = 0;  ///< Stokes: the last h |div u| / |u|
+  double final_max_density_error = 0;   ///< at the step's final positions (clusters moved)
+  double final_mean_density_error = 0;  ///< of the same
 };
 
 /// A CSV file the writers below hold open (closed with them).

@@ -129,6 +129,7 @@ class Solver {
     if (prm_.clusters) {
       form_clusters(p, st);
       check_state(p, WatchdogStage::Clusters);
+      if (prm_.correction) final_density_error(p, st);
     }
     st.times.clusters = clock.lap();
     finish_step(p, st);
@@ -282,8 +283,8 @@ class Solver {
         rigid ? std::function<void()>(rigid_move) : std::function<void()>());
     corrector_.lend_vector_buffer(u_visc_, prm_.correction_params);
     st.iterations = cs.iterations;
-    st.max_density_error = cs.max_error;
-    st.mean_density_error = cs.mean_error;
+    st.max_density_error = st.final_max_density_error = cs.max_error;
+    st.mean_density_error = st.final_mean_density_error = cs.mean_error;
     st.converged = cs.converged;
     st.correction_rounds = cs.rounds;
     st.correction_fallbacks = cs.fallbacks;
@@ -314,7 +315,8 @@ class Solver {
     });
     if (p.kept_v_prev) p.v_prev = p.v;
     // The correction's last evaluation left every fluid density at the final
-    // positions (the clusters move particles after it).
+    // positions; with clusters, which move particles after it,
+    // final_density_error did.
     if (reuses_density())
       mark_density_current(p);
     else
@@ -342,12 +344,12 @@ class Solver {
   // it is reused or summed again.
   //
   // reuses_density(): whether a step leaves the density for the next. The
-  // correction's last evaluation sums it (the clusters move particles after
-  // that), and only the viscosity stage reads it (without viscosity no
-  // fingerprint is taken).
+  // correction's last evaluation sums it, or with clusters the pass after
+  // their rigid moves (final_density_error), and only the viscosity stage
+  // reads it (without viscosity no fingerprint is taken).
   bool reuses_density() const {
-    return prm_.correction && !prm_.clusters && prm_.nu > 0 &&
-           prm_.viscosity != ViscosityMethod::Off && prm_.regime == Regime::Inertial;
+    return prm_.correction && prm_.nu > 0 && prm_.viscosity != ViscosityMethod::Off &&
+           prm_.regime == Regime::Inertial;
   }
 
   void mark_density_current(const Particles& p) {
@@ -469,6 +471,20 @@ class Solver {
     x_list_.resize(p.x.size());
     parallel_for(prm_.exec, p.size(), [&](Index i) { x_list_[i] = p.x[i]; });
     ++builds_;
+  }
+
+  // The density error where the clusters' rigid moves left the particles
+  // (the correction measured it before them). The density stays for the
+  // next step's viscosity (reuses_density).
+  void final_density_error(Particles& p, StepStats& st) {
+    refresh_list(p);
+    compute_fluid_density(p, list_, grid_, kernel_, prm_.exec);
+    ++density_passes_;
+    CorrectionStats cs;
+    measure_density_error(p, prm_.rho0, prm_.correction_params, p.count(Kind::Fluid), prm_.exec,
+                          cs);
+    st.final_max_density_error = cs.max_error;
+    st.final_mean_density_error = cs.mean_error;
   }
 
   // Group formation over a list that holds every pair within the support.

@@ -28,8 +28,13 @@ struct StepStats {
   real viscosity_residual = 0;   ///< implicit viscosity: final relative residual
   bool viscosity_converged = true;
   StokesStats stokes;  ///< the Stokes regime's solve (iterations 0 in the inertial regime)
-  real max_density_error = 0;
-  real mean_density_error = 0;
+  real max_density_error = 0;   ///< the correction's, at its last iterate (its tolerance's)
+  real mean_density_error = 0;  ///< of the same
+  /// The density error at the step's final positions, after every position
+  /// change (with clusters, their rigid moves after the correction); the
+  /// correction's where nothing moves after it (0 without a correction).
+  real final_max_density_error = 0;
+  real final_mean_density_error = 0;
   bool converged = true;
   Index clusters = 0;
   Index largest_cluster = 0;
