@@ -94,7 +94,8 @@ TEST_CASE("a sliding slab reaches the analytic sliding speed: linear law",
   // beta2 = rho g_t delta / u_b for u_b = 0.5 (docs/model.md §2.3). The
   // basal layer slides at u_b; above it the film's deformation profile. The
   // slowest mode decays with a time constant of about 0.75 (measured), so
-  // t = 8 leaves e^-10 of the start.
+  // t = 8 leaves e^-10 of the start. Measured (2026-12-24): the basal layer
+  // 1.06 % slow, L2 0.48 %; the bounds are twice that.
   const FilmSetup f = film();
   const real ub = 0.5;
   const FrictionParams fr = law(FrictionLaw::Linear, beta2_for_speed(1, 1, 2, f.depth(), ub), 1);
@@ -104,7 +105,7 @@ TEST_CASE("a sliding slab reaches the analytic sliding speed: linear law",
   const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
   INFO("basal layer " << prof.u.front() << ", surface " << prof.u.back() << ", L2 " << prof.rel_l2);
   CHECK(prof.u.front() == Approx(ub).epsilon(0.02));
-  CHECK(prof.rel_l2 < 0.02);
+  CHECK(prof.rel_l2 < 0.01);
   // Without the friction law the same bed is no-slip: the basal layer moves
   // at the no-slip profile's 0.0975, not 0.5.
   CHECK(prof.u.front() > 4 * film_velocity(f, film_solver(FrictionParams{}), prof.z.front()));
@@ -114,7 +115,8 @@ TEST_CASE("a sliding slab reaches the analytic sliding speed: Weertman",
           "[friction][physics][slow]") {
   // m = 1/3, beta2 for u_b = 0.5: an error of 1 % in the basal traction
   // would move u_b by 3 %, so this checks the area shares and the implicit
-  // update together.
+  // update together. Measured (2026-12-24): the basal layer 0.48 % slow,
+  // L2 0.80 %; the bounds are twice that.
   const FilmSetup f = film();
   const real ub = 0.5, m = 1.0 / 3;
   const FrictionParams fr =
@@ -123,8 +125,8 @@ TEST_CASE("a sliding slab reaches the analytic sliding speed: Weertman",
   run_scene(sc, nullptr);
   const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
   INFO("basal layer " << prof.u.front() << ", surface " << prof.u.back() << ", L2 " << prof.rel_l2);
-  CHECK(prof.u.front() == Approx(ub).epsilon(0.02));
-  CHECK(prof.rel_l2 < 0.02);
+  CHECK(prof.u.front() == Approx(ub).epsilon(0.01));
+  CHECK(prof.rel_l2 < 0.016);
 }
 
 TEST_CASE("the friction pass gives the same velocities over whole, split and half lists",
@@ -273,12 +275,12 @@ TEST_CASE("a rigid cluster slides at the law's speed where the fluid would not",
   INFO("rigid: mean u " << rigid.mean << ", spread " << rigid.spread << ", worst density error "
                         << rigid.sum.worst_density_error << ", iterations "
                         << rigid.sum.total_iterations);
-  CHECK(rigid.mean == Approx(1).epsilon(0.02));  // measured 0.9936
+  CHECK(rigid.mean == Approx(1).epsilon(0.013));  // measured 0.9936 (2026-12-24)
   CHECK(rigid.spread < 1e-9);                    // one body
   CHECK(rigid.sum.worst_density_error <= 1e-3);
   const Out alone = slab(false);
   INFO("members alone: mean u " << alone.mean << ", iterations " << alone.sum.total_iterations);
-  CHECK(alone.mean == Approx(1).epsilon(0.02));
+  CHECK(alone.mean == Approx(1).epsilon(0.006));  // measured 0.9971
   CHECK(alone.sum.total_iterations > 5 * rigid.sum.total_iterations);  // 13 595 against 841
 }
 
@@ -289,6 +291,8 @@ TEST_CASE("a sliding slab reaches the analytic sliding speed with the implicit v
   // the implicit system (its bed terms dropped, dt c (I - n n^T) on the
   // basal rows), so the profile above the basal layer sees the layer's true
   // speed. Applied after the solve instead, the surface ran 16 % fast.
+  // Measured (2026-12-24): linear 0.38 % slow, L2 0.62 %; Weertman 0.91 %
+  // slow, L2 0.70 %. The bounds, 2 % and 1.4 %, are about twice the larger.
   const FilmSetup f = film();
   const real ub = 0.5, m = 1.0 / 3;
   for (const FrictionParams& fr :
@@ -303,6 +307,6 @@ TEST_CASE("a sliding slab reaches the analytic sliding speed with the implicit v
     INFO("m " << fr.m << ": basal layer " << prof.u.front() << ", surface " << prof.u.back()
               << ", L2 " << prof.rel_l2 << ", steps " << sum.steps);
     CHECK(prof.u.front() == Approx(ub).epsilon(0.02));
-    CHECK(prof.rel_l2 < 0.02);
+    CHECK(prof.rel_l2 < 0.014);
   }
 }

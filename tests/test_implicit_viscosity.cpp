@@ -165,7 +165,8 @@ TEST_CASE("the film 100x and 1e4x above the explicit viscous limit reaches the a
   // dt = 1.25e-3 stays within the CFL and body-force limits; nu = 100 and
   // 1e4 put it 100x and 1e4x above 0.125 h^2 / nu (h = 0.1). u_s = g_x / (2 nu)
   // is 0.01 and 1e-4; t = 0.1 is 25 and 2500 decay times 4 / (pi^2 nu).
-  // Measured relative L2 errors 1.1% and 1.0%; the issue's bound is 5%.
+  // Measured relative L2 errors 1.15 % and 1.01 % (2026-12-24); the bound,
+  // 2.5 %, is about twice that.
   for (const real ratio : {1e2, 1e4}) {
     const real nu = ratio;  // explicit limit 0.125 * 0.01 / nu = 1.25e-3 / ratio
     const std::vector<std::string> sets = {"viscosity.method=implicit",
@@ -180,7 +181,7 @@ TEST_CASE("the film 100x and 1e4x above the explicit viscous limit reaches the a
         measure_film(sc.particles, std::get<FilmSetup>(scene_params(cfg).geometry), sc.solver);
     INFO("dt / limit " << ratio << ": relative L2 error " << prof.rel_l2 << ", CG iterations "
                        << sum.viscosity_iterations << " in " << sum.steps << " steps");
-    CHECK(prof.rel_l2 < 0.05);
+    CHECK(prof.rel_l2 < 0.025);
     CHECK(sum.viscosity_unconverged_steps == 0);
     CHECK(sum.viscosity_iterations > 0);
 

@@ -671,15 +671,16 @@ TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver]
   // 10 particles across the depth 1, 6 x 6 periodic cross-section,
   // g sin(alpha) = 2 with alpha = 10 deg, nu = 1 (u_s = 1), dt = 0.9 x the
   // explicit limit, t = 2.5 (~6 decay times of the slowest mode). Measured
-  // relative L2 error 0.38%; the issue's bound is 5%.
+  // relative L2 error 0.346 % and the top layer 0.51 % slow (2026-12-24);
+  // the bounds, 0.7 % and 1 %, are twice that, so a 1 % regression fails.
   const FilmSetup f = film_setup();
   Scene sc = make_film(f, film_solver(f), 2.5);
   const RunSummary sum = run_scene(sc, nullptr);
   const FilmProfile prof = measure_film(sc.particles, f, sc.solver);
   INFO("relative L2 error " << prof.rel_l2 << " after " << sum.steps << " steps");
-  CHECK(prof.rel_l2 < 0.02);
+  CHECK(prof.rel_l2 < 0.007);
   CHECK(prof.z.size() == 10u);
   CHECK(sum.worst_density_error <= sc.solver.correction_params.tolerance);
-  // Surface speed within 2% of u_s.
-  CHECK(prof.u.back() == Approx(film_velocity(f, sc.solver, prof.z.back())).epsilon(0.02));
+  // The top layer's speed within 1 % of the analytic one at its height.
+  CHECK(prof.u.back() == Approx(film_velocity(f, sc.solver, prof.z.back())).epsilon(0.01));
 }

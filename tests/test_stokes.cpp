@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <map>
 #include <sstream>
 
 #include "glacier/app/config.hpp"
@@ -182,14 +183,15 @@ TEST_CASE("Glen with n = 1 and A = 1/(2 mu) reproduces the Newtonian film", "[st
   sp.rheology.law = RheologyLaw::Newtonian;
   sp.rheology.viscosity = mu;
   const SlabRun stokes_newtonian = solve_slab(f, sp);
-  // Both within the film's own tolerance (2 % relative L2, test_solver), and
-  // layer by layer within 1 % of u_s of each other (measured 0.4 %: the
+  // Both within the film's own bound (0.7 % relative L2, test_solver;
+  // measured 0.346 % inertial, 0.332 % Glen), and layer by layer within 1 % of
+  // u_s of each other (measured at most 0.61 %: the
   // Stokes operator divides by the Morris moment, 1.3 % on this lattice, the
   // inertial one does not); n = 1 is the Newtonian law exactly, so the Stokes
   // solves agree to their tolerance.
   INFO("inertial L2 " << newtonian.rel_l2 << ", Glen n = 1 L2 " << glen.profile.rel_l2);
-  CHECK(newtonian.rel_l2 < 0.02);
-  CHECK(glen.profile.rel_l2 < 0.02);
+  CHECK(newtonian.rel_l2 < 0.007);
+  CHECK(glen.profile.rel_l2 < 0.007);
   REQUIRE(glen.profile.u.size() == newtonian.u.size());
   for (std::size_t k = 0; k < newtonian.u.size(); ++k) {
     CHECK(glen.profile.u[k] / kSecondsPerYear == Approx(newtonian.u[k]).margin(0.01));
@@ -200,7 +202,10 @@ TEST_CASE("Glen with n = 1 and A = 1/(2 mu) reproduces the Newtonian film", "[st
 TEST_CASE("the Glen slab converges over n from 1 to 4 and the floor from 1e-10 to 1e-6",
           "[stokes][extremes]") {
   // The analytic profile ignores the floor: at 1e-6 a^-1 the top particle's
-  // strain rate (~5e-6 a^-1 at n = 3) is near it, which the bound allows.
+  // strain rate (~5e-6 a^-1 at n = 3) is near it, which the bounds allow.
+  // Measured (2026-12-24, both floors alike to 1e-9): n = 1 0.131 %, 2 0.100 %,
+  // 3 0.489 %, 4 1.165 %; each bound is about twice its n's.
+  const std::map<real, real> bound = {{1.0, 0.003}, {2.0, 0.003}, {3.0, 0.01}, {4.0, 0.02}};
   for (real n : {1.0, 2.0, 3.0, 4.0})
     for (real floor : {1e-10, 1e-6}) {
       const FilmSetup f = slab(16);
@@ -213,7 +218,7 @@ TEST_CASE("the Glen slab converges over n from 1 to 4 and the floor from 1e-10 t
       INFO("n " << n << " floor " << floor << ": L2 " << r.profile.rel_l2 << " in "
                 << r.stats.stokes.iterations << " outer iterations");
       CHECK(r.stats.stokes.converged);
-      CHECK(r.profile.rel_l2 < 0.02);
+      CHECK(r.profile.rel_l2 < bound.at(n));
     }
 }
 
