@@ -583,7 +583,10 @@ TEST_CASE("a cluster driven into a wall breaks up at the contact and never enter
 
 namespace {
 struct ColumnResult {
-  real max_speed = 0;
+  real max_speed = 0;  ///< the largest speed at the last step
+  real peak_speed = 0;   ///< the largest speed over the run, and its step
+  int peak_step = 0;
+  real late_peak = 0;  ///< the largest speed over the second half of the run
   real worst_error = 0;
   bool inside_wall = false;
   real wall_sink = 0;  ///< drop of the mean height of fluid beside the side walls
@@ -609,9 +612,14 @@ ColumnResult run_column(Scene& sc, const ColumnSetup& c, bool side_walls) {
   ColumnResult r;
   const real s = c.spacing;
   const real band0 = wall_band_height(sc.particles, c);
-  run_scene(sc, nullptr, 0, [&](const Solver&, const Particles& p, const StepStats& st) {
+  run_scene(sc, nullptr, 0, [&](const Solver& solver, const Particles& p, const StepStats& st) {
     r.max_speed = st.max_speed;
-    r.worst_error = std::max(r.worst_error, st.max_density_error);
+    if (st.max_speed > r.peak_speed) {
+      r.peak_speed = st.max_speed;
+      r.peak_step = solver.step_count();
+    }
+    if (solver.step_count() > kColumnSteps / 2) r.late_peak = std::max(r.late_peak, st.max_speed);
+    r.worst_error = std::max(r.worst_error, st.final_max_density_error);
     for (Index i = 0; i < p.size(); ++i) {
       if (p.kind[i] != Kind::Fluid) continue;
       const Vec3& x = p.x[i];
@@ -643,8 +651,16 @@ TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][phy
   sc.end_time = kColumnDt * kColumnSteps;
   const ColumnResult r = run_column(sc, c, false);
   const real scale = std::sqrt(kColumnG * c.nz);
-  INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH)");
+  INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH); peak "
+                     << r.peak_speed / scale << " at step " << r.peak_step << ", late peak "
+                     << r.late_peak / scale);
+  // Measured (2026-12-24): 0.20e-3 sqrt(gH) at the last step, 0.21e-3 at
+  // most over steps 101-200, and 2.37e-2 at step 3: the start-up, in which
+  // the column falls until it is compressed by the correction's tolerance
+  // (docs/validation.md). Each bound is about twice its measurement.
   CHECK(r.max_speed < 1e-3 * scale);
+  CHECK(r.late_peak < 5e-4 * scale);
+  CHECK(r.peak_speed < 5e-2 * scale);
   CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
   CHECK_FALSE(r.inside_wall);
 }
@@ -660,8 +676,14 @@ TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics][slow]")
   const ColumnResult r = run_column(sc, c, true);
   const real scale = std::sqrt(kColumnG * c.nz);
   INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH); wall band sank "
-                    << r.wall_sink);
+                    << r.wall_sink << "; peak " << r.peak_speed / scale << " at step "
+                    << r.peak_step << ", late peak " << r.late_peak / scale);
+  // Measured (2026-12-24): 0.50e-2 sqrt(gH) at the last step, 1.98e-2 at
+  // most over steps 101-200 (the motion beside the walls comes and goes),
+  // 2.49e-2 at step 3. Each bound is about twice its measurement.
   CHECK(r.max_speed < 1e-2 * scale);
+  CHECK(r.late_peak < 4e-2 * scale);
+  CHECK(r.peak_speed < 5e-2 * scale);
   CHECK(std::abs(r.wall_sink) < 0.1 * c.spacing);
   CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
   CHECK_FALSE(r.inside_wall);
