@@ -16,18 +16,20 @@
 // B_i the renormalization (exact for linear fields on any arrangement). The
 // transposed part T is the weak form of -div(eta (grad u)^T) over the SPH
 // gradient (G u)_i = sum_j V_j (u_j - u_i) (x) grad_i W_ij: <T x, y> = sum_i
-// V_i eta~_i (G x)_i^T : (G y)_i, so that T carries the free surface's shear
-// traction as a finite element's weak form does (StressGradientTerm).
-// V_i c_ij is symmetric, and so is T, so the velocity operator is
-// self-adjoint in the volume-weighted inner product <x, y> = sum_i V_i x_i .
-// y_i and the conjugate gradient solves it. A free-surface particle (its kernel holds
+// V_i eta~_i (G x)_i^T : (G y)_i (StressGradientTerm). V_i c_ij is
+// symmetric, and so is T, so the velocity operator is self-adjoint in the
+// volume-weighted inner product <x, y> = sum_i V_i x_i . y_i and the
+// conjugate gradient solves it. A free-surface particle (its kernel holds
 // less than 0.9 of ice) has no divergence constraint and the surface's
 // pressure: 0, or with the full stress the normal stress 2 eta n.D.n (n =
-// -grad(sum_j V_j W_ij) normalized) at the current u (Picard).
+// -grad(sum_j V_j W_ij) normalized) at the current u (Picard), together
+// with the viscous normal traction 2 eta (n.D.n) n on its share of the
+// surface (surface_column_weight), which neither the Morris sum nor T
+// carries: both take no flux through the kernel's missing part.
 //
 // One solve is an outer loop, each iteration:
 //   1. eta_i from the strain rate of the current u (Picard; Newtonian: fixed),
-//      and from the same u the surface's pressure;
+//      and from the same u the surface's pressure and normal traction;
 //   2. the walls' pressure extrapolated from the fluid's (Adami, Hu & Adams
 //      2012, eq. 27 at rest): p_w = (sum_f p_f W_wf + rho0 g . sum_f r_wf W_wf)
 //      / sum_f W_wf;
@@ -726,8 +728,9 @@ class StokesSolver {
             a_.capacity() + s_.capacity() + drag_.capacity() + area_.capacity() + div_.capacity() +
             eta_t_.capacity() + surface_share_.capacity()) *
                sizeof(real) +
-           (normal_.capacity() + surface_normal_.capacity() + traction_.capacity() + b_.capacity() + u_.capacity() +
-            grad_rate_.capacity() + dw_.capacity() + raw_.capacity()) *
+           (normal_.capacity() + surface_normal_.capacity() + traction_.capacity() +
+            b_.capacity() + u_.capacity() + grad_rate_.capacity() + dw_.capacity() +
+            raw_.capacity()) *
                sizeof(Vec3) +
            (grad_u_.capacity() + tau_.capacity()) * sizeof(Mat3) +
            moment_.capacity() * sizeof(std::array<real, 6>) + renorm_.capacity() * sizeof(Mat3) +
@@ -740,7 +743,7 @@ class StokesSolver {
   static constexpr real kInfinity = std::numeric_limits<real>::infinity();
   std::vector<real> pressure_, eta_, e2_, rate_, a_, s_, drag_, area_, div_, rest_rho_;
   std::vector<Vec3> normal_, surface_normal_, b_, u_, grad_rate_;
-  std::vector<Vec3> traction_;     ///< the free surface's viscous normal traction [Pa/m]
+  std::vector<Vec3> traction_;       ///< the free surface's viscous normal traction [Pa/m]
   std::vector<real> surface_share_;  ///< a free-surface particle's A_i / V_i [1/m]
   // The full stress (StressGradientTerm): grad u of the current iterate, each
   // entry's w_e, each particle's s and tau.
@@ -749,7 +752,7 @@ class StokesSolver {
   std::vector<real> eta_t_;
   std::vector<std::array<real, 6>> moment_;
   std::vector<Mat3> renorm_;        ///< B_i = M_i^-1 (MorrisMomentTerm)
-  std::vector<std::uint8_t> free_;  ///< 1: a free-surface particle, p = 0
+  std::vector<std::uint8_t> free_;  ///< 1: a free-surface particle (kFreeSurfaceFraction)
   std::vector<Index> first_;  ///< fluid particle i's coefficients: coef_[first_[i] ..]
   std::vector<real> coef_;
   CgBuffers cg_;
