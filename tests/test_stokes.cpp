@@ -478,7 +478,7 @@ TEST_CASE("ISMIP-HOM B at L = 10 km matches full Stokes within 3 %", "[stokes][p
   // full-Stokes ensemble's median about 19.2), from 12.19 over the thin ice
   // to 22.43 over the thick. Measured at 8 particles deep and a tolerance of
   // 1e-4: relative L2 difference 1.67 %, x-average 1.2 % low (16 particles
-  // deep: 0.5 %, docs/validation.md). The bounds, 3 % and 2.5 %, are under
+  // deep: 0.5 %, docs/validation.md). The bounds, 3 % and 2.5 %, are about
   // twice that; without the surface's viscous normal
   // traction (docs/model.md §1.16) the difference was 10.9 % and the average
   // 10 % low, with a surface pressure of 0 the average 14 % high.
@@ -495,7 +495,9 @@ TEST_CASE("ISMIP-HOM B at L = 10 km matches full Stokes within 3 %", "[stokes][p
   CHECK(diff < 0.03);
   CHECK(full.mean == Approx(ref_mean).epsilon(0.025));
   const auto [hi, lo] = extremes(full, L);
-  CHECK(lo < 0.35);  // the slowest ice over the thin ice, x / L = 0.25
+  INFO("max at x / L = " << hi << ", min at " << lo);
+  CHECK(lo > 0.15);  // the slowest ice over the thin ice, x / L = 0.25
+  CHECK(lo < 0.35);
 }
 
 TEST_CASE("friction.beta2 takes an expression of the bed position", "[stokes][config]") {
