@@ -526,6 +526,12 @@ std::vector<ParamSpec> cluster_specs() {
                  "cluster's mass), and the first clusters form on the initial state; otherwise "
                  "members move alone, the cluster takes their mean after it, and the first "
                  "clusters form at the end of the first step"),
+      bool_param("clusters.yield", "false",
+                 "with clusters.rigid_correction (obstacle_slope): a member within the kernel "
+                 "support of the pillar that the correction pushes, in one iteration, by "
+                 "epsilon dt or more across its body's bed normal (on the fluidization rule's "
+                 "components) leaves its body at once and moves alone for the rest of the "
+                 "step; it counts as fluidized"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
   };

@@ -697,6 +697,17 @@ void read_switches(const Config& cfg, SolverParams& sp) {
                       ": clusters.rigid_correction = true with correction.linearize = true is not "
                       "supported (the linearized rounds do not move clusters as bodies); set "
                       "correction.linearize = false");
+  sp.cluster_yield = cfg.bool_value("clusters.yield");
+  if (sp.cluster_yield && !(sp.clusters && sp.rigid_correction))
+    throw ConfigError(cfg.setting("clusters.yield").origin +
+                      ": clusters.yield = true needs clusters.enabled = true and "
+                      "clusters.rigid_correction = true (members yield from bodies that the "
+                      "correction moves as one)");
+  if (sp.cluster_yield && cfg.string_value("scene.type") != "obstacle_slope")
+    throw ConfigError(cfg.setting("clusters.yield").origin +
+                      ": clusters.yield = true is not used by scene.type = " +
+                      cfg.string_value("scene.type") +
+                      " (members yield against the obstacle_slope's pillar); allowed there: false");
   read_friction(cfg, sp);
 }
 

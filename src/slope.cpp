@@ -212,13 +212,20 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
   std::uint64_t id = 0;
   const std::vector<SolidPart> part = add_solids(sc.particles, s, m, rho0, id);
   // The bed comes first: its ids are [0, length x width x layers).
-  const InflowSpec in = inflow_spec(s, m, rho0);
+  InflowSpec in = inflow_spec(s, m, rho0);
+  in.join_bodies = params.clusters && params.rigid_correction;
   const std::vector<std::uint64_t> layer_first = add_initial_ice(sc.particles, s, in, id);
   sc.solver = params;
   SolverParams& sp = sc.solver;
   sp.friction.bed_id_begin = 0;
   sp.friction.bed_id_end = static_cast<std::uint64_t>(s.length) * s.width * s.layers;
   sp.friction.spacing = d;
+  // The solids' ids are [0, part.size()), the pillar's last (add_solids): the
+  // obstacle of clusters.yield.
+  sp.obstacle_id_end = static_cast<std::uint64_t>(part.size());
+  sp.obstacle_id_begin =
+      sp.obstacle_id_end -
+      static_cast<std::uint64_t>(std::count(part.begin(), part.end(), SolidPart::Pillar));
   sp.periodic = {false, s.periodic_y, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(0, s.bed_width(), 0);

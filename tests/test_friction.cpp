@@ -242,9 +242,11 @@ TEST_CASE("a rigid cluster slides at the law's speed where the fluid would not",
   // can bring the bed's grip to the ice above the basal layer. Formed into
   // one cluster, the slab slides as one body at the law's speed u_b = 1
   // (time constant rho0 delta / beta2 = 0.5; t = 4). Moved as a body by the
-  // correction (docs/model.md §1.15) it rests on its bed in a few iterations
-  // a step; members moved alone need the iterations to lift the body layer
-  // by layer.
+  // correction (docs/model.md §1.15) it is held up by its bed and needs no
+  // iteration at all (since 2026-12-24; 841 in 400 steps when it sank by
+  // g_n dt^2 each step for the correction to lift it, at 0.9936 of the
+  // law's speed); members moved alone need the iterations to lift the body
+  // layer by layer.
   const FilmSetup f = film();
   struct Out {
     real mean, spread;
@@ -275,13 +277,14 @@ TEST_CASE("a rigid cluster slides at the law's speed where the fluid would not",
   INFO("rigid: mean u " << rigid.mean << ", spread " << rigid.spread << ", worst density error "
                         << rigid.sum.worst_density_error << ", iterations "
                         << rigid.sum.total_iterations);
-  CHECK(rigid.mean == Approx(1).epsilon(0.013));  // measured 0.9936 (2026-12-24)
+  CHECK(rigid.mean == Approx(1).epsilon(0.002));  // measured 1.00095 (2026-12-24)
   CHECK(rigid.spread < 1e-9);                    // one body
   CHECK(rigid.sum.worst_density_error <= 1e-3);
   const Out alone = slab(false);
   INFO("members alone: mean u " << alone.mean << ", iterations " << alone.sum.total_iterations);
   CHECK(alone.mean == Approx(1).epsilon(0.006));  // measured 0.9971
-  CHECK(alone.sum.total_iterations > 5 * rigid.sum.total_iterations);  // 13 595 against 841
+  CHECK(rigid.sum.total_iterations < 40);  // measured 0: nothing to correct on a lattice at rest
+  CHECK(alone.sum.total_iterations > 5 * rigid.sum.total_iterations);  // 13 595 against 0
 }
 
 TEST_CASE("a sliding slab reaches the analytic sliding speed with the implicit viscosity",

@@ -496,6 +496,13 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
   CHECK_THAT(fails(dam, {"friction.law=linear", "friction.beta2=1"}),
              Catch::Contains("friction.law = linear is not used by scene.type = dam_break") &&
                  Catch::Contains("allowed there: off"));
+  CHECK_THAT(fails(slope, {"clusters.yield=true"}),
+             Catch::Contains("clusters.yield = true needs clusters.enabled = true and "
+                             "clusters.rigid_correction = true"));
+  CHECK(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true"}) == "no error");
+  CHECK_THAT(fails(dam, {"clusters.enabled=true", "clusters.rigid_correction=true",
+                         "clusters.yield=true"}),
+             Catch::Contains("clusters.yield = true is not used by scene.type = dam_break"));
   CHECK_THAT(fails(slope, {"slope.froude=0.2"}),
              Catch::Contains("slope.froude = 0.2 is not used without slope.gravity = froude"));
   CHECK_THAT(fails(slope, {"slope.gravity=froude", "physics.gravity=0 0 -1"}),
@@ -532,13 +539,14 @@ TEST_CASE("in the subcritical regime a block of ice slides as one body at the re
         n += 1;
       }
     struct Out {
-      real mean, top, froude, peak;
+      real mean, top, froude, peak, iterations;
       Index clusters, largest, ice;
     };
     return Out{u / n,
                top,
                froude_number(u / n, sc.solver.gravity, 6),
                sum.peak_speed,
+               static_cast<real>(sum.total_iterations) / static_cast<real>(sum.steps),
                sum.last.clusters,
                sum.last.largest_cluster,
                static_cast<Index>(n)};
@@ -553,8 +561,96 @@ TEST_CASE("in the subcritical regime a block of ice slides as one body at the re
   CHECK(body.peak < 1.04);
   CHECK(body.clusters == 1);
   CHECK(body.largest == body.ice);
+  // The bed holds the body up within the step (§1.15), so the correction has
+  // less to do: 3.41 iterations a step (2026-12-24), against 6.37 when the
+  // body sank by g_n dt^2 each step for the correction to lift it again. The
+  // bound lies between the two.
+  CHECK(body.iterations < 4.5);
   const auto alone = run(false);
   INFO("members alone: mean u " << alone.mean << ", peak " << alone.peak << ", clusters "
                                 << alone.clusters);
   CHECK(alone.peak > 2);
+}
+
+TEST_CASE("with clusters.yield only members touching the pillar leave their body",
+          "[slope][clusters][slow]") {
+  // The glacier regime's block (above) of 15 layers sliding into the pillar,
+  // moved as a body (docs/model.md §1.15). With clusters.yield a member that
+  // the correction pushes by epsilon dt or more across the bed normal leaves
+  // its body, but only where the pillar is within its support: each step's
+  // yielded count is at most the number of ice particles that near the
+  // pillar. Without the key no member yields.
+  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  auto run = [&](bool yield) {
+    Scene sc = make_scene(load_config(
+        slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
+                "time.end=11", "clusters.epsilon=0.06", "inflow.enabled=false", "ice.length=15",
+                "slope.length=60", "pillar.x=24", "clusters.rigid_correction=true",
+                std::string("clusters.yield=") + (yield ? "true" : "false")}));
+    const Vec3 axis(24, 13, 0);
+    const real reach = 2 + 2;  // the pillar's radius plus the kernel's support
+    Index yielded = 0, worst_excess = 0, last_near = 0;
+    run_scene(sc, nullptr, 0, [&](const Solver&, const Particles& p, const StepStats& st) {
+      yielded += st.yielded;
+      CHECK(st.yielded <= st.fluidized);
+      // Ice near the pillar now; a member moves under 0.2 a step, so the
+      // step's start is within the margin.
+      Index near = 0;
+      for (Index i = 0; i < p.size(); ++i) {
+        if (p.kind[i] != Kind::Fluid) continue;
+        const Vec3 d = p.x[i] - axis;
+        if (std::hypot(d.x(), d.y()) < reach + real(0.2)) ++near;
+      }
+      worst_excess = std::max(worst_excess, st.yielded - near);
+      last_near = near;
+    });
+    struct Out {
+      Index yielded, worst_excess, near;
+    };
+    return Out{yielded, worst_excess, last_near};
+  };
+  const auto on = run(true);
+  INFO("yielded " << on.yielded << ", near the pillar at the end " << on.near);
+  CHECK(on.yielded > 0);
+  CHECK(on.worst_excess <= 0);
+  CHECK(on.near > 0);
+  const auto off = run(false);
+  CHECK(off.yielded == 0);
+}
+
+TEST_CASE("in the subcritical regime the fed ice joins the body and slides at the reference speed",
+          "[slope][friction][clusters][physics]") {
+  // The block test above with the inflow on: each new layer joins its
+  // partner's cluster at once (InflowSpec::join_bodies, docs/model.md §1.15),
+  // so the ice fed in slides on as the same body. Measured 2026-12-24 to
+  // t = 20: 4 056 ice particles (1 560 at the start), one cluster holding
+  // all of them, mean u 0.9901, peak 0.9902, top 5.50, 2.8 correction
+  // iterations a step. Fed in as fluid for its first step (before the
+  // change), a layer slumped under this gravity (g_n = 1.85) before it could
+  // join, and the ice broke into 45-55 pieces moving at 5-12 U by t = 10-15.
+  // The mean's bound is 1 %, the rest as in the block test above.
+  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  Scene sc = make_scene(load_config(
+      slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
+              "time.end=20", "clusters.epsilon=0.06", "pillar.enabled=false", "slope.length=60",
+              "clusters.rigid_correction=true"}));
+  const RunSummary sum = run_scene(sc, nullptr);
+  const Particles& p = sc.particles;
+  real u = 0, n = 0, top = 0;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) {
+      u += p.v[i].x();
+      top = std::max(top, p.x[i].z());
+      n += 1;
+    }
+  const real iterations = static_cast<real>(sum.total_iterations) / static_cast<real>(sum.steps);
+  INFO("ice " << n << ", mean u " << u / n << ", peak " << sum.peak_speed << ", top " << top
+              << ", clusters " << sum.last.clusters << ", largest " << sum.last.largest_cluster
+              << ", iterations a step " << iterations);
+  CHECK(n > 4000);  // the inflow fed it
+  CHECK(sum.last.clusters == 1);
+  CHECK(sum.last.largest_cluster == static_cast<Index>(n));
+  CHECK(u / n == Approx(0.9901).epsilon(0.01));
+  CHECK(sum.peak_speed < 1.04);
+  CHECK(top < 6);
 }

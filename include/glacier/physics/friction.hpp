@@ -128,10 +128,13 @@ struct BedContactTerm {
   const real* mass;
   const real* rho;
   FrictionParams law;
+  /// Solids with ids in [obstacle_begin, obstacle_end) are the obstacle.
+  std::uint64_t obstacle_begin = 0, obstacle_end = 0;
 
   struct Self {};
   struct Sum {
     real gamma, gx, gy, gz;
+    real obstacle;  ///< the obstacle's volume fraction: contact with it
   };
   Self self(Index) const { return {}; }
   bool walls(const Self&) const { return true; }
@@ -141,7 +144,11 @@ struct BedContactTerm {
       return;  // fluid pairs: no bed here
     } else {
       const Index j = q.j;
-      if (kind[j] != Kind::Boundary || !law.is_bed(id[j])) return;
+      if (kind[j] != Kind::Boundary) return;
+      if (!law.is_bed(id[j])) {
+        if (id[j] >= obstacle_begin && id[j] < obstacle_end) s.obstacle += mass[j] / rho[j] * q.w;
+        return;
+      }
       const real V = mass[j] / rho[j];
       s.gamma += V * q.w;
       s.gx += V * q.f * q.dx;

@@ -46,7 +46,10 @@ Index remove_particles_if(Particles& p, Pred pred) {
 /// new ice joins the flow at the speed of the ice it joins. A site where the
 /// new particle would come closer than 0.8 spacings to a particle already
 /// there is left empty this time (the density correction would undo such an
-/// overlap in one step, as a velocity kick).
+/// overlap in one step, as a velocity kick). With join_bodies (clusters moved
+/// as bodies by the correction) a new particle also joins its partner's
+/// cluster at once: as fluid for its first step, a layer of ice under the
+/// glacier regime's gravity would slump before it could join.
 struct InflowSpec {
   real x_insert = 0.5;  ///< x of the particle centres of a new layer
   real y0 = 0.5;        ///< y of the first lattice site
@@ -56,6 +59,7 @@ struct InflowSpec {
   real mass = 1;  ///< per particle
   real rho0 = 1;
   bool periodic_y = false;  ///< y periodic over the layer's width ny x spacing
+  bool join_bodies = false;  ///< a new particle joins its partner's cluster
 };
 
 class Inflow {
@@ -169,6 +173,10 @@ class Inflow {
       }
       p.add(Kind::Fluid, x, spec_.mass, spec_.rho0, id);
       p.v.back() = v;
+      if (spec_.join_bodies && i >= 0 && p.cluster[i] != kNoCluster) {
+        p.cluster.back() = p.cluster[i];
+        p.cluster_size.back() = p.cluster_size[i];
+      }
       if (p.kept_v_prev)
         p.v_prev.back() = v;  // a new particle has no velocity change to fluidize on
       near_.push_back(x);

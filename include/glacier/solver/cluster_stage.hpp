@@ -17,6 +17,14 @@
 
 namespace glacier {
 
+/// A fluid particle's contact with the solids (Solver::bed_contact): the
+/// bed's normal (from the bed into the ice; zero without bed neighbours),
+/// and whether the scene's obstacle (the pillar) is within its support.
+struct BedContact {
+  Vec3 normal;
+  bool obstacle;
+};
+
 class ClusterStage {
  public:
   // The clusters of the previous step (compact ids in p.cluster; particles
@@ -61,26 +69,60 @@ class ClusterStage {
   }
 
   // The rigid correction (clusters.rigid_correction, docs/model.md §1.15),
-  // before its first iteration (after rigid_velocities): each cluster's
-  // support by the bed, the mass of its members with a bed neighbour and
-  // the mass-weighted mean of their bed normals (bed_normal(i): zero where
-  // i has none), and its translation so far (none).
-  template <class BedNormal>
-  void start_rigid_correction(const Particles& p, BedNormal&& bed_normal) {
+  // in the viscosity stage after the clusters' mean velocities and the
+  // friction law, at the step's starting positions: each cluster's support
+  // by the bed, the mass of its members with a bed neighbour and the
+  // mass-weighted mean of their bed normals (contact(i), a BedContact), and
+  // which members touch the obstacle (for clusters.yield). A body whose supporting members are, on mass-weighted average,
+  // at or above `rest` (rho0 within the correction's tolerance; p.rho, where
+  // the last step left them) rests on the bed and is held up by it within the step: the part of its
+  // velocity into the bed goes (it would only sink it by g_n dt^2, for the
+  // correction to push it out again). A body above its rest (lifted over the
+  // bed lattice's bumps) is not held, and settles.
+  template <class Contact>
+  void support_bodies(Particles& p, Contact&& contact, real rest) {
     const std::size_t count = rigid_mass_.size();
     support_mass_.assign(count, 0);
     support_normal_.assign(count, Vec3::Zero());
-    shift_.assign(count, Vec3::Zero());
+    support_density_.assign(count, 0);
+    member_support_.assign(static_cast<std::size_t>(p.size()), 0);
+    if (count == 0) return;
     for (Index i = 0; i < p.size(); ++i) {
       const std::int32_t c = p.cluster[i];
       if (c == kNoCluster || p.kind[i] != Kind::Fluid) continue;
-      const Vec3 n = bed_normal(i);
+      const BedContact k = contact(i);
+      if (k.obstacle) member_support_[i] |= kTouchesObstacle;
+      const Vec3& n = k.normal;
       if (n.squaredNorm() == 0) continue;
+      member_support_[i] |= kOnBed;
       support_mass_[c] += p.mass[i];
       support_normal_[c] += p.mass[i] * n;
+      support_density_[c] += p.mass[i] * p.rho[i];
     }
     for (std::size_t c = 0; c < count; ++c)
       if (support_mass_[c] > 0) support_normal_[c].normalize();
+    for (Index i = 0; i < p.size(); ++i) {
+      const std::int32_t c = p.cluster[i];
+      if (c == kNoCluster || p.kind[i] != Kind::Fluid || !(support_mass_[c] > 0)) continue;
+      if (support_density_[c] < rest * support_mass_[c]) continue;  // lifted: it settles
+      const real vn = p.v[i].dot(support_normal_[c]);
+      if (vn < 0) p.v[i] -= vn * support_normal_[c];
+    }
+  }
+
+  // Before the correction's first iteration (after support_bodies): no
+  // translation yet. With yield_limit > 0 (clusters.yield), a member with
+  // the obstacle (the pillar) in its support whose own move in one
+  // iteration reaches the limit, across its body's bed normal
+  // (the bed's push holds a body up and breaks nothing) and on the
+  // fluidization rule's components, leaves its body for the rest of the step.
+  void start_rigid_correction(const Particles& p, real yield_limit, FluidizationRule rule) {
+    const std::size_t count = rigid_mass_.size();
+    shift_.assign(count, Vec3::Zero());
+    yield_limit_ = yield_limit;
+    yield_rule_ = rule;
+    const bool yields = yield_limit > 0 && count > 0;
+    yielded_.assign(yields ? static_cast<std::size_t>(p.size()) : 0, 0);
   }
 
   // After each move of the correction: the members of a cluster moved from
@@ -91,23 +133,39 @@ class ClusterStage {
   // need (divided by the whole mass, a body resting on its basal layer would
   // need as many iterations as it has layers). Across the normal, and for a
   // cluster off the bed, by the cluster's mass: momentum is shared with the
-  // ice it meets. Members' pushes on each other cancel in the sum.
+  // ice it meets. Members' pushes on each other cancel in the sum. A member
+  // that yields (start_rigid_correction) keeps its own move and leaves the
+  // body: its mass and its support no longer count.
   void rigid_move(Particles& p, const std::vector<Vec3>& x_old, real dt) {
     const std::size_t count = rigid_mass_.size();
     if (count == 0) return;
     sum_.assign(count, Vec3::Zero());
+    const bool yields = !yielded_.empty();
     for (Index i = 0; i < p.size(); ++i) {
       const std::int32_t c = p.cluster[i];
       if (c == kNoCluster || p.kind[i] != Kind::Fluid) continue;
-      sum_[c] += p.mass[i] * (p.x[i] - (x_old[i] + dt * p.v[i] + shift_[c]));
+      const Vec3 d = p.x[i] - (x_old[i] + dt * p.v[i] + shift_[c]);
+      if (yields && (member_support_[i] & kTouchesObstacle)) {
+        const Vec3& n = support_normal_[c];  // a unit vector, or zero off the bed
+        const Vec3 across = d - d.dot(n) * n;
+        if (fluidizes(across, Vec3::Zero(), yield_limit_, yield_rule_)) {
+          yielded_[i] = 1;
+          p.cluster[i] = kNoCluster;
+          rigid_mass_[c] -= p.mass[i];
+          if (member_support_[i] & kOnBed) support_mass_[c] -= p.mass[i];
+          continue;
+        }
+      }
+      sum_[c] += p.mass[i] * d;
     }
     for (std::size_t c = 0; c < count; ++c) {
-      const Vec3 along = support_mass_[c] > 0
-                             ? Vec3(sum_[c].dot(support_normal_[c]) * support_normal_[c])
-                             : Vec3::Zero();
-      const Vec3 across = sum_[c] - along;
-      shift_[c] += across / rigid_mass_[c] +
-                   (support_mass_[c] > 0 ? Vec3(along / support_mass_[c]) : Vec3::Zero());
+      if (!(rigid_mass_[c] > 0)) continue;  // every member yielded
+      const Vec3& n = support_normal_[c];
+      // Yielded members leave a rounding residue in the support's mass.
+      const bool supported = support_mass_[c] > real(1e-9) * rigid_mass_[c];
+      const real sn = supported ? sum_[c].dot(n) : real(0);
+      shift_[c] += (sum_[c] - sn * n) / rigid_mass_[c];
+      if (supported) shift_[c] += sn / support_mass_[c] * n;
     }
     for (Index i = 0; i < p.size(); ++i) {
       const std::int32_t c = p.cluster[i];
@@ -115,8 +173,16 @@ class ClusterStage {
     }
   }
 
+  /// Members that yielded in this step's correction so far.
+  Index yielded() const {
+    Index k = 0;
+    for (std::uint8_t y : yielded_) k += y;
+    return k;
+  }
+
   // Fluidization of cluster particles whose velocity (after the correction)
-  // changed by epsilon or more, then group formation among the rest; every
+  // changed by epsilon or more, and of those that yielded in it, then group
+  // formation among the rest; every
   // cluster particle takes its cluster's mean velocity and moves rigidly with
   // it over the step (the correction's small moves of cluster particles are
   // discarded: they are what the cluster's rigidity resists).
@@ -125,8 +191,10 @@ class ClusterStage {
     const Index n = p.size();
     eligible_.assign(static_cast<std::size_t>(n), 0);
     Index fluidized = 0;
+    const Index yielded = this->yielded();
     for (Index i = 0; i < n; ++i) {
       if (p.kind[i] != Kind::Fluid) continue;
+      if (!yielded_.empty() && yielded_[i]) continue;  // counted in `yielded`
       const bool was_in_cluster = p.cluster[i] != kNoCluster;
       if (was_in_cluster && fluidizes(p.v[i], p.v_prev[i], eps, rule)) {
         ++fluidized;
@@ -146,7 +214,9 @@ class ClusterStage {
     st.clusters = clusters_.count();
     st.largest_cluster = clusters_.largest();
     st.cluster_particles = clusters_.members();
-    st.fluidized = fluidized;
+    st.fluidized = fluidized + yielded;
+    st.yielded = yielded;
+    yielded_.clear();
   }
 
   /// The clusters as bodies for the friction law (after rigid_velocities):
@@ -162,8 +232,9 @@ class ClusterStage {
             shift_.capacity() + sum_.capacity() + support_normal_.capacity()) *
                sizeof(Vec3) +
            (rigid_mass_.capacity() + body_area_.capacity() + member_area_.capacity() +
-            support_mass_.capacity()) *
-               sizeof(real);
+            support_mass_.capacity() + support_density_.capacity()) *
+               sizeof(real) +
+           yielded_.capacity() + member_support_.capacity();
   }
 
  private:
@@ -177,7 +248,16 @@ class ClusterStage {
   std::vector<Vec3> body_normal_, member_normal_;
   // The rigid correction's: per cluster.
   std::vector<Vec3> shift_, sum_, support_normal_;
-  std::vector<real> support_mass_;
+  std::vector<real> support_mass_, support_density_;
+  // Per particle: a member with a bed neighbour (kOnBed), with the obstacle
+  // in its support (kTouchesObstacle).
+  static constexpr std::uint8_t kOnBed = 1, kTouchesObstacle = 2;
+  std::vector<std::uint8_t> member_support_;
+  // clusters.yield: the limit (0: off), the rule, per particle whether it
+  // yielded this step.
+  real yield_limit_ = 0;
+  FluidizationRule yield_rule_ = FluidizationRule::Any;
+  std::vector<std::uint8_t> yielded_;
 };
 
 }  // namespace glacier

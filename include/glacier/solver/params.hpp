@@ -4,6 +4,7 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 
 #include "glacier/core/parallel.hpp"
 #include "glacier/core/types.hpp"
@@ -44,6 +45,12 @@ struct SolverParams {
   real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]
   FluidizationRule fluidization = FluidizationRule::Any;
   bool rigid_correction = false;  ///< the correction moves clusters as bodies (§1.15)
+  /// With the rigid correction: a member touching the obstacle that the
+  /// correction pushes by epsilon dt or more across its bed normal leaves its
+  /// body at once (§1.15). The obstacle's particles have ids in
+  /// [obstacle_id_begin, obstacle_id_end) (the scene's builder sets them).
+  bool cluster_yield = false;
+  std::uint64_t obstacle_id_begin = 0, obstacle_id_end = 0;
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)
   Vec3 domain_hi = Vec3::Zero();

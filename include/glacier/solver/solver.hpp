@@ -262,6 +262,10 @@ class Solver {
       apply_basal_friction(p, list_, grid_, kernel_, prm_.friction, bed_column_weight_, dt,
                            prm_.exec, prm_.clusters ? &bodies : nullptr, implicit_visc);
     }
+    // The rigid correction's bodies on the bed (ClusterStage::support_bodies).
+    if (prm_.clusters && prm_.correction && prm_.rigid_correction)
+      clusters_.support_bodies(p, [&](Index i) { return bed_contact(p, i); },
+                               prm_.rho0 * (1 - prm_.correction_params.tolerance));
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
     });
@@ -276,7 +280,9 @@ class Solver {
     corrector_.lend_vector_buffer(u_visc_, prm_.correction_params);
     // A rigid correction moves each cluster as one body at every iteration.
     const bool rigid = prm_.clusters && prm_.rigid_correction;
-    if (rigid) clusters_.start_rigid_correction(p, [&](Index i) { return bed_normal(p, i); });
+    if (rigid)
+      clusters_.start_rigid_correction(
+          p, prm_.cluster_yield ? prm_.cluster_epsilon * prm_.dt : real(0), prm_.fluidization);
     auto rigid_move = [&] { clusters_.rigid_move(p, x_old_, prm_.dt); };
     const CorrectionStats cs = corrector_.apply(
         p, list_, grid_, kernel_, prm_.rho0, prm_.correction_params, prm_.exec, refresh,
@@ -363,10 +369,13 @@ class Solver {
   }
 
   // The bed's normal at fluid particle i (from the bed into the ice), from
-  // its bed neighbours (friction.hpp's BedContactTerm); zero where it has none.
-  Vec3 bed_normal(const Particles& p, Index i) const {
-    const BedContactTerm term{p.kind.data(), p.id.data(), p.mass.data(), p.rho.data(),
-                              prm_.friction};
+  // its bed neighbours (friction.hpp's BedContactTerm), zero where it has
+  // none; and whether the obstacle (SolverParams::obstacle_id_begin) is
+  // within its support.
+  BedContact bed_contact(const Particles& p, Index i) const {
+    const BedContactTerm term{p.kind.data(),           p.id.data(),           p.mass.data(),
+                              p.rho.data(),            prm_.friction,         prm_.obstacle_id_begin,
+                              prm_.obstacle_id_end};
     const PairContext c{list_, grid_, p.x, &kernel_};
     BedContactTerm::Sum s{};
     if (!list_.split.on) {
@@ -377,7 +386,7 @@ class Solver {
                                                        term.self(i));
     }
     const Vec3 g(s.gx, s.gy, s.gz);
-    return s.gamma > 0 && g.norm() > 0 ? Vec3(-g.normalized()) : Vec3::Zero();
+    return {s.gamma > 0 && g.norm() > 0 ? Vec3(-g.normalized()) : Vec3::Zero(), s.obstacle > 0};
   }
 
   // The provisional position, computed the same way wherever it is needed.

@@ -40,6 +40,7 @@ struct StepStats {
   Index largest_cluster = 0;
   Index cluster_particles = 0;
   Index fluidized = 0;  ///< cluster particles returned to fluid this step
+  Index yielded = 0;    ///< of them, members that yielded in the rigid correction
   real kinetic_energy = 0;
   real max_speed = 0;
   int list_builds = 0;
