@@ -501,7 +501,7 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
                              "clusters.rigid_correction = true"));
   CHECK(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true"}) == "no error");
   CHECK_THAT(fails(dam, {"clusters.enabled=true", "clusters.rigid_correction=true",
-                         "clusters.yield=true"}),
+                         "correction.linearize=false", "clusters.yield=true"}),
              Catch::Contains("clusters.yield = true is not used by scene.type = dam_break"));
   CHECK_THAT(fails(slope, {"slope.froude=0.2"}),
              Catch::Contains("slope.froude = 0.2 is not used without slope.gravity = froude"));
