@@ -73,12 +73,13 @@ class ClusterStage {
   // friction law, at the step's starting positions: each cluster's support
   // by the bed, the mass of its members with a bed neighbour and the
   // mass-weighted mean of their bed normals (contact(i), a BedContact), and
-  // which members touch the obstacle (for clusters.yield). A body whose supporting members are, on mass-weighted average,
-  // at or above `rest` (rho0 within the correction's tolerance; p.rho, where
-  // the last step left them) rests on the bed and is held up by it within the step: the part of its
-  // velocity into the bed goes (it would only sink it by g_n dt^2, for the
-  // correction to push it out again). A body above its rest (lifted over the
-  // bed lattice's bumps) is not held, and settles.
+  // which members touch the obstacle (for clusters.yield). A body whose
+  // supporting members are, on mass-weighted average, at or above `rest`
+  // (rho0 within the correction's tolerance; p.rho, where the last step
+  // left them) rests on the bed and is held up by it within the step: the
+  // part of its velocity into the bed goes (it would only sink it by
+  // g_n dt^2, for the correction to push it out again). A body above its
+  // rest (lifted over the bed lattice's bumps) is not held, and settles.
   template <class Contact>
   void support_bodies(Particles& p, Contact&& contact, real rest) {
     const std::size_t count = rigid_mass_.size();
@@ -113,9 +114,9 @@ class ClusterStage {
   // Before the correction's first iteration (after support_bodies): no
   // translation yet. With yield_limit > 0 (clusters.yield), a member with
   // the obstacle (the pillar) in its support whose own move in one
-  // iteration reaches the limit, across its body's bed normal
-  // (the bed's push holds a body up and breaks nothing) and on the
-  // fluidization rule's components, leaves its body for the rest of the step.
+  // iteration reaches the limit, across its body's bed normal (the bed's
+  // push holds a body up and breaks nothing) and on the fluidization rule's
+  // components, leaves its body for the rest of the step.
   void start_rigid_correction(const Particles& p, real yield_limit, FluidizationRule rule) {
     const std::size_t count = rigid_mass_.size();
     shift_.assign(count, Vec3::Zero());
