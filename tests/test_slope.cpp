@@ -509,6 +509,25 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
              Catch::Contains("slope.gravity = froude"));
 }
 
+namespace {
+
+// The ice's mean down-slope speed, its highest centre and its count.
+struct IceStats {
+  real mean_u, top, n;
+};
+IceStats ice_stats(const Particles& p) {
+  real u = 0, n = 0, top = 0;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) {
+      u += p.v[i].x();
+      top = std::max(top, p.x[i].z());
+      n += 1;
+    }
+  return {u / n, top, n};
+}
+
+}  // namespace
+
 TEST_CASE("in the subcritical regime a block of ice slides as one body at the reference speed",
           "[slope][friction][clusters][physics]") {
   // The seed scene's slope without its pillar and inflow, in the glacier
@@ -516,9 +535,9 @@ TEST_CASE("in the subcritical regime a block of ice slides as one body at the re
   // for the steady speed U = 1 (time constant rho0 H / beta2 = 3), dt 0.15 at
   // the body-force limit, epsilon 0.06 U above g_x dt = 0.049 U. Moved as a
   // body by the correction (§1.15), the block of 10 layers slides as one
-  // cluster at U by t = 20 (measured 0.996, peak 1.019, Froude 0.30, top
-  // 5.50 on 2026-12-24; the mean's and the peak's bounds about twice their
-  // departures from U), on its bed and subcritical (docs/seed_scene.md,
+  // cluster at U by t = 20 (measured 0.996, peak 0.996, Froude 0.30, top
+  // 5.50 on 2026-12-24, the peak 1.019 before the bed held the body; the
+  // mean's and the peak's bounds about twice their departures from U), on its bed and subcritical (docs/seed_scene.md,
   // "The glacier regime"); its members moved alone, it sprays (peak 5.0: a
   // contrast, left loose). The Froude number is 0.3 times the mean, so its
   // loose bound leaves the mean's check to catch a change.
@@ -530,21 +549,15 @@ TEST_CASE("in the subcritical regime a block of ice slides as one body at the re
                 "pillar.enabled=false", "slope.length=60",
                 std::string("clusters.rigid_correction=") + (rigid ? "true" : "false")}));
     const RunSummary sum = run_scene(sc, nullptr);
-    const Particles& p = sc.particles;
-    real u = 0, n = 0, top = 0;
-    for (Index i = 0; i < p.size(); ++i)
-      if (p.kind[i] == Kind::Fluid) {
-        u += p.v[i].x();
-        top = std::max(top, p.x[i].z());
-        n += 1;
-      }
+    const IceStats ice = ice_stats(sc.particles);
+    const real n = ice.n, top = ice.top, mean = ice.mean_u;
     struct Out {
       real mean, top, froude, peak, iterations;
       Index clusters, largest, ice;
     };
-    return Out{u / n,
+    return Out{mean,
                top,
-               froude_number(u / n, sc.solver.gravity, 6),
+               froude_number(mean, sc.solver.gravity, 6),
                sum.peak_speed,
                static_cast<real>(sum.total_iterations) / static_cast<real>(sum.steps),
                sum.last.clusters,
@@ -635,14 +648,8 @@ TEST_CASE("in the subcritical regime the fed ice joins the body and slides at th
               "time.end=20", "clusters.epsilon=0.06", "pillar.enabled=false", "slope.length=60",
               "clusters.rigid_correction=true"}));
   const RunSummary sum = run_scene(sc, nullptr);
-  const Particles& p = sc.particles;
-  real u = 0, n = 0, top = 0;
-  for (Index i = 0; i < p.size(); ++i)
-    if (p.kind[i] == Kind::Fluid) {
-      u += p.v[i].x();
-      top = std::max(top, p.x[i].z());
-      n += 1;
-    }
+  const IceStats ice = ice_stats(sc.particles);
+  const real u = ice.mean_u * ice.n, n = ice.n, top = ice.top;
   const real iterations = static_cast<real>(sum.total_iterations) / static_cast<real>(sum.steps);
   INFO("ice " << n << ", mean u " << u / n << ", peak " << sum.peak_speed << ", top " << top
               << ", clusters " << sum.last.clusters << ", largest " << sum.last.largest_cluster
