@@ -72,6 +72,14 @@ if(GLACIER_NATIVE)
   check_cxx_compiler_flag(-march=native GLACIER_HAS_MARCH_NATIVE)
   if(GLACIER_HAS_MARCH_NATIVE)
     target_compile_options(glacier_core INTERFACE -march=native)
+    # GCC 12.0-12.2 (Debian 12's) flags its own AVX-512 headers: Eigen's
+    # reductions inline _mm512_extractf64x4_pd, whose `__Y = __Y` placeholder
+    # it reports as maybe uninitialized (a false positive, fixed in 12.3).
+    # Off for that compiler only, so -Werror builds on AVX-512 machines.
+    if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12
+       AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 12.3)
+      target_compile_options(glacier_warnings INTERFACE -Wno-maybe-uninitialized)
+    endif()
   else()
     message(STATUS "glacier_sph: the compiler takes no -march=native; building for its default target")
   endif()
