@@ -532,6 +532,9 @@ std::vector<ParamSpec> cluster_specs() {
                  "epsilon dt or more across its body's bed normal (on the fluidization rule's "
                  "components) leaves its body at once and moves alone for the rest of the "
                  "step; it counts as fluidized"),
+      real_param("clusters.yield_distance", "0", "spacing", 0, kInf,
+                 "with clusters.yield: the yield zone is the members whose centre lies within "
+                 "this distance of a pillar particle's (0: the kernel support, 2h)"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
   };

@@ -708,6 +708,13 @@ void read_switches(const Config& cfg, SolverParams& sp) {
                       ": clusters.yield = true is not used by scene.type = " +
                       cfg.string_value("scene.type") +
                       " (members yield against the obstacle_slope's pillar); allowed there: false");
+  // In spacings, as the slope's sizes are (its resolution is 1).
+  sp.cluster_yield_distance =
+      cfg.real_value("clusters.yield_distance") * cfg.real_value("scene.spacing");
+  if (sp.cluster_yield_distance > 0 && !sp.cluster_yield)
+    throw ConfigError(cfg.setting("clusters.yield_distance").origin +
+                      ": clusters.yield_distance = " + cfg.string_value("clusters.yield_distance") +
+                      " is used only with clusters.yield = true; allowed without it: 0");
   read_friction(cfg, sp);
 }
 

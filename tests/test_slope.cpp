@@ -503,6 +503,14 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
   CHECK_THAT(fails(dam, {"clusters.enabled=true", "clusters.rigid_correction=true",
                          "correction.linearize=false", "clusters.yield=true"}),
              Catch::Contains("clusters.yield = true is not used by scene.type = dam_break"));
+  CHECK_THAT(fails(slope, {"clusters.yield_distance=4"}),
+             Catch::Contains("clusters.yield_distance = 4 is used only with clusters.yield = true") &&
+                 Catch::Contains("obstacle_slope.ini"));
+  CHECK(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true",
+                      "clusters.yield_distance=4"}) == "no error");
+  CHECK_THAT(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true",
+                           "clusters.yield_distance=-1"}),
+             Catch::Contains("clusters.yield_distance"));
   CHECK_THAT(fails(slope, {"slope.froude=0.2"}),
              Catch::Contains("slope.froude = 0.2 is not used without slope.gravity = froude"));
   CHECK_THAT(fails(slope, {"slope.gravity=froude", "physics.gravity=0 0 -1"}),
@@ -585,23 +593,29 @@ TEST_CASE("in the subcritical regime a block of ice slides as one body at the re
   CHECK(alone.peak > 2);
 }
 
-TEST_CASE("with clusters.yield only members touching the pillar leave their body",
+TEST_CASE("with clusters.yield only members in the pillar's yield zone leave their body",
           "[slope][clusters][slow]") {
   // The glacier regime's block (above) of 15 layers sliding into the pillar,
   // moved as a body (docs/model.md §1.15). With clusters.yield a member that
   // the correction pushes by epsilon dt or more across the bed normal leaves
-  // its body, but only where the pillar is within its support: each step's
-  // yielded count is at most the number of ice particles that near the
-  // pillar. Without the key no member yields.
+  // its body, but only in the pillar's yield zone: where a pillar particle is
+  // within its support (clusters.yield_distance = 0) or within the distance
+  // given. Each step's yielded count is at most the number of ice particles
+  // that near the pillar. A wider zone frees more. Without the key no member
+  // yields.
   const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
-  auto run = [&](bool yield) {
-    Scene sc = make_scene(load_config(
-        slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
-                "time.end=11", "clusters.epsilon=0.06", "inflow.enabled=false", "ice.length=15",
-                "slope.length=60", "pillar.x=24", "clusters.rigid_correction=true",
-                std::string("clusters.yield=") + (yield ? "true" : "false")}));
+  auto run = [&](bool yield, real distance) {
+    std::vector<std::string> keys{
+        "slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
+        "time.end=11", "clusters.epsilon=0.06", "inflow.enabled=false", "ice.length=15",
+        "slope.length=60", "pillar.x=24", "clusters.rigid_correction=true",
+        std::string("clusters.yield=") + (yield ? "true" : "false")};
+    if (distance > 0) keys.push_back("clusters.yield_distance=" + std::to_string(distance));
+    Scene sc = make_scene(load_config(slope, keys));
     const Vec3 axis(24, 13, 0);
-    const real reach = 2 + 2;  // the pillar's radius plus the kernel's support
+    // The pillar's particles stand within its radius 2 of the axis; the zone
+    // reaches the support (2) or the distance beyond them.
+    const real reach = 2 + std::max<real>(2, distance);
     Index yielded = 0, worst_excess = 0, last_near = 0;
     run_scene(sc, nullptr, 0, [&](const Solver&, const Particles& p, const StepStats& st) {
       yielded += st.yielded;
@@ -622,12 +636,16 @@ TEST_CASE("with clusters.yield only members touching the pillar leave their body
     };
     return Out{yielded, worst_excess, last_near};
   };
-  const auto on = run(true);
+  const auto on = run(true, 0);
   INFO("yielded " << on.yielded << ", near the pillar at the end " << on.near);
   CHECK(on.yielded > 0);
   CHECK(on.worst_excess <= 0);
   CHECK(on.near > 0);
-  const auto off = run(false);
+  const auto wide = run(true, 5);
+  INFO("with clusters.yield_distance = 5: yielded " << wide.yielded);
+  CHECK(wide.worst_excess <= 0);
+  CHECK(wide.yielded > on.yielded);
+  const auto off = run(false, 0);
   CHECK(off.yielded == 0);
 }
 

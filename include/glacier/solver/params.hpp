@@ -45,11 +45,14 @@ struct SolverParams {
   real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]
   FluidizationRule fluidization = FluidizationRule::Any;
   bool rigid_correction = false;  ///< the correction moves clusters as bodies (§1.15)
-  /// With the rigid correction: a member touching the obstacle that the
+  /// With the rigid correction: a member in the obstacle's yield zone that the
   /// correction pushes by epsilon dt or more across its bed normal leaves its
   /// body at once (§1.15). The obstacle's particles have ids in
   /// [obstacle_id_begin, obstacle_id_end) (the scene's builder sets them).
   bool cluster_yield = false;
+  /// The yield zone: members whose centre lies within this distance of an
+  /// obstacle particle's (0: the kernel support, 2h).
+  real cluster_yield_distance = 0;
   std::uint64_t obstacle_id_begin = 0, obstacle_id_end = 0;
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <sstream>
 #include <vector>
 
@@ -263,9 +264,11 @@ class Solver {
                            prm_.exec, prm_.clusters ? &bodies : nullptr, implicit_visc);
     }
     // The rigid correction's bodies on the bed (ClusterStage::support_bodies).
-    if (prm_.clusters && prm_.correction && prm_.rigid_correction)
+    if (prm_.clusters && prm_.correction && prm_.rigid_correction) {
+      if (yield_zone_beyond_support() && obstacle_points_.empty()) gather_obstacle(p);
       clusters_.support_bodies(p, [&](Index i) { return bed_contact(p, i); },
                                prm_.rho0 * (1 - prm_.correction_params.tolerance));
+    }
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
     });
@@ -370,8 +373,9 @@ class Solver {
 
   // The bed's normal at fluid particle i (from the bed into the ice), from
   // its bed neighbours (friction.hpp's BedContactTerm), zero where it has
-  // none; and whether the obstacle (SolverParams::obstacle_id_begin) is
-  // within its support.
+  // none; and whether it lies in the obstacle's yield zone (the obstacle,
+  // SolverParams::obstacle_id_begin, within its support or within
+  // cluster_yield_distance).
   BedContact bed_contact(const Particles& p, Index i) const {
     const BedContactTerm term{p.kind.data(),           p.id.data(),           p.mass.data(),
                               p.rho.data(),            prm_.friction,         prm_.obstacle_id_begin,
@@ -386,7 +390,38 @@ class Solver {
                                                        term.self(i));
     }
     const Vec3 g(s.gx, s.gy, s.gz);
-    return {s.gamma > 0 && g.norm() > 0 ? Vec3(-g.normalized()) : Vec3::Zero(), s.obstacle > 0};
+    const bool zone = s.obstacle > 0 || (yield_zone_beyond_support() && near_obstacle(p.x[i]));
+    return {s.gamma > 0 && g.norm() > 0 ? Vec3(-g.normalized()) : Vec3::Zero(), zone};
+  }
+
+  // clusters.yield_distance beyond the kernel support: the zone is found
+  // from the obstacle's particles, which do not move (gather_obstacle, once).
+  bool yield_zone_beyond_support() const {
+    return prm_.cluster_yield && prm_.cluster_yield_distance > kernel_.support();
+  }
+  void gather_obstacle(const Particles& p) {
+    obstacle_lo_ = Vec3::Constant(std::numeric_limits<real>::infinity());
+    obstacle_hi_ = -obstacle_lo_;
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Boundary || p.id[i] < prm_.obstacle_id_begin ||
+          p.id[i] >= prm_.obstacle_id_end)
+        continue;
+      obstacle_points_.push_back(p.x[i]);
+      obstacle_lo_ = obstacle_lo_.cwiseMin(p.x[i]);
+      obstacle_hi_ = obstacle_hi_.cwiseMax(p.x[i]);
+    }
+  }
+  bool near_obstacle(const Vec3& x) const {
+    const real d = prm_.cluster_yield_distance;
+    if (obstacle_points_.empty()) return false;
+    // Outside the obstacle's box grown by d: not near (the box's centre's
+    // nearest image stands in for the box's).
+    const Vec3 mid = (obstacle_lo_ + obstacle_hi_) / 2, half = (obstacle_hi_ - obstacle_lo_) / 2;
+    const Vec3 off = grid_.displacement(x, mid).cwiseAbs() - half;
+    if ((off.array() > d).any()) return false;
+    for (const Vec3& o : obstacle_points_)
+      if (grid_.displacement(x, o).squaredNorm() < d * d) return true;
+    return false;
   }
 
   // The provisional position, computed the same way wherever it is needed.
@@ -516,6 +551,8 @@ class Solver {
   ImplicitViscosity implicit_;
   StokesSolver stokes_;
   ClusterStage clusters_;
+  std::vector<Vec3> obstacle_points_;  ///< clusters.yield_distance: the obstacle's particles
+  Vec3 obstacle_lo_ = Vec3::Zero(), obstacle_hi_ = Vec3::Zero();  ///< and their box
   std::vector<Vec3> x_old_, x_list_, u_visc_;
   std::vector<Vec3> visc_sums_;  ///< empty but during the viscous step (the corrector's sums)
   std::vector<Index> moved_;     ///< refresh_list: the fluid particles that moved far
