@@ -504,8 +504,8 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
                          "correction.linearize=false", "clusters.yield=true"}),
              Catch::Contains("clusters.yield = true is not used by scene.type = dam_break"));
   CHECK_THAT(fails(slope, {"clusters.yield_distance=4"}),
-             Catch::Contains("clusters.yield_distance = 4 is used only with clusters.yield = true") &&
-                 Catch::Contains("obstacle_slope.ini"));
+             Catch::Contains("command line: clusters.yield_distance = 4 is used only with "
+                             "clusters.yield = true"));
   CHECK(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true",
                       "clusters.yield_distance=4"}) == "no error");
   CHECK_THAT(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true",
