@@ -457,6 +457,14 @@ std::vector<ParamSpec> friction_specs() {
                  "the steady sliding speed beta2 is derived for, beta2 = rho0 g_x H / speed^m "
                  "(g_x the down-slope gravity, H the ice or film thickness; in units of U with "
                  "scales.velocity); 0: beta2 is given"),
+      choice_param("friction.grip", {"basal", "column"},
+                   "where the law's drag acts: basal, on the ice particles with bed neighbours "
+                   "by their share of the bed's area (a pair term against the bed); column, on "
+                   "every ice particle by its share m / (rho0 H) of its column's bed area (the "
+                   "depth-integrated drag of shallow-ice models: at the obstacle slope's Re the "
+                   "ice above a fluid basal layer has no viscous grip on it). column: a flat bed "
+                   "(the obstacle slope, the film without bed.wavelength), uniform beta2, the "
+                   "explicit viscosity"),
       real_param("friction.m", "0.333333333333", "", 0, 1,
                  "weertman: the exponent m of the sliding law", true),
       real_param("friction.regularization", "1e-3", "m/s", 0, kInf,
@@ -535,6 +543,12 @@ std::vector<ParamSpec> cluster_specs() {
       real_param("clusters.yield_distance", "0", "spacing", 0, kInf,
                  "with clusters.yield: the yield zone is the members whose centre lies within "
                  "this distance of a pillar particle's (0: the kernel support, 2h)"),
+      bool_param("clusters.yield_bodies", "false",
+                 "with clusters.yield: a member with a member of another cluster within its "
+                 "kernel support yields by the same test (where two bodies slide past each "
+                 "other, which their rigid moves cannot part), and a member whose density at "
+                 "the step's start is above rho0 (1 + correction.tolerance) leaves its body at "
+                 "once (a compression inside it that its body's moves cannot undo)"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
   };

@@ -576,7 +576,7 @@ void read_correction(const Config& cfg, CorrectionParams& cp) {
 }
 
 // The friction keys but the law.
-const std::vector<std::string> kFrictionValues = {"friction.beta2", "friction.speed", "friction.m",
+const std::vector<std::string> kFrictionValues = {"friction.beta2", "friction.speed", "friction.grip", "friction.m",
                                                   "friction.regularization"};
 
 // The friction law's keys (docs/model.md §1.14), checked; beta2 itself where
@@ -673,6 +673,32 @@ void derive_friction(const Config& cfg, const SceneGeometry& geo, SolverParams& 
   f.beta2 = beta2_for_speed(f.m, sp.rho0, gx, H, speed);
 }
 
+// friction.grip = column: the ice thickness each particle's share of its
+// column's bed area is taken over, on the flat bed it needs.
+void read_grip(const Config& cfg, const SceneGeometry& geo, SolverParams& sp) {
+  FrictionParams& f = sp.friction;
+  if (f.law == FrictionLaw::Off ||
+      cfg.choice<bool>("friction.grip", {{"basal", false}, {"column", true}}) == false)
+    return;
+  const Setting& g = cfg.setting("friction.grip");
+  const auto* slope = std::get_if<SlopeSetup>(&geo);
+  const auto* film = std::get_if<FilmSetup>(&geo);
+  const bool flat_film = film && (film->length == 0 || film->amplitude == 0);
+  std::string why;
+  if (!slope && !flat_film)
+    why = "scene.type = " + cfg.string_value("scene.type") + (film ? " with an undulating bed" : "");
+  else if (!f.uniform()) why = "an expression for friction.beta2";
+  else if (sp.regime == Regime::Stokes) why = "physics.regime = stokes";
+  else if (sp.viscosity != ViscosityMethod::Explicit)
+    why = "viscosity.method = " + cfg.string_value("viscosity.method");
+  if (!why.empty())
+    throw ConfigError(g.origin + ": friction.grip = column is not supported with " + why +
+                      "; allowed: a flat bed (the obstacle slope, the film without "
+                      "bed.wavelength) with a uniform beta2 and the explicit viscosity, or "
+                      "friction.grip = basal");
+  f.column_thickness = slope ? slope->ice_thickness() : film->depth();
+}
+
 // The solver's switches: viscosity, walls, correction, clusters, the lists.
 void read_switches(const Config& cfg, SolverParams& sp) {
   sp.viscosity =
@@ -715,6 +741,11 @@ void read_switches(const Config& cfg, SolverParams& sp) {
     throw ConfigError(cfg.setting("clusters.yield_distance").origin +
                       ": clusters.yield_distance = " + cfg.string_value("clusters.yield_distance") +
                       " is used only with clusters.yield = true; allowed without it: 0");
+  sp.cluster_yield_bodies = cfg.bool_value("clusters.yield_bodies");
+  if (sp.cluster_yield_bodies && !sp.cluster_yield)
+    throw ConfigError(cfg.setting("clusters.yield_bodies").origin +
+                      ": clusters.yield_bodies = true is used only with clusters.yield = true; "
+                      "allowed without it: false");
   read_friction(cfg, sp);
 }
 
@@ -837,6 +868,7 @@ SceneParams scene_params(const Config& cfg) {
     sp.gravity =
         slope_froude_gravity(std::get<SlopeSetup>(p.geometry), cfg.real_value("slope.froude"));
   derive_friction(cfg, p.geometry, sp);
+  read_grip(cfg, p.geometry, sp);
   p.time_stepping = read_time_stepping(cfg, sp.dt);
   p.end_time = cfg.real_value("time.end");
   p.speed_factor = cfg.real_value("watchdog.speed_factor");

@@ -5,6 +5,8 @@
 #include <random>
 
 #include "glacier/physics/clusters.hpp"
+#include "glacier/scene/lattice.hpp"
+#include "glacier/solver/cluster_stage.hpp"
 
 using namespace glacier;
 
@@ -167,4 +169,65 @@ TEST_CASE("velocity matching and both fluidization rules", "[clusters]") {
   // Below eps on every component: neither.
   CHECK_FALSE(fluidizes(Vec3(1.05, 0.95, 1.0), prev, eps, FluidizationRule::Any));
   CHECK_FALSE(fluidizes(Vec3(1.05, 0.95, 1.0), prev, eps, FluidizationRule::All));
+}
+
+TEST_CASE("clusters.yield_bodies frees the members touching another body or compressed in theirs",
+          "[clusters]") {
+  // Two rigid bodies of 3 x 3 x 3 members side by side, their facing layers
+  // one spacing apart (s = h = 1, the support 2): the members with a member
+  // of the other body within the support are the two facing layers, 9 each
+  // (the next layer lies exactly 2 away). One correction move pushes every member by twice the yield
+  // limit across (no bed here): marked, the 18 facing members yield; left
+  // unmarked (clusters.yield_bodies off), none does, as no obstacle is near.
+  // The same over a whole list and a split one (each pair visited once).
+  for (bool split : {false, true}) {
+    Particles p;
+    std::uint64_t id = 0;
+    add_lattice(p, Kind::Fluid, Vec3(0.5, 0.5, 0.5), 3, 3, 3, 1, 1, id);
+    add_lattice(p, Kind::Fluid, Vec3(3.5, 0.5, 0.5), 3, 3, 3, 1, 1, id);
+    for (Index i = 0; i < p.size(); ++i) {
+      p.cluster[i] = i < 27 ? 0 : 1;
+      p.cluster_size[i] = 27;
+    }
+    GridSpec gs;
+    gs.radius = 2.2;
+    NeighborGrid grid(gs);
+    grid.build(p.x, Exec::Serial);
+    NeighborList nl;
+    grid.build_list(p.x, nl, Exec::Serial, &p.kind, split);
+    const real dt = 0.1, limit = 0.01;
+    const std::vector<Vec3> x_old = p.x;  // at rest: x* = x_old
+    for (bool marked : {false, true}) {
+      INFO((split ? "split list, " : "whole list, ") << (marked ? "marked" : "not marked"));
+      Particles q = p;
+      ClusterStage stage;
+      stage.rigid_velocities(q);
+      stage.support_bodies(q, [](Index) { return BedContact{Vec3::Zero(), false}; }, 1);
+      if (marked) stage.mark_body_contacts(q, nl, grid, 2);
+      stage.start_rigid_correction(q, limit, FluidizationRule::Any);
+      for (Index i = 0; i < q.size(); ++i) q.x[i] = x_old[i] + Vec3(0, 2 * limit, 0);
+      stage.rigid_move(q, x_old, dt);
+      Index facing = 0;
+      for (Index i = 0; i < q.size(); ++i)
+        if (q.cluster[i] == kNoCluster) {
+          CHECK((x_old[i].x() == 2.5 || x_old[i].x() == 3.5));
+          ++facing;
+        }
+      CHECK(stage.yielded() == (marked ? 18 : 0));
+      CHECK(facing == stage.yielded());
+    }
+    // A member left compressed inside its body (density above the given
+    // bound at the step's start) leaves it before the first move; the rest
+    // stay, the body's mass without it.
+    Particles q = p;
+    q.rho[13] = 1.002;  // body 0's centre
+    ClusterStage stage;
+    stage.rigid_velocities(q);
+    stage.support_bodies(q, [](Index) { return BedContact{Vec3::Zero(), false}; }, 1);
+    stage.start_rigid_correction(q, limit, FluidizationRule::Any, 1.001);
+    CHECK(stage.yielded() == 1);
+    CHECK(q.cluster[13] == kNoCluster);
+    stage.start_rigid_correction(q, limit, FluidizationRule::Any, 0);  // off: none
+    CHECK(stage.yielded() == 0);
+  }
 }

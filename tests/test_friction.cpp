@@ -111,6 +111,51 @@ TEST_CASE("a sliding slab reaches the analytic sliding speed: linear law",
   CHECK(prof.u.front() > 4 * film_velocity(f, film_solver(FrictionParams{}), prof.z.front()));
 }
 
+TEST_CASE("with the column grip every particle of a film slides as the law's slab",
+          "[friction][physics]") {
+  // friction.grip = column (docs/model.md §1.14): each particle carries
+  // m / (rho0 delta) of its column's bed area, so each feels g_x minus the
+  // law's drag beta2 u / (rho0 delta), whatever its height. From rest the
+  // film then slides as one: the viscous term sees a uniform field (the bed
+  // is free-slip in it under a friction law) and the correction a rigid
+  // translation, but for the bed lattice's bumps that the basal layer slides
+  // over. The backward-Euler step gives every particle
+  // u_{n+1} = (u_n + g_x dt) / (1 + dt beta2 / (rho0 delta)), which tends to
+  // the law's speed U = 0.5 here. Measured (2026-12-24) at t = 1 (u = 0.4908,
+  // four time constants): every particle within 0.56 % of it, the basal layer
+  // fastest (0.493; at t = 0.2 it was the slowest, 3.5 % behind, the bumps'
+  // push changing sign as the film crosses them); the bound is twice that.
+  // With the basal grip the same film shears instead (contrast: its surface
+  // at 1.13, its base at 0.42).
+  const FilmSetup f = film();
+  const real U = 0.5, gx = 2, end = 1.0;
+  FrictionParams fr = law(FrictionLaw::Linear, beta2_for_speed(1, 1, gx, f.depth(), U), 1);
+  fr.column_thickness = f.depth();
+  Scene sc = make_film(f, film_solver(fr), end);
+  const RunSummary sum = run_scene(sc, nullptr);
+  const real dt = sc.solver.dt, c = dt * fr.beta2 / (sc.solver.rho0 * f.depth());
+  real u = 0;
+  for (long n = 0; n < sum.steps; ++n) u = (u + gx * dt) / (1 + c);
+  real worst = 0, cross = 0;  // cross: the correction's bounce on the bed, not the grip's
+  for (Index i = 0; i < sc.particles.size(); ++i) {
+    if (sc.particles.kind[i] != Kind::Fluid) continue;
+    const Vec3& v = sc.particles.v[i];
+    worst = std::max(worst, std::abs(v.x() - u));
+    cross = std::max({cross, std::abs(v.y()), std::abs(v.z())});
+  }
+  INFO("after " << sum.steps << " steps: the recursion's u " << u << ", worst departure " << worst
+                << ", largest cross-flow speed " << cross << ", iterations " << sum.total_iterations);
+  CHECK(u > 0.3 * U);  // well on its way to U
+  CHECK(worst < 0.011 * u);
+  FrictionParams basal = fr;
+  basal.column_thickness = 0;
+  Scene sb = make_film(f, film_solver(basal), end);
+  run_scene(sb, nullptr);
+  const FilmProfile prof = measure_film(sb.particles, f, sb.solver);
+  INFO("basal grip: base " << prof.u.front() << ", surface " << prof.u.back());
+  CHECK(prof.u.back() > prof.u.front() + 0.1 * u);
+}
+
 TEST_CASE("a sliding slab reaches the analytic sliding speed: Weertman",
           "[friction][physics][slow]") {
   // m = 1/3, beta2 for u_b = 0.5: an error of 1 % in the basal traction

@@ -511,6 +511,19 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
   CHECK_THAT(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true",
                            "clusters.yield_distance=-1"}),
              Catch::Contains("clusters.yield_distance"));
+  CHECK_THAT(fails(slope, {"clusters.yield_bodies=true"}),
+             Catch::Contains("command line: clusters.yield_bodies = true is used only with "
+                             "clusters.yield = true"));
+  CHECK(fails(slope, {"clusters.yield=true", "clusters.rigid_correction=true",
+                      "clusters.yield_bodies=true"}) == "no error");
+  CHECK_THAT(fails(slope, {"friction.law=linear", "friction.beta2=1 + x / L",
+                           "friction.grip=column"}),
+             Catch::Contains("friction.grip = column is not supported with an expression for "
+                             "friction.beta2"));
+  CHECK_THAT(fails(dam, {"friction.grip=column"}),
+             Catch::Contains("friction.grip = column is not used with friction.law = off"));
+  CHECK(fails(slope, {"friction.law=linear", "friction.speed=1", "friction.grip=column"}) ==
+        "no error");
   CHECK_THAT(fails(slope, {"slope.froude=0.2"}),
              Catch::Contains("slope.froude = 0.2 is not used without slope.gravity = froude"));
   CHECK_THAT(fails(slope, {"slope.gravity=froude", "physics.gravity=0 0 -1"}),

@@ -51,6 +51,9 @@ struct FrictionParams {
   /// [bed_id_begin, bed_id_end) (the scene's builder sets them).
   std::uint64_t bed_id_begin = 0, bed_id_end = 0;
   real spacing = 0;  ///< the lattice spacing s of the ice and the bed (the builder sets it)
+  /// friction.grip = column: the ice thickness H whose column's bed area each
+  /// ice particle shares by its mass (m_i / (rho0 H)); 0: the basal grip.
+  real column_thickness = 0;
   bool on() const { return law != FrictionLaw::Off && (beta2 > 0 || beta2_field); }
   bool is_bed(std::uint64_t id) const { return id >= bed_id_begin && id < bed_id_end; }
   bool uniform() const { return !beta2_field; }
@@ -241,6 +244,20 @@ inline void apply_basal_friction(Particles& p, const NeighborList& nl, const Nei
     const real beta2 = law.uniform() ? law.beta2 : real(1);  // else inside area[c]
     slide_on_bed(law, p.v[i], n, dt * beta2 * area[c] / (*bodies->mass)[c]);
   }
+}
+
+/// friction.grip = column (docs/model.md §1.14): the law's drag on every ice
+/// particle, each carrying its column's bed area by its mass, m_i / (rho0 H)
+/// (a column of the ice's thickness H then carries its bed area exactly),
+/// tangential to the flat bed of normal n. Every particle of a cluster has
+/// its cluster's velocity and the same coefficient (beta^2 uniform), so the
+/// cluster stays one velocity.
+inline void apply_column_friction(Particles& p, const FrictionParams& law, real rho0, const Vec3& n,
+                                  real dt, Exec exec) {
+  const real dtc = dt * law.beta2 / (rho0 * law.column_thickness);
+  parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
+    if (p.kind[i] == Kind::Fluid) slide_on_bed(law, p.v[i], n, dtc);
+  });
 }
 
 }  // namespace glacier

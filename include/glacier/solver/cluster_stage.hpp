@@ -112,18 +112,32 @@ class ClusterStage {
   }
 
   // Before the correction's first iteration (after support_bodies): no
-  // translation yet. With yield_limit > 0 (clusters.yield), a member with
-  // the obstacle (the pillar) in its support whose own move in one
+  // translation yet. With yield_limit > 0 (clusters.yield), a member in the
+  // obstacle's (the pillar's) yield zone, or touching another cluster where
+  // mark_body_contacts marked it, whose own move in one
   // iteration reaches the limit, across its body's bed normal (the bed's
   // push holds a body up and breaks nothing) and on the fluidization rule's
   // components, leaves its body for the rest of the step.
-  void start_rigid_correction(const Particles& p, real yield_limit, FluidizationRule rule) {
+  //
+  // With `compressed` > 0 (clusters.yield_bodies), a member whose density
+  // at the step's start is above it (rho0 (1 + tolerance)) leaves its body at
+  // once: its body's moves cannot undo a compression inside it (left where
+  // bodies merged while the correction had not converged) or against
+  // another body.
+  void start_rigid_correction(Particles& p, real yield_limit, FluidizationRule rule,
+                              real compressed = 0) {
     const std::size_t count = rigid_mass_.size();
     shift_.assign(count, Vec3::Zero());
     yield_limit_ = yield_limit;
     yield_rule_ = rule;
     const bool yields = yield_limit > 0 && count > 0;
     yielded_.assign(yields ? static_cast<std::size_t>(p.size()) : 0, 0);
+    if (!yields || !(compressed > 0)) return;
+    for (Index i = 0; i < p.size(); ++i) {
+      const std::int32_t c = p.cluster[i];
+      if (c == kNoCluster || p.kind[i] != Kind::Fluid || !(p.rho[i] > compressed)) continue;
+      leave(p, i, c);
+    }
   }
 
   // After each move of the correction: the members of a cluster moved from
@@ -146,14 +160,11 @@ class ClusterStage {
       const std::int32_t c = p.cluster[i];
       if (c == kNoCluster || p.kind[i] != Kind::Fluid) continue;
       const Vec3 d = p.x[i] - (x_old[i] + dt * p.v[i] + shift_[c]);
-      if (yields && (member_support_[i] & kTouchesObstacle)) {
+      if (yields && (member_support_[i] & (kTouchesObstacle | kTouchesBody))) {
         const Vec3& n = support_normal_[c];  // a unit vector, or zero off the bed
         const Vec3 across = d - d.dot(n) * n;
         if (fluidizes(across, Vec3::Zero(), yield_limit_, yield_rule_)) {
-          yielded_[i] = 1;
-          p.cluster[i] = kNoCluster;
-          rigid_mass_[c] -= p.mass[i];
-          if (member_support_[i] & kOnBed) support_mass_[c] -= p.mass[i];
+          leave(p, i, c);
           continue;
         }
       }
@@ -238,7 +249,38 @@ class ClusterStage {
            yielded_.capacity() + member_support_.capacity();
   }
 
+  // After support_bodies, for clusters.yield_bodies: the members with a
+  // member of another cluster within `reach` (the kernel support) may yield
+  // as the pillar's do (rigid_move). Each fluid pair is visited once: over
+  // the forward entries of a split list, else over whole lists.
+  void mark_body_contacts(const Particles& p, const NeighborList& nl, const NeighborGrid& grid,
+                          real reach) {
+    const real r2 = reach * reach;
+    auto mark = [&](Index i, Index j) {
+      if (p.kind[j] != Kind::Fluid) return;
+      const std::int32_t a = p.cluster[i], b = p.cluster[j];
+      if (a == kNoCluster || b == kNoCluster || a == b) return;
+      if (grid.displacement(p.x[i], p.x[j]).squaredNorm() >= r2) return;
+      member_support_[i] |= kTouchesBody;
+      member_support_[j] |= kTouchesBody;
+    };
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid || p.cluster[i] == kNoCluster) continue;
+      const Index* js = nl.neighbors(i);
+      const Index count = nl.split.on ? nl.split.forward[i] : nl.counts[i];
+      for (Index k = 0; k < count; ++k) mark(i, js[k]);
+    }
+  }
+
  private:
+  // Member i yields: it leaves cluster c for the rest of the step.
+  void leave(Particles& p, Index i, std::int32_t c) {
+    yielded_[i] = 1;
+    p.cluster[i] = kNoCluster;
+    rigid_mass_[c] -= p.mass[i];
+    if (member_support_[i] & kOnBed) support_mass_[c] -= p.mass[i];
+  }
+
   UnionFind uf_;
   ClusterSet clusters_;
   std::vector<std::uint8_t> eligible_;
@@ -250,9 +292,9 @@ class ClusterStage {
   // The rigid correction's: per cluster.
   std::vector<Vec3> shift_, sum_, support_normal_;
   std::vector<real> support_mass_, support_density_;
-  // Per particle: a member with a bed neighbour (kOnBed), with the obstacle
-  // in its support (kTouchesObstacle).
-  static constexpr std::uint8_t kOnBed = 1, kTouchesObstacle = 2;
+  // Per particle: a member with a bed neighbour (kOnBed), in the obstacle's
+  // yield zone (kTouchesObstacle), touching another cluster (kTouchesBody).
+  static constexpr std::uint8_t kOnBed = 1, kTouchesObstacle = 2, kTouchesBody = 4;
   std::vector<std::uint8_t> member_support_;
   // clusters.yield: the limit (0: off), the rule, per particle whether it
   // yielded this step.

@@ -53,6 +53,9 @@ struct SolverParams {
   /// The yield zone: members whose centre lies within this distance of an
   /// obstacle particle's (0: the kernel support, 2h).
   real cluster_yield_distance = 0;
+  /// ... and members touching another cluster (where bodies slide past each
+  /// other) yield by the same test.
+  bool cluster_yield_bodies = false;
   std::uint64_t obstacle_id_begin = 0, obstacle_id_end = 0;
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)

@@ -258,7 +258,9 @@ class Solver {
     // With the implicit viscosity the fluid was slid inside its system, and
     // only the clusters are left.
     const bool implicit_visc = prm_.viscosity == ViscosityMethod::Implicit && prm_.nu > 0;
-    if (prm_.friction.on() && (!implicit_visc || prm_.clusters)) {
+    if (prm_.friction.on() && prm_.friction.column_thickness > 0) {
+      apply_column_friction(p, prm_.friction, prm_.rho0, Vec3::UnitZ(), dt, prm_.exec);
+    } else if (prm_.friction.on() && (!implicit_visc || prm_.clusters)) {
       const FrictionBodies bodies = clusters_.bodies(p);
       apply_basal_friction(p, list_, grid_, kernel_, prm_.friction, bed_column_weight_, dt,
                            prm_.exec, prm_.clusters ? &bodies : nullptr, implicit_visc);
@@ -268,6 +270,8 @@ class Solver {
       if (yield_zone_beyond_support() && obstacle_points_.empty()) gather_obstacle(p);
       clusters_.support_bodies(p, [&](Index i) { return bed_contact(p, i); },
                                prm_.rho0 * (1 - prm_.correction_params.tolerance));
+      if (prm_.cluster_yield_bodies)
+        clusters_.mark_body_contacts(p, list_, grid_, kernel_.support());
     }
     parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] == Kind::Fluid) p.x[i] = provisional(x_old_[i], p.v[i], dt);
@@ -285,7 +289,9 @@ class Solver {
     const bool rigid = prm_.clusters && prm_.rigid_correction;
     if (rigid)
       clusters_.start_rigid_correction(
-          p, prm_.cluster_yield ? prm_.cluster_epsilon * prm_.dt : real(0), prm_.fluidization);
+          p, prm_.cluster_yield ? prm_.cluster_epsilon * prm_.dt : real(0), prm_.fluidization,
+          prm_.cluster_yield_bodies ? prm_.rho0 * (1 + prm_.correction_params.tolerance)
+                                    : real(0));
     auto rigid_move = [&] { clusters_.rigid_move(p, x_old_, prm_.dt); };
     const CorrectionStats cs = corrector_.apply(
         p, list_, grid_, kernel_, prm_.rho0, prm_.correction_params, prm_.exec, refresh,
