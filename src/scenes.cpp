@@ -576,7 +576,8 @@ void read_correction(const Config& cfg, CorrectionParams& cp) {
 }
 
 // The friction keys but the law.
-const std::vector<std::string> kFrictionValues = {"friction.beta2", "friction.speed", "friction.grip", "friction.m",
+const std::vector<std::string> kFrictionValues = {"friction.beta2", "friction.speed",
+                                                  "friction.grip", "friction.m",
                                                   "friction.regularization"};
 
 // The friction law's keys (docs/model.md §1.14), checked; beta2 itself where
