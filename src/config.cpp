@@ -331,6 +331,11 @@ std::vector<ParamSpec> physics_specs() {
       vec3_param(
           "physics.gravity", "2 0 -11.3426", "m/s^2",
           "body force per unit mass; for the film, x is down the slope and z normal to the bed"),
+      real_param("physics.gravity_ramp", "0", "s", 0, kInf,
+                 "inertial regime: gravity rises from 0 to physics.gravity over this time as "
+                 "(1 - cos(pi t / T)) / 2, so that a scene starting from a lattice settles into "
+                 "the correction's equilibrium without a start-up jolt (0: full gravity from "
+                 "the first step; with scales.velocity: in units of L / U)"),
       choice_param("physics.wall_velocity", {"mirrored", "own"},
                    "wall velocity seen by the viscous term: mirrored (no-slip on the interface) "
                    "or the particles' own (no-slip on the first boundary layer)"),
@@ -394,6 +399,12 @@ std::vector<ParamSpec> correction_specs() {
                  "0: no such test)"),
       int_param("correction.min_iterations", "0", 0, 1e6, "iterations made at least"),
       int_param("correction.max_iterations", "100", 0, 1e6, "iteration cap"),
+      choice_param("correction.wall_lambda", {"shepard", "linear"},
+                   "the lambda a boundary particle carries into the displacement: the "
+                   "Shepard average of the fluid's around it, felt only by compressed fluid; or "
+                   "the fluid's lambda fitted linearly around it, felt by every fluid particle, "
+                   "free surface included (a column at rest beside side walls stays at rest; "
+                   "about 2x the cost of a wall pass; not with shift_weight = paper)"),
       bool_param("correction.clamp", "true",
                  "correct compression only (keeps free surfaces from clumping)"),
       real_param("correction.omega", "0.6", "", 0, 1,

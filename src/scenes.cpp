@@ -573,6 +573,13 @@ void read_correction(const Config& cfg, CorrectionParams& cp) {
       {{"jacobi", LinearUpdate::Jacobi}, {"orthomin", LinearUpdate::Orthomin}});
   cp.shift_weight = cfg.choice<ShiftWeight>(
       "correction.shift_weight", {{"kernel", ShiftWeight::Kernel}, {"paper", ShiftWeight::Paper}});
+  cp.wall_lambda = cfg.choice<WallLambda>(
+      "correction.wall_lambda", {{"shepard", WallLambda::Shepard}, {"linear", WallLambda::Linear}});
+  if (cp.wall_lambda == WallLambda::Linear && cp.method == CorrectionMethod::GradientShift &&
+      cp.shift_weight == ShiftWeight::Paper)
+    throw ConfigError(cfg.setting("correction.wall_lambda").origin +
+                      ": correction.wall_lambda = linear is not used by correction.shift_weight = "
+                      "paper (its shift reads no wall lambda); allowed there: shepard");
 }
 
 // The friction keys but the law.
@@ -766,8 +773,13 @@ void read_stokes(const Config& cfg, SceneType type, SolverParams& sp) {
                       cfg.string_value("scene.type") +
                       "; allowed there: inertial (the Stokes "
                       "regime runs the film scene)");
-  reject_unused(cfg, {"physics.nu", "viscosity.", "scales."},
-                by + " (the viscosity is the rheology's, the units metres, years and pascals)");
+  // reject_unused puts the space before its reason itself.
+  const std::string unused_by = by.substr(1);
+  reject_unused(
+      cfg, {"physics.nu", "viscosity.", "scales."},
+      unused_by + " (the viscosity is the rheology's, the units metres, years and pascals)");
+  reject_unused(cfg, {"physics.gravity_ramp"},
+                unused_by + " (a Stokes flow has no inertia: each step balances the full gravity)");
   if (sp.clusters)
     throw ConfigError(cfg.setting("clusters.enabled").origin + ": clusters.enabled = true" + by +
                       " is not supported (the group formation is a model of the inertial step); "
@@ -858,6 +870,7 @@ SceneParams scene_params(const Config& cfg) {
   sp.nu = units.nu;
   sp.gravity = units.gravity;
   sp.dt = cfg.real_value("time.dt") / (r * r);
+  sp.gravity_ramp = cfg.real_value("physics.gravity_ramp");
   read_switches(cfg, sp);
   read_stokes(cfg, type, sp);
   if (!bed_scene) sp.friction = FrictionParams{};  // no bed to slide on

@@ -1,7 +1,10 @@
 // Density uniformization: convergence from a disordered lattice, no motion at
 // rest density, the iteration cap.
+#include <Eigen/SVD>
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <random>
+#include <vector>
 
 #include "glacier/correction/corrector.hpp"
 #include "glacier/scene/lattice.hpp"
@@ -214,6 +217,42 @@ void reference_constraint(const Particles& p, const CubicSpline& k, real rho0,
   }
 }
 
+// WallLambda::Linear's value at boundary particle b, by another route than
+// the code's: the singular value decomposition of the weighted, centred
+// offsets of b's fluid neighbours (rows sqrt(W_bj / sum W) (r_j - r_mean)),
+// whose squared singular values are the spread's variances; directions that
+// spread by less than 0.05 h^2 are left out, as documented.
+real reference_fit(const Particles& p, const CubicSpline& k, const std::vector<real>& lambda,
+                   Index b, const std::vector<Index>& fluid) {
+  const auto m = static_cast<Eigen::Index>(fluid.size());
+  real ws = 0, lm = 0;
+  Vec3 rm = Vec3::Zero();
+  for (Index j : fluid) {
+    const real w = k.W((p.x[b] - p.x[j]).norm());
+    ws += w;
+    lm += w * lambda[j];
+    rm += w * (p.x[j] - p.x[b]);
+  }
+  lm /= ws;
+  rm /= ws;
+  Eigen::MatrixXd a(m, 3);
+  Eigen::VectorXd f(m);
+  for (Eigen::Index r = 0; r < m; ++r) {
+    const Index j = fluid[static_cast<std::size_t>(r)];
+    const real sw = std::sqrt(k.W((p.x[b] - p.x[j]).norm()) / ws);
+    a.row(r) = sw * (p.x[j] - p.x[b] - rm).transpose();
+    f(r) = sw * (lambda[j] - lm);
+  }
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd(a, Eigen::ComputeThinU | Eigen::ComputeThinV);
+  Vec3 g = Vec3::Zero();
+  for (int q = 0; q < static_cast<int>(svd.singularValues().size()); ++q) {
+    const real sv = svd.singularValues()(q);
+    if (sv * sv > 0.05 * k.h * k.h)
+      g += svd.matrixV().col(q) * (svd.matrixU().col(q).dot(f) / sv);
+  }
+  return lm - g.dot(rm);
+}
+
 // Checks that `moved` is `start` after one update with lambda_i = -omega C_i /
 // denom_i, pair by pair; returns the largest displacement.
 // `rel` is the rounding allowed per unit of the terms' summed magnitude.
@@ -232,16 +271,20 @@ real check_reference_update(const Particles& start, const Particles& moved, cons
   }
   REQUIRE(compressed > 10);
   REQUIRE(free_of_compression > 10);
+  const bool linear = prm.wall_lambda == WallLambda::Linear;
   for (Index i = 0; i < n; ++i) {
     if (p.kind[i] != Kind::Boundary) continue;
     real s = 0, ws = 0;
+    std::vector<Index> fluid;
     for (Index j = 0; j < n; ++j) {
       const real r = (p.x[i] - p.x[j]).norm();
       if (p.kind[j] != Kind::Fluid || r >= support) continue;
       s += k.W(r) * lambda[j];
       ws += k.W(r);
+      fluid.push_back(j);
     }
     lambda[i] = ws > 0 ? s / ws : 0;
+    if (linear && ws > 0) lambda[i] = std::min(reference_fit(p, k, lambda, i, fluid), real(0));
   }
   real worst = 0;
   for (Index i = 0; i < n; ++i) {
@@ -255,7 +298,7 @@ real check_reference_update(const Particles& start, const Particles& moved, cons
       const Vec3 rij = p.x[i] - p.x[j];
       const real r = rij.norm();
       if (j == i || r >= support) continue;
-      const real lj = (p.kind[j] == Kind::Fluid || lambda[i] != 0) ? lambda[j] : real(0);
+      const real lj = (p.kind[j] == Kind::Fluid || lambda[i] != 0 || linear) ? lambda[j] : real(0);
       const Vec3 term = p.mass[j] * (lambda[i] + lj) * k.gradW(rij, r) / rho0;
       d += term;
       magnitude += term.norm();
@@ -284,6 +327,10 @@ TEST_CASE("one position-based update matches the pair-by-pair sums", "[correctio
   CorrectionParams prm;  // clamped: compressed and uncompressed particles both occur
   prm.tolerance = 0;
   prm.max_iterations = 1;
+  // The walls' lambda: Shepard, or the linear fit, which every fluid
+  // particle feels.
+  prm.wall_lambda = GENERATE(WallLambda::Shepard, WallLambda::Linear);
+  INFO("linear walls " << (prm.wall_lambda == WallLambda::Linear));
   const real rho0 = 1;
   DensityCorrector dc;
   const CorrectionStats st = dc.apply(f.p, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);

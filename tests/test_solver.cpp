@@ -76,6 +76,31 @@ TEST_CASE("one particle falls exactly as the integrator says", "[solver]") {
   CHECK(s.time() == Approx(1.0));
 }
 
+TEST_CASE("under a gravity ramp a particle gains g dt (1 - cos(pi t / T)) / 2 each step",
+          "[solver]") {
+  // The ramp's share is taken at each step's end t_k = k dt: after n steps
+  // v_n = g dt sum_k f(t_k), with f = (1 - cos(pi t / T)) / 2 up to T and 1
+  // after it. T = 0.5 with dt = 0.01: 50 steps of ramp, 50 at full gravity.
+  Particles p;
+  p.add(Kind::Fluid, Vec3(1, 2, 3), 1, 1, 0);
+  SolverParams sp;
+  sp.dt = 0.01;
+  sp.gravity = Vec3(0.5, 0, -9.81);
+  sp.gravity_ramp = 0.5;
+  Solver s(sp);
+  real share = 0, after_first = 0;
+  for (int k = 1; k <= 100; ++k) {
+    s.step(p);
+    const real t = k * sp.dt;
+    share += t < sp.gravity_ramp ? 0.5 * (1 - std::cos(kPi * t / sp.gravity_ramp)) : 1;
+    if (k == 1) after_first = p.v[0].norm() / (sp.gravity.norm() * sp.dt);
+  }
+  CHECK(after_first == Approx(0.5 * (1 - std::cos(kPi * 0.02))));  // 9.9e-4 of full gravity
+  CHECK((p.v[0] - sp.gravity * sp.dt * share).norm() < 1e-10);
+  // 25 steps' worth short of free fall: the ramp's mean share is one half.
+  CHECK(share == Approx(75.5).epsilon(1e-12));
+}
+
 TEST_CASE("an empty scene steps", "[solver]") {
   Particles p;
   SolverParams sp;
@@ -635,12 +660,22 @@ ColumnResult run_column(Scene& sc, const ColumnSetup& c, bool side_walls) {
   r.wall_sink = band0 - wall_band_height(sc.particles, c);
   return r;
 }
-}  // namespace
 
-TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][physics][slow]") {
-  // 8 x 8 x 20 fluid on a three-layer floor, periodic sideways, g = 1, nu = 1,
-  // dt = 0.05, 200 steps.
-  const ColumnSetup c = column_setup();
+// The settings under which a column stays at rest at every step
+// (configs/column_at_rest.ini, docs/validation.md): the walls' lambda fitted linearly
+// (every fluid particle feels the walls), gravity ramped in over t = 5 (100
+// steps), and a correction converged to 1e-6, so that the compression the
+// clamp leaves unresisted is 1e-6, not 1e-3. Chebyshev acceleration keeps
+// that to about 95 iterations a step.
+void set_at_rest(SolverParams& sp) {
+  sp.gravity_ramp = 5;
+  sp.correction_params.wall_lambda = WallLambda::Linear;
+  sp.correction_params.tolerance = 1e-6;
+  sp.correction_params.chebyshev_rho = 0.98;
+  sp.correction_params.max_iterations = 300;
+}
+
+Scene make_floor_column(const ColumnSetup& c) {
   Scene sc;
   std::uint64_t id = 0;
   add_lattice(sc.particles, Kind::Fluid, Vec3(0.5, 0.5, 0.5), c.nx, c.ny, c.nz, 1, 1, id);
@@ -652,6 +687,15 @@ TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][phy
   sc.solver.periodic = {true, true, false};
   sc.solver.domain_hi = Vec3(c.nx, c.ny, 0);
   sc.end_time = kColumnDt * kColumnSteps;
+  return sc;
+}
+}  // namespace
+
+TEST_CASE("hydrostatic column under a free surface stays at rest", "[solver][physics][slow]") {
+  // 8 x 8 x 20 fluid on a three-layer floor, periodic sideways, g = 1, nu = 1,
+  // dt = 0.05, 200 steps, the default settings.
+  const ColumnSetup c = column_setup();
+  Scene sc = make_floor_column(c);
   const ColumnResult r = run_column(sc, c, false);
   const real scale = std::sqrt(kColumnG * c.nz);
   INFO("max speed " << r.max_speed << " = " << r.max_speed / scale << " sqrt(gH); peak "
@@ -690,6 +734,67 @@ TEST_CASE("hydrostatic column in a closed-sided box", "[solver][physics][slow]")
   CHECK(std::abs(r.wall_sink) < 0.1 * c.spacing);
   CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
   CHECK_FALSE(r.inside_wall);
+}
+
+TEST_CASE("a column at rest stays within 1e-3 sqrt(gH) at every step on a floor and in a box",
+          "[solver][physics][slow]") {
+  // The largest fluid speed of each of the 200 steps, the 100 of the ramp
+  // included, under set_at_rest. Measured (2026-12-24), in sqrt(gH): floor
+  // only 7.8e-4 at step 9 (the column settles by 1e-6 while gravity rises)
+  // and 1.6e-7 over steps 101-200; boxed 9.15e-4 at step 81 and 8.6e-4 over
+  // steps 101-200, the fluid beside the walls. The bound is the one the
+  // column is asked to meet, 1e-3: 9 % above the boxed measurement, and the
+  // default walls (the test above) give 2e-2. The walls' fit is what holds
+  // it: with the Shepard walls and these settings the boxed column reaches
+  // 2e-2 again (docs/validation.md).
+  const ColumnSetup c = column_setup();
+  const real scale = std::sqrt(kColumnG * c.nz);
+  for (const bool box : {false, true}) {
+    Scene sc = box ? make_test_column(c) : make_floor_column(c);
+    set_at_rest(sc.solver);
+    const ColumnResult r = run_column(sc, c, box);
+    INFO((box ? "boxed" : "floor only") << ": peak " << r.peak_speed / scale << " sqrt(gH) at step "
+                                        << r.peak_step << ", over steps 101-200 "
+                                        << r.late_peak / scale << ", wall band sank "
+                                        << r.wall_sink);
+    CHECK(r.peak_speed < 1e-3 * scale);
+    CHECK(r.worst_error <= sc.solver.correction_params.tolerance);
+    CHECK_FALSE(r.inside_wall);
+    if (box) CHECK(std::abs(r.wall_sink) < 2e-3 * c.spacing);  // measured 5.9e-4
+  }
+}
+
+TEST_CASE("the column's config holds the at-rest settings, and the new keys are checked",
+          "[solver][config]") {
+  const std::string dir = std::string(GLACIER_SOURCE_DIR) + "/configs/";
+  const Scene sc = make_scene(load_config(dir + "column_at_rest.ini", {}));
+  SolverParams rest;
+  set_at_rest(rest);
+  const CorrectionParams& cp = sc.solver.correction_params;
+  CHECK(sc.solver.gravity_ramp == rest.gravity_ramp);
+  CHECK(cp.wall_lambda == rest.correction_params.wall_lambda);
+  CHECK(cp.tolerance == rest.correction_params.tolerance);
+  CHECK(cp.chebyshev_rho == rest.correction_params.chebyshev_rho);
+  CHECK(cp.max_iterations == rest.correction_params.max_iterations);
+  auto fails = [&](const std::string& file, const std::vector<std::string>& sets) {
+    try {
+      make_scene(load_config(dir + file, sets));
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  CHECK_THAT(fails("glen_slab.ini", {"physics.gravity_ramp=1"}),
+             Catch::Contains("command line: physics.gravity_ramp = 1 is not used with "
+                             "physics.regime = stokes"));
+  const std::string rest_ini = "column_at_rest.ini";
+  CHECK_THAT(fails(rest_ini, {"physics.gravity_ramp=-1"}), Catch::Contains("physics.gravity_ramp"));
+  CHECK_THAT(
+      fails(rest_ini, {"correction.method=gradient_shift", "correction.shift_weight=paper"}),
+      Catch::Contains("configs/column_at_rest.ini:16: correction.wall_lambda = linear is not used "
+                      "by correction.shift_weight = paper"));
+  CHECK_THAT(fails(rest_ini, {"correction.wall_lambda=mirror"}),
+             Catch::Contains("correction.wall_lambda") && Catch::Contains("shepard"));
 }
 
 TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver][physics]") {

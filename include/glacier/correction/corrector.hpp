@@ -120,8 +120,8 @@ class DensityCorrector {
       } else {
         // Only a displacement reads the walls' lambda: the last evaluation of
         // a step, which meets the tolerance, needs none.
-        extrapolate_boundary_lambda(p, c, cs_, exec);
-        displace_lambda(p, c, rho0, cs_, exec, emit);
+        extrapolate_boundary_lambda(p, c, prm, cs_, exec);
+        displace_lambda(p, c, rho0, prm, cs_, exec, emit);
       }
       p.x.swap(next);  // next now holds the positions one iteration back
       if (project) project();
@@ -232,8 +232,8 @@ class DensityCorrector {
         const real r2 = prm.chebyshev_rho * prm.chebyshev_rho;
         w = k == prm.chebyshev_delay ? 2 / (2 - r2) : 4 / (4 - r2 * w);
       }
-      extrapolate_boundary_lambda(p, c, cs_, exec);
-      linear_displacement(p, c, cs_, exec);
+      extrapolate_boundary_lambda(p, c, prm, cs_, exec);
+      linear_displacement(p, c, cs_, prm.wall_lambda == WallLambda::Linear, exec);
       const CorrectionStats predicted = jacobi_update(p, c, rho0, prm, nfluid, cheb, w, cs_, exec);
       st.iterations = ++it;
       if (meets_tolerance(predicted, prm, stop, stop_max) || it >= prm.max_iterations) break;
@@ -252,8 +252,8 @@ class DensityCorrector {
     real last = std::numeric_limits<real>::infinity();
     int stalled = 0;
     for (int k = 0;; ++k) {
-      extrapolate_boundary_lambda(p, c, cs_, exec);
-      linear_displacement(p, c, cs_, exec);
+      extrapolate_boundary_lambda(p, c, prm, cs_, exec);
+      linear_displacement(p, c, cs_, prm.wall_lambda == WallLambda::Linear, exec);
       const CorrectionStats predicted = orthomin_update(p, c, rho0, prm, nfluid, k, cs_, exec);
       st.iterations = ++it;
       if (meets_tolerance(predicted, prm, stop, stop_max) || it >= prm.max_iterations) return true;

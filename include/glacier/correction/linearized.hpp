@@ -32,10 +32,11 @@ inline StoredFactors stored_factors(const Particles& p, const CorrectionState& c
 
 /// The Jacobi displacement over stored gradients g_ij = f_ij r_ij (f the
 /// stored factor): m_j (lambda_i + lambda_j) g_ij to i and, for a forward
-/// pair, -m_i (lambda_i + lambda_j) g_ij to j (written to `acc`); no wall term
-/// where lambda_i = 0, as the nonlinear pass. The gradient is formed first:
-/// it rounds as its own expression, not as LambdaDisplacementTerm's, whose
-/// fields, i's values and sums it shares.
+/// pair, -m_i (lambda_i + lambda_j) g_ij to j (written to `acc`); the walls
+/// as the nonlinear pass sees them (none where lambda_i = 0 unless
+/// all_walls). The gradient is formed first: it rounds as its own
+/// expression, not as LambdaDisplacementTerm's, whose fields, i's values and
+/// sums it shares.
 struct LinearDisplacementTerm : LambdaDisplacementTerm {
   static constexpr KernelTerms kTerms = KernelTerms::None;
   template <Group G>
@@ -149,9 +150,10 @@ inline void linear_start(Particles& p, const PairContext& c, real rho0, const Co
 /// Adds sum_j m_j (lambda_i + lambda_j) g_ij to cs.acc (zero on entry: the
 /// round's start and each update of D zero it) over the stored gradients.
 inline void linear_displacement(const Particles& p, const PairContext& c, CorrectionState& cs,
-                                Exec exec) {
+                                bool all_walls, Exec exec) {
   std::vector<Vec3>& acc = cs.acc;
-  const LinearDisplacementTerm term{{p.mass.data(), p.kind.data(), cs.lambda.data(), acc.data()}};
+  const LinearDisplacementTerm term{
+      {p.mass.data(), p.kind.data(), cs.lambda.data(), acc.data(), all_walls}};
   split_pass_stored(
       c, exec, stored_factors(p, cs), term,
       [&](Index i, const LinearDisplacementTerm::Sum& s) { acc[i] += Vec3(s.x, s.y, s.z); });

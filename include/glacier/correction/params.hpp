@@ -26,6 +26,12 @@ enum class Denominator { Each, First };
 /// (in the density change it causes) and taken to the length that minimises
 /// the predicted compression's sum of squares.
 enum class LinearUpdate { Jacobi, Orthomin };
+/// The lambda a boundary particle carries into the displacement
+/// (docs/model.md §1.8): the Shepard average of the fluid's around it, seen
+/// only by compressed fluid (lambda_i != 0); or the fluid's lambda fitted
+/// linearly around it and evaluated at its centre, seen by every fluid
+/// particle, free surface included.
+enum class WallLambda { Shepard, Linear };
 
 struct CorrectionParams {
   CorrectionMethod method = CorrectionMethod::PositionBased;
@@ -69,6 +75,7 @@ struct CorrectionParams {
   int linear_rounds = 1;
   /// Linearized: the update of a round's displacement.
   LinearUpdate linear_update = LinearUpdate::Jacobi;
+  WallLambda wall_lambda = WallLambda::Shepard;
 };
 
 struct CorrectionStats {

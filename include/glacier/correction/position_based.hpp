@@ -87,15 +87,19 @@ struct LambdaSumsTerm {
 
 /// The displacement's pair term: m_j (lambda_i + lambda_j) grad W_ij to i
 /// and, for a forward pair, -m_i (lambda_i + lambda_j) grad W_ij to j
-/// (written to `acc`). A particle that is not compressed (lambda_i = 0 under
-/// clamping, as at a free surface) feels no wall: the walls' extrapolated
-/// lambda there averages deeper, compressed fluid and would shove it off.
+/// (written to `acc`). Under WallLambda::Shepard a particle that is not
+/// compressed (lambda_i = 0 under clamping, as at a free surface) feels no
+/// wall: the walls' Shepard lambda there averages deeper, compressed fluid
+/// and would shove it off. Under WallLambda::Linear (`all_walls`) every
+/// particle feels the walls, whose fitted lambda is the fluid's at their own
+/// height.
 struct LambdaDisplacementTerm {
   static constexpr KernelTerms kTerms = KernelTerms::Grad;
   const real* mass;
   const Kind* kind;
   const real* lambda;
   Vec3* acc;
+  bool all_walls = false;
 
   struct Self {
     real l, m;
@@ -104,7 +108,7 @@ struct LambdaDisplacementTerm {
     real x, y, z;
   };
   Self self(Index i) const { return {lambda[i], mass[i]}; }
-  bool walls(const Self& me) const { return me.l != 0; }
+  bool walls(const Self& me) const { return all_walls || me.l != 0; }
   // m (lambda_i + lambda_j) f: at m = 1 the factor a forward pair's two
   // terms share (1 times a number is that number exactly).
   static real weight(real m, real li, real lj, real f) { return m * (li + lj) * f; }
@@ -124,7 +128,8 @@ struct LambdaDisplacementTerm {
     } else {
       // In a whole list the walls are mixed in: a wall's lambda only where
       // i is compressed, as walls() gives a split pass.
-      const real lj = G == Group::Wall || kind[j] == Kind::Fluid || me.l != 0 ? lambda[j] : real(0);
+      const bool seen = G == Group::Wall || all_walls || kind[j] == Kind::Fluid || me.l != 0;
+      const real lj = seen ? lambda[j] : real(0);
       const real w = weight(mass[j], me.l, lj, q.f);
       s.x += w * q.dx;
       s.y += w * q.dy;
@@ -212,8 +217,22 @@ inline void evaluate_lambda_from_density(Particles& p, const PairContext& c, rea
 /// little support: particles along them sink while the interior rises
 /// (docs/validation.md). Using lambda_i alone (lambda_j := 0) lets the fluid
 /// terms, which carry lambda_i + lambda_j, outweigh the wall.
+/// WallLambda::Linear fits the fluid's lambda linearly around the boundary
+/// particle and takes the fit at its centre (FluidLinearFitTerm). Near a free
+/// surface beside a wall the Shepard average mixes the uncompressed top with
+/// the compressed fluid below it and overstates lambda at the top; the fit
+/// gives the value at the wall particle's own height, and so every fluid
+/// particle can feel the wall. Under clamping a fitted lambda that would pull
+/// (lambda > 0) is cut to 0.
 inline void extrapolate_boundary_lambda(const Particles& p, const PairContext& c,
-                                        CorrectionState& cs, Exec exec) {
+                                        const CorrectionParams& prm, CorrectionState& cs,
+                                        Exec exec) {
+  if (prm.wall_lambda == WallLambda::Linear) {
+    fluid_fit_at_walls(p, c.nl, c.grid, *c.kernel, cs.lambda, exec, [&](Index i, real l) {
+      cs.lambda[i] = prm.clamp && l > 0 ? real(0) : l;
+    });
+    return;
+  }
   fluid_average_at_walls(
       p, c.nl, c.grid, *c.kernel, cs.lambda, exec,
       [&](Index i, real sum, real wsum) { cs.lambda[i] = wsum > 0 ? sum / wsum : 0; });
@@ -223,9 +242,12 @@ inline void extrapolate_boundary_lambda(const Particles& p, const PairContext& c
 /// emit(i, dx_i).
 template <class Emit>
 inline void displace_lambda(const Particles& p, const PairContext& c, real rho0,
-                            CorrectionState& cs, Exec exec, Emit& emit) {
+                            const CorrectionParams& prm, CorrectionState& cs, Exec exec,
+                            Emit& emit) {
+  const bool all_walls = prm.wall_lambda == WallLambda::Linear;
   if (!c.nl.split.on) {
-    const LambdaDisplacementTerm term{p.mass.data(), p.kind.data(), cs.lambda.data(), nullptr};
+    const LambdaDisplacementTerm term{p.mass.data(), p.kind.data(), cs.lambda.data(), nullptr,
+                                      all_walls};
     whole_list_pass(
         c, p, exec, ParticleSet::fluid(p), term,
         [](Index) { return LambdaDisplacementTerm::Sum{}; },
@@ -240,7 +262,8 @@ inline void displace_lambda(const Particles& p, const PairContext& c, real rho0,
   parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] == Kind::Fluid) acc[i] = Vec3::Zero();
   });
-  const LambdaDisplacementTerm term{p.mass.data(), p.kind.data(), cs.lambda.data(), acc.data()};
+  const LambdaDisplacementTerm term{p.mass.data(), p.kind.data(), cs.lambda.data(), acc.data(),
+                                    all_walls};
   split_pass(c, exec, term,
              [&](Index i, const LambdaDisplacementTerm::Sum& s) { acc[i] += Vec3(s.x, s.y, s.z); });
   parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {

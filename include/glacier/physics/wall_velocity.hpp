@@ -4,6 +4,7 @@
 // velocity (no-slip) and for their lambda in the density correction.
 #pragma once
 
+#include <Eigen/Eigenvalues>
 #include <vector>
 
 #include "glacier/core/kernel.hpp"
@@ -64,6 +65,88 @@ inline void fluid_average_at_walls(const Particles& p, const NeighborList& nl,
       PairContext{nl, grid, p.x, &kernel}, p, exec, ParticleSet::wet_boundary(p, nl), term,
       [](Index) { return FluidAverageTerm<T>::zero(); },
       [&](Index i, const Sum& s) { f(i, s.sum, s.wsum); });
+}
+
+/// The kernel-weighted linear least-squares fit of a field over the fluid
+/// neighbours of a particle: minimise sum_j W_ij (f_j - a - g . (x_j - x_i))^2
+/// over a and g, and take a, the fit's value at x_i. Only directions in which
+/// the fluid's positions spread by more than sqrt(kMinSpread) h enter g: a
+/// wall particle with one fluid layer in reach sees no spread across it, and
+/// along that direction the fit is the Shepard average.
+struct FluidLinearFitTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::W;
+  static constexpr real kMinSpread = 0.05;
+  const Kind* kind;
+  const real* field;
+
+  struct Self {};
+  /// Weighted sums over fluid j of 1, f, r, f r and r r^T (r = x_j - x_i).
+  struct Sum {
+    real w, f;
+    real rx, ry, rz, fx, fy, fz;
+    real xx, xy, xz, yy, yz, zz;
+  };
+  Self self(Index) const { return {}; }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self&, const Pair& q) const {
+    static_assert(G == Group::Whole, "a fit over a boundary particle's whole list");
+    // As FluidAverageTerm: a boundary neighbour's value is selected away.
+    const bool fluid = kind[q.j] == Kind::Fluid;
+    const real w = fluid ? q.w : real(0);
+    const real wf = fluid ? q.w * field[q.j] : real(0);
+    const real x = -q.dx, y = -q.dy, z = -q.dz;
+    s.w += w;
+    s.f += wf;
+    s.rx += w * x;
+    s.ry += w * y;
+    s.rz += w * z;
+    s.fx += wf * x;
+    s.fy += wf * y;
+    s.fz += wf * z;
+    s.xx += w * x * x;
+    s.xy += w * x * y;
+    s.xz += w * x * z;
+    s.yy += w * y * y;
+    s.yz += w * y * z;
+    s.zz += w * z * z;
+  }
+  /// The fit's value at the particle (0 with no fluid neighbour).
+  static real value(const Sum& s, real h) {
+    if (!(s.w > 0)) return 0;
+    const real inv = 1 / s.w;
+    const Vec3 rm(s.rx * inv, s.ry * inv, s.rz * inv);  // the fluid's weighted centre
+    const real fm = s.f * inv;
+    Eigen::Matrix<real, 3, 3> cov;
+    cov << s.xx, s.xy, s.xz, s.xy, s.yy, s.yz, s.xz, s.yz, s.zz;
+    cov = cov * inv - rm * rm.transpose();
+    const Vec3 cf = Vec3(s.fx, s.fy, s.fz) * inv - rm * fm;
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<real, 3, 3>> es;
+    es.computeDirect(cov);
+    Vec3 g = Vec3::Zero();
+    for (int k = 0; k < 3; ++k) {
+      const real ev = es.eigenvalues()(k);
+      if (ev > kMinSpread * h * h) {
+        const Vec3 e = es.eigenvectors().col(k);
+        g += e * (e.dot(cf) / ev);
+      }
+    }
+    return fm - g.dot(rm);
+  }
+};
+
+/// Over the boundary particles with a fluid neighbour: f(i, value) with the
+/// linear fit of `field` over i's fluid neighbours, at x_i.
+template <class F>
+inline void fluid_fit_at_walls(const Particles& p, const NeighborList& nl,
+                               const NeighborGrid& grid, const CubicSpline& kernel,
+                               const std::vector<real>& field, Exec exec, F&& f) {
+  const FluidLinearFitTerm term{p.kind.data(), field.data()};
+  const real h = kernel.h;
+  whole_list_pass(
+      PairContext{nl, grid, p.x, &kernel}, p, exec, ParticleSet::wet_boundary(p, nl), term,
+      [](Index) { return FluidLinearFitTerm::Sum{}; },
+      [&](Index i, const FluidLinearFitTerm::Sum& s) { f(i, FluidLinearFitTerm::value(s, h)); });
 }
 
 /// How boundary particles enter the viscous term.

@@ -34,6 +34,12 @@ struct SolverParams {
   StokesParams stokes;      ///< Stokes: the solve's settings
   real dt = 0.01;           ///< time step [time]
   Vec3 gravity = Vec3(0, 0, -1);
+  /// Inertial regime: gravity rises from 0 to `gravity` over this time as
+  /// (1 - cos(pi t / T)) / 2, taken at each step's end (0: full from the
+  /// first step). A scene started from a lattice that is not yet the
+  /// correction's equilibrium then settles without a start-up jolt
+  /// (docs/model.md §1.1).
+  real gravity_ramp = 0;
   ViscosityMethod viscosity = ViscosityMethod::Explicit;
   real nu = 0;                       ///< kinematic viscosity [length^2/time]
   ImplicitViscosityParams implicit;  ///< conjugate-gradient settings of ViscosityMethod::Implicit

@@ -50,6 +50,13 @@ class Solver {
   const NeighborGrid& grid() const { return grid_; }
   const NeighborList& neighbor_list() const { return list_; }
   real time() const { return time_; }
+  /// The gravity of the step from time() to time() + dt: the full vector, or
+  /// within SolverParams::gravity_ramp its share at the step's end.
+  Vec3 step_gravity() const {
+    const real ramp = prm_.gravity_ramp, t = time_ + prm_.dt;
+    if (!(ramp > 0) || t >= ramp) return prm_.gravity;
+    return prm_.gravity * (real(0.5) * (1 - std::cos(kPi * t / ramp)));
+  }
   /// The dt of the following steps (an adaptive run sets it before each step).
   void set_dt(real dt) { prm_.dt = dt; }
   long step_count() const { return steps_; }
@@ -229,11 +236,11 @@ class Solver {
       // Over a split list the step sums into the correction's sums buffer,
       // dead until the correction.
       corrector_.lend_sums_buffer(visc_sums_);
-      apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, prm_.gravity, dt, visc_sums_,
+      apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, step_gravity(), dt, visc_sums_,
                          prm_.exec);
       corrector_.lend_sums_buffer(visc_sums_);
     } else {
-      const Vec3 dv = dt * prm_.gravity;
+      const Vec3 dv = dt * step_gravity();
       parallel_for(prm_.exec, p.span(Kind::Fluid), [&](Index i) {
         if (p.kind[i] == Kind::Fluid) p.v[i] += dv;
       });
