@@ -404,7 +404,7 @@ std::vector<ParamSpec> correction_specs() {
                    "Shepard average of the fluid's around it, felt only by compressed fluid; or "
                    "the fluid's lambda fitted linearly around it, felt by every fluid particle, "
                    "free surface included (a column at rest beside side walls stays at rest; "
-                   "about 2x the cost of a wall pass; not with shift_weight = paper)"),
+                   "the boxed column's run takes 1.11x as long; not with shift_weight = paper)"),
       bool_param("correction.clamp", "true",
                  "correct compression only (keeps free surfaces from clumping)"),
       real_param("correction.omega", "0.6", "", 0, 1,

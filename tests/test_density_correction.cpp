@@ -217,48 +217,85 @@ void reference_constraint(const Particles& p, const CubicSpline& k, real rho0,
   }
 }
 
-// WallLambda::Linear's value at boundary particle b, by another route than
-// the code's: the singular value decomposition of the weighted, centred
-// offsets of b's fluid neighbours (rows sqrt(W_bj / sum W) (r_j - r_mean)),
-// whose squared singular values are the spread's variances; directions that
-// spread by less than 0.05 h^2 are left out, as documented.
-real reference_fit(const Particles& p, const CubicSpline& k, const std::vector<real>& lambda,
-                   Index b, const std::vector<Index>& fluid) {
-  const auto m = static_cast<Eigen::Index>(fluid.size());
-  real ws = 0, lm = 0;
-  Vec3 rm = Vec3::Zero();
-  for (Index j : fluid) {
-    const real w = k.W((p.x[b] - p.x[j]).norm());
-    ws += w;
-    lm += w * lambda[j];
-    rm += w * (p.x[j] - p.x[b]);
+// The fluid neighbours of boundary particle b, and their kernel weights.
+void fluid_around(const Particles& p, const CubicSpline& k, Index b, std::vector<Index>& fluid,
+                  std::vector<real>& w) {
+  fluid.clear();
+  w.clear();
+  for (Index j = 0; j < p.size(); ++j) {
+    const real r = (p.x[b] - p.x[j]).norm();
+    if (p.kind[j] != Kind::Fluid || r >= k.support()) continue;
+    fluid.push_back(j);
+    w.push_back(k.W(r));
   }
-  lm /= ws;
+}
+
+// WallLambda::Linear's pseudo-inverse of the fluid's position covariance
+// around boundary particle b, by another route than the code's: the singular
+// value decomposition of the weighted, centred offsets (rows
+// sqrt(W_bj / sum W) (r_j - r_mean)), whose squared singular values are the
+// spread's variances; directions that spread by less than 0.05 h^2 are left
+// out, as documented. Zero with no fluid neighbour.
+Eigen::Matrix3d reference_inverse(const Particles& p, const CubicSpline& k, Index b) {
+  std::vector<Index> fluid;
+  std::vector<real> w;
+  fluid_around(p, k, b, fluid, w);
+  Eigen::Matrix3d pinv = Eigen::Matrix3d::Zero();
+  if (fluid.empty()) return pinv;
+  const auto m = static_cast<Eigen::Index>(fluid.size());
+  real ws = 0;
+  Vec3 rm = Vec3::Zero();
+  for (std::size_t q = 0; q < fluid.size(); ++q) {
+    ws += w[q];
+    rm += w[q] * (p.x[fluid[q]] - p.x[b]);
+  }
   rm /= ws;
   Eigen::MatrixXd a(m, 3);
-  Eigen::VectorXd f(m);
   for (Eigen::Index r = 0; r < m; ++r) {
-    const Index j = fluid[static_cast<std::size_t>(r)];
-    const real sw = std::sqrt(k.W((p.x[b] - p.x[j]).norm()) / ws);
-    a.row(r) = sw * (p.x[j] - p.x[b] - rm).transpose();
-    f(r) = sw * (lambda[j] - lm);
+    const auto q = static_cast<std::size_t>(r);
+    a.row(r) = std::sqrt(w[q] / ws) * (p.x[fluid[q]] - p.x[b] - rm).transpose();
   }
-  Eigen::JacobiSVD<Eigen::MatrixXd> svd(a, Eigen::ComputeThinU | Eigen::ComputeThinV);
-  Vec3 g = Vec3::Zero();
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd(a, Eigen::ComputeThinV);
   for (int q = 0; q < static_cast<int>(svd.singularValues().size()); ++q) {
     const real sv = svd.singularValues()(q);
     if (sv * sv > 0.05 * k.h * k.h)
-      g += svd.matrixV().col(q) * (svd.matrixU().col(q).dot(f) / sv);
+      pinv += svd.matrixV().col(q) * svd.matrixV().col(q).transpose() / (sv * sv);
   }
-  return lm - g.dot(rm);
+  return pinv;
+}
+
+// The fit's value at b from the sums at p's positions and a given inverse:
+// the weighted mean of lambda minus the fitted slope times the fluid's
+// weighted centre.
+real reference_fit(const Particles& p, const CubicSpline& k, const std::vector<real>& lambda,
+                   Index b, const Eigen::Matrix3d& pinv) {
+  std::vector<Index> fluid;
+  std::vector<real> w;
+  fluid_around(p, k, b, fluid, w);
+  real ws = 0, lm = 0;
+  Vec3 rm = Vec3::Zero();
+  for (std::size_t q = 0; q < fluid.size(); ++q) {
+    ws += w[q];
+    lm += w[q] * lambda[fluid[q]];
+    rm += w[q] * (p.x[fluid[q]] - p.x[b]);
+  }
+  lm /= ws;
+  rm /= ws;
+  Vec3 c = Vec3::Zero();
+  for (std::size_t q = 0; q < fluid.size(); ++q)
+    c += w[q] / ws * (p.x[fluid[q]] - p.x[b] - rm) * (lambda[fluid[q]] - lm);
+  return lm - (pinv * c).dot(rm);
 }
 
 // Checks that `moved` is `start` after one update with lambda_i = -omega C_i /
 // denom_i, pair by pair; returns the largest displacement.
 // `rel` is the rounding allowed per unit of the terms' summed magnitude.
+// Linear walls take their fit's inverse from `fit_at` (the correction's
+// first positions), `start` where none is given.
 real check_reference_update(const Particles& start, const Particles& moved, const CubicSpline& k,
                             real rho0, const CorrectionParams& prm, const std::vector<real>& c,
-                            const std::vector<real>& denom, real rel = 1e-13) {
+                            const std::vector<real>& denom, real rel = 1e-13,
+                            const Particles* fit_at = nullptr) {
   const Particles& p = start;
   const Index n = p.size();
   const real support = k.support();
@@ -275,16 +312,17 @@ real check_reference_update(const Particles& start, const Particles& moved, cons
   for (Index i = 0; i < n; ++i) {
     if (p.kind[i] != Kind::Boundary) continue;
     real s = 0, ws = 0;
-    std::vector<Index> fluid;
     for (Index j = 0; j < n; ++j) {
       const real r = (p.x[i] - p.x[j]).norm();
       if (p.kind[j] != Kind::Fluid || r >= support) continue;
       s += k.W(r) * lambda[j];
       ws += k.W(r);
-      fluid.push_back(j);
     }
     lambda[i] = ws > 0 ? s / ws : 0;
-    if (linear && ws > 0) lambda[i] = std::min(reference_fit(p, k, lambda, i, fluid), real(0));
+    if (linear && ws > 0) {
+      const Eigen::Matrix3d pinv = reference_inverse(fit_at ? *fit_at : p, k, i);
+      lambda[i] = std::min(reference_fit(p, k, lambda, i, pinv), real(0));
+    }
   }
   real worst = 0;
   for (Index i = 0; i < n; ++i) {
@@ -379,6 +417,38 @@ TEST_CASE("a kept denominator is the first evaluation's, pair by pair", "[correc
     if (start.kind[i] == Kind::Fluid)
       changed = std::max(changed, std::abs(denom1[i] / denom0[i] - 1));
   CHECK(changed > 1e-2);
+}
+
+// Linear walls: the second update fits the walls' lambda with the sums at the
+// once-moved positions and the covariance's inverse formed at the first.
+TEST_CASE("linear walls keep the fit's inverse from the correction's first update",
+          "[correction]") {
+  const int list = GENERATE(0, 2, 3);  // whole lists, a split list, a half list
+  INFO("list " << list);
+  BoxFixture f(0.15, 5, 3);
+  if (list == 3) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
+  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list >= 2, list == 3);
+  const Particles start = f.p;
+  CorrectionParams prm;
+  prm.tolerance = 0;
+  prm.max_iterations = 1;
+  prm.wall_lambda = WallLambda::Linear;
+  const real rho0 = 1;
+  DensityCorrector dc;
+  Particles once = start;
+  dc.apply(once, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
+  prm.max_iterations = 2;
+  Particles twice = start;
+  REQUIRE(dc.apply(twice, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel).iterations == 2);
+  std::vector<real> c1, denom1;
+  reference_constraint(once, f.kernel, rho0, prm, c1, denom1);
+  CHECK(check_reference_update(once, twice, f.kernel, rho0, prm, c1, denom1, 1e-13, &start) > 1e-4);
+  // A new correction forms the inverse again: one update from `once` is the
+  // reference with the inverse at `once`.
+  prm.max_iterations = 1;
+  Particles again = once;
+  dc.apply(again, f.nl, f.grid, f.kernel, rho0, prm, Exec::Parallel);
+  CHECK(check_reference_update(once, again, f.kernel, rho0, prm, c1, denom1) > 1e-4);
 }
 
 namespace {

@@ -741,7 +741,7 @@ TEST_CASE("a column at rest stays within 1e-3 sqrt(gH) at every step on a floor 
   // The largest fluid speed of each of the 200 steps, the 100 of the ramp
   // included, under set_at_rest. Measured (2026-12-24), in sqrt(gH): floor
   // only 7.8e-4 at step 9 (the column settles by 1e-6 while gravity rises)
-  // and 1.6e-7 over steps 101-200; boxed 9.15e-4 at step 81 and 8.6e-4 over
+  // and 2.3e-7 over steps 101-200; boxed 9.16e-4 at step 88 and 8.6e-4 over
   // steps 101-200, the fluid beside the walls. The bound is the one the
   // column is asked to meet, 1e-3: 9 % above the boxed measurement, and the
   // default walls (the test above) give 2e-2. The walls' fit is what holds

@@ -40,6 +40,7 @@ class DensityCorrector {
                         Exec exec, const std::function<void()>& refresh = {},
                         const std::function<void()>& project = {}) {
     cs_.lambda.assign(static_cast<std::size_t>(p.size()), 0);
+    cs_.wall_fit_current = false;
     const Index nfluid = p.count(Kind::Fluid);
     const PairContext c{nl, grid, p.x, &kernel};
     if (linearized(prm)) {

@@ -223,14 +223,19 @@ inline void evaluate_lambda_from_density(Particles& p, const PairContext& c, rea
 /// the compressed fluid below it and overstates lambda at the top; the fit
 /// gives the value at the wall particle's own height, and so every fluid
 /// particle can feel the wall. Under clamping a fitted lambda that would pull
-/// (lambda > 0) is cut to 0.
+/// (lambda > 0) is cut to 0. The fit's covariance is inverted at a
+/// correction's first extrapolation and kept for the rest of it (the
+/// positions move by a fraction of a spacing within one); an eigen
+/// decomposition per wall particle and iteration would cost more than the
+/// rest of the wall pass.
 inline void extrapolate_boundary_lambda(const Particles& p, const PairContext& c,
                                         const CorrectionParams& prm, CorrectionState& cs,
                                         Exec exec) {
   if (prm.wall_lambda == WallLambda::Linear) {
-    fluid_fit_at_walls(p, c.nl, c.grid, *c.kernel, cs.lambda, exec, [&](Index i, real l) {
-      cs.lambda[i] = prm.clamp && l > 0 ? real(0) : l;
-    });
+    const bool refit = !cs.wall_fit_current;
+    fluid_fit_at_walls(p, c.nl, c.grid, *c.kernel, cs.lambda, refit, cs.wall_fit, exec,
+                       [&](Index i, real l) { cs.lambda[i] = prm.clamp && l > 0 ? real(0) : l; });
+    cs.wall_fit_current = true;
     return;
   }
   fluid_average_at_walls(

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -60,6 +61,12 @@ struct CorrectionState {
   /// direction.
   std::vector<real> bdir;
   std::vector<real> bz;
+  /// WallLambda::Linear: each wet boundary particle's pseudo-inverse of its
+  /// fluid neighbours' position covariance (xx, xy, xz, yy, yz, zz), formed
+  /// at the first extrapolation of a correction and kept for its later ones
+  /// (`wall_fit_current`), indexed as the particles.
+  std::vector<std::array<real, 6>> wall_fit;
+  bool wall_fit_current = false;
 
   std::size_t bytes() const {
     return (lambda.capacity() + compared.capacity() + denom.capacity() + rho_start.capacity() +
@@ -68,7 +75,8 @@ struct CorrectionState {
            (next.capacity() + acc.capacity() + displacement.capacity() + back.capacity()) *
                sizeof(Vec3) +
            grad.capacity() * sizeof(float) + goff.capacity() * sizeof(Index) +
-           gmask.capacity() * sizeof(std::uint64_t);
+           gmask.capacity() * sizeof(std::uint64_t) +
+           wall_fit.capacity() * sizeof(std::array<real, 6>);
   }
 };
 

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Eigenvalues>
+#include <array>
 #include <vector>
 
 #include "glacier/core/kernel.hpp"
@@ -72,7 +73,11 @@ inline void fluid_average_at_walls(const Particles& p, const NeighborList& nl,
 /// over a and g, and take a, the fit's value at x_i. Only directions in which
 /// the fluid's positions spread by more than sqrt(kMinSpread) h enter g: a
 /// wall particle with one fluid layer in reach sees no spread across it, and
-/// along that direction the fit is the Shepard average.
+/// along that direction the fit is the Shepard average. With kCovariance the
+/// pass also sums the positions' second moments, from which the
+/// pseudo-inverse of their covariance is formed; without, it reuses one
+/// formed before.
+template <bool kCovariance>
 struct FluidLinearFitTerm {
   static constexpr KernelTerms kTerms = KernelTerms::W;
   static constexpr real kMinSpread = 0.05;
@@ -80,12 +85,15 @@ struct FluidLinearFitTerm {
   const real* field;
 
   struct Self {};
-  /// Weighted sums over fluid j of 1, f, r, f r and r r^T (r = x_j - x_i).
+  /// Weighted sums over fluid j of 1, f, r, f r and (kCovariance) r r^T
+  /// (r = x_j - x_i).
   struct Sum {
     real w, f;
     real rx, ry, rz, fx, fy, fz;
     real xx, xy, xz, yy, yz, zz;
   };
+  /// The covariance's pseudo-inverse: xx, xy, xz, yy, yz, zz.
+  using Inverse = std::array<real, 6>;
   Self self(Index) const { return {}; }
   bool walls(const Self&) const { return true; }
   template <Group G>
@@ -104,49 +112,87 @@ struct FluidLinearFitTerm {
     s.fx += wf * x;
     s.fy += wf * y;
     s.fz += wf * z;
-    s.xx += w * x * x;
-    s.xy += w * x * y;
-    s.xz += w * x * z;
-    s.yy += w * y * y;
-    s.yz += w * y * z;
-    s.zz += w * z * z;
+    if constexpr (kCovariance) {
+      s.xx += w * x * x;
+      s.xy += w * x * y;
+      s.xz += w * x * z;
+      s.yy += w * y * y;
+      s.yz += w * y * z;
+      s.zz += w * z * z;
+    }
   }
-  /// The fit's value at the particle (0 with no fluid neighbour).
-  static real value(const Sum& s, real h) {
-    if (!(s.w > 0)) return 0;
+  /// The pseudo-inverse of the positions' weighted covariance, with the
+  /// directions of variance at most kMinSpread h^2 left out.
+  static Inverse inverse(const Sum& s, real h) {
+    static_assert(kCovariance, "the second moments are summed with kCovariance");
+    Inverse out{};
+    if (!(s.w > 0)) return out;
     const real inv = 1 / s.w;
-    const Vec3 rm(s.rx * inv, s.ry * inv, s.rz * inv);  // the fluid's weighted centre
-    const real fm = s.f * inv;
+    const Vec3 rm(s.rx * inv, s.ry * inv, s.rz * inv);
     Eigen::Matrix<real, 3, 3> cov;
     cov << s.xx, s.xy, s.xz, s.xy, s.yy, s.yz, s.xz, s.yz, s.zz;
     cov = cov * inv - rm * rm.transpose();
-    const Vec3 cf = Vec3(s.fx, s.fy, s.fz) * inv - rm * fm;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix<real, 3, 3>> es;
     es.computeDirect(cov);
-    Vec3 g = Vec3::Zero();
+    Eigen::Matrix<real, 3, 3> pinv = Eigen::Matrix<real, 3, 3>::Zero();
     for (int k = 0; k < 3; ++k) {
       const real ev = es.eigenvalues()(k);
       if (ev > kMinSpread * h * h) {
         const Vec3 e = es.eigenvectors().col(k);
-        g += e * (e.dot(cf) / ev);
+        pinv += e * e.transpose() / ev;
       }
     }
+    return {pinv(0, 0), pinv(0, 1), pinv(0, 2), pinv(1, 1), pinv(1, 2), pinv(2, 2)};
+  }
+  /// The fit's value at the particle (0 with no fluid neighbour).
+  static real value(const Sum& s, const Inverse& a) {
+    if (!(s.w > 0)) return 0;
+    const real inv = 1 / s.w;
+    const Vec3 rm(s.rx * inv, s.ry * inv, s.rz * inv);  // the fluid's weighted centre
+    const real fm = s.f * inv;
+    const Vec3 c = Vec3(s.fx, s.fy, s.fz) * inv - rm * fm;  // covariance of r and f
+    const Vec3 g(a[0] * c.x() + a[1] * c.y() + a[2] * c.z(),
+                 a[1] * c.x() + a[3] * c.y() + a[4] * c.z(),
+                 a[2] * c.x() + a[4] * c.y() + a[5] * c.z());
     return fm - g.dot(rm);
   }
 };
 
 /// Over the boundary particles with a fluid neighbour: f(i, value) with the
-/// linear fit of `field` over i's fluid neighbours, at x_i.
+/// linear fit of `field` over i's fluid neighbours, at x_i. With `refit` the
+/// covariances' pseudo-inverses are formed and stored in `inverses` (one per
+/// particle); without, the stored ones are used with the sums at the present
+/// positions.
 template <class F>
 inline void fluid_fit_at_walls(const Particles& p, const NeighborList& nl,
                                const NeighborGrid& grid, const CubicSpline& kernel,
-                               const std::vector<real>& field, Exec exec, F&& f) {
-  const FluidLinearFitTerm term{p.kind.data(), field.data()};
-  const real h = kernel.h;
+                               const std::vector<real>& field, bool refit,
+                               std::vector<std::array<real, 6>>& inverses, Exec exec, F&& f) {
+  const PairContext c{nl, grid, p.x, &kernel};
+  const ParticleSet wet = ParticleSet::wet_boundary(p, nl);
+  if (refit) {
+    // Zeroed first: a particle that turns wet within the correction (the list
+    // rebuilt) has no inverse and takes the Shepard average.
+    inverses.assign(static_cast<std::size_t>(p.size()), {});
+    using Term = FluidLinearFitTerm<true>;
+    const Term term{p.kind.data(), field.data()};
+    const real h = kernel.h;
+    whole_list_pass(
+        c, p, exec, wet, term, [](Index) { return Term::Sum{}; },
+        [&](Index i, const Term::Sum& s) {
+          auto& a = inverses[static_cast<std::size_t>(i)];
+          a = Term::inverse(s, h);
+          f(i, Term::value(s, a));
+        });
+    return;
+  }
+  using Term = FluidLinearFitTerm<false>;
+  const Term term{p.kind.data(), field.data()};
   whole_list_pass(
-      PairContext{nl, grid, p.x, &kernel}, p, exec, ParticleSet::wet_boundary(p, nl), term,
-      [](Index) { return FluidLinearFitTerm::Sum{}; },
-      [&](Index i, const FluidLinearFitTerm::Sum& s) { f(i, FluidLinearFitTerm::value(s, h)); });
+      c, p, exec, wet, term, [](Index) { return Term::Sum{}; },
+      [&](Index i, const Term::Sum& s) {
+        f(i, Term::value(s, inverses[static_cast<std::size_t>(i)]));
+      });
 }
 
 /// How boundary particles enter the viscous term.
