@@ -349,16 +349,21 @@ real check_reference_update(const Particles& start, const Particles& moved, cons
   }
   return worst;
 }
+
+// The box's list by kind: 0 walls listing every neighbour (the fixture's);
+// 1 fluid only; 2 that list split, each fluid pair evaluated once and added to
+// both (ListSplit); 3 a half list.
+void list_box(BoxFixture& f, int list) {
+  if (list == 3) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
+  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list >= 2, list == 3);
+}
 }  // namespace
 
 TEST_CASE("one position-based update matches the pair-by-pair sums", "[correction]") {
-  // 0: walls listing every neighbour; 1: fluid only; 2: that list split, each
-  // fluid pair evaluated once and added to both (ListSplit); 3: a half list.
-  const int list = GENERATE(0, 1, 2, 3);
+  const int list = GENERATE(0, 1, 2, 3);  // list_box's kinds
   INFO("list " << list);
   BoxFixture f(0.15, 5, 3);
-  if (list == 3) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
-  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list >= 2, list == 3);
+  list_box(f, list);
   REQUIRE(f.nl.split.on == (list >= 2));
   REQUIRE(f.nl.split.half == (list == 3));
   const Particles start = f.p;
@@ -386,8 +391,7 @@ TEST_CASE("a kept denominator is the first evaluation's, pair by pair", "[correc
   const int list = GENERATE(0, 1, 2, 3);  // as in the test above
   INFO("list " << list);
   BoxFixture f(0.15, 5, 3);
-  if (list == 3) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
-  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list >= 2, list == 3);
+  list_box(f, list);
   const Particles start = f.p;
   CorrectionParams prm;
   prm.tolerance = 0;
@@ -426,8 +430,7 @@ TEST_CASE("linear walls keep the fit's inverse from the correction's first updat
   const int list = GENERATE(0, 2, 3);  // whole lists, a split list, a half list
   INFO("list " << list);
   BoxFixture f(0.15, 5, 3);
-  if (list == 3) f.grid.build(f.p.x, Exec::Serial, &f.p.kind);
-  if (list > 0) f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, list >= 2, list == 3);
+  list_box(f, list);
   const Particles start = f.p;
   CorrectionParams prm;
   prm.tolerance = 0;
