@@ -336,9 +336,13 @@ std::vector<ParamSpec> physics_specs() {
                  "(1 - cos(pi t / T)) / 2, so that a scene starting from a lattice settles into "
                  "the correction's equilibrium without a start-up jolt (0: full gravity from "
                  "the first step; with scales.velocity: in units of L / U)"),
-      choice_param("physics.wall_velocity", {"mirrored", "own"},
-                   "wall velocity seen by the viscous term: mirrored (no-slip on the interface) "
-                   "or the particles' own (no-slip on the first boundary layer)"),
+      choice_param("physics.wall_velocity", {"mirrored", "own", "extrapolated"},
+                   "wall velocity seen by the viscous term: mirrored (2 v_wall minus the Shepard "
+                   "average of the fluid around the wall particle: no-slip near the interface), "
+                   "own (no-slip on the first boundary layer), or extrapolated (2 v_wall minus "
+                   "the fluid's linear fit at the particle's mirror image across the interface: "
+                   "no-slip on it to second order; the flat film and the column, explicit "
+                   "viscosity only)"),
       choice_param("viscosity.method", {"explicit", "implicit", "off"},
                    "viscous term (Morris SPH Laplacian): explicit (limits dt to 0.125 h^2 / nu), "
                    "implicit (backward Euler, solved by a Jacobi-preconditioned conjugate "
@@ -351,6 +355,11 @@ std::vector<ParamSpec> physics_specs() {
                 "and reported)"),
       bool_param("viscosity.warm_start", "true",
                  "implicit: start each solve from the last step's viscous increment"),
+      real_param("viscosity.regularization", "0.01", "", 0, 1,
+                 "eta^2 / h^2 in the Morris Laplacian's denominator |r|^2 + eta^2 (explicit and "
+                 "implicit): 0.01 as Morris et al., which weakens the viscous term by about 1 % "
+                 "at any h / spacing; 1e-6 removes that bias",
+                 true),
   };
 }
 

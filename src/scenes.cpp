@@ -117,6 +117,8 @@ Scene make_film(const FilmSetup& f, const SolverParams& params, real end_time) {
   sp.periodic = {true, true, false};
   sp.domain_lo = Vec3(0, 0, 0);
   sp.domain_hi = Vec3(f.extent_x(), f.width * s, 0);
+  // The flat bed's interface, half a spacing below the first fluid layer.
+  if (f.length == 0) sp.wall_planes = {{Vec3::Zero(), Vec3(0, 0, 1)}};
   sp.friction.bed_id_begin = bed_first;
   sp.friction.bed_id_end = id;
   sp.friction.spacing = s;
@@ -289,6 +291,13 @@ Scene make_column(const ColumnSetup& c, const SolverParams& params, real end_tim
   add_open_box(sc.particles, c.nx, c.ny, c.nz + c.nz / 2, c.wall_layers, s, 1, id);
   scale_density(sc.particles, params.rho0);
   sc.solver = params;
+  // The box's interfaces, half a spacing outside the fluid's outer layers.
+  const real lx = c.nx * s, ly = c.ny * s;
+  sc.solver.wall_planes = {{Vec3::Zero(), Vec3(0, 0, 1)},
+                           {Vec3::Zero(), Vec3(1, 0, 0)},
+                           {Vec3(lx, 0, 0), Vec3(-1, 0, 0)},
+                           {Vec3::Zero(), Vec3(0, 1, 0)},
+                           {Vec3(0, ly, 0), Vec3(0, -1, 0)}};
   sc.end_time = end_time;
   sc.velocity_scale = std::sqrt(sc.solver.gravity.norm() * c.nz * s);
   sc.length_scale = c.nz * s;
@@ -716,8 +725,11 @@ void read_switches(const Config& cfg, SolverParams& sp) {
   sp.implicit.tolerance = cfg.real_value("viscosity.tolerance");
   sp.implicit.max_iterations = int_value(cfg, "viscosity.max_iterations");
   sp.implicit.warm_start = cfg.bool_value("viscosity.warm_start");
+  sp.morris_regularization = cfg.real_value("viscosity.regularization");
   sp.wall_velocity = cfg.choice<WallVelocity>(
-      "physics.wall_velocity", {{"mirrored", WallVelocity::Mirrored}, {"own", WallVelocity::Own}});
+      "physics.wall_velocity", {{"mirrored", WallVelocity::Mirrored},
+                                {"own", WallVelocity::Own},
+                                {"extrapolated", WallVelocity::Extrapolated}});
   sp.correction = cfg.bool_value("correction.enabled");
   read_correction(cfg, sp.correction_params);
   sp.clusters = cfg.bool_value("clusters.enabled");
@@ -843,6 +855,31 @@ TimeStepping read_time_stepping(const Config& cfg, real dt) {
 }
 }  // namespace
 
+// physics.wall_velocity = extrapolated needs plane walls the scene lists (the
+// flat film's bed, the column's box) and the explicit viscous step, which
+// reads the walls' velocity field; the implicit and Stokes solves put the
+// pairwise mirror into their systems.
+void check_extrapolated_walls(const Config& cfg, SceneType type, const SceneGeometry& geo,
+                              const SolverParams& sp) {
+  if (sp.wall_velocity != WallVelocity::Extrapolated) return;
+  const std::string head = cfg.setting("physics.wall_velocity").origin +
+                           ": physics.wall_velocity = extrapolated is not supported with ";
+  const FilmSetup* film = std::get_if<FilmSetup>(&geo);
+  std::string why;
+  if (type != SceneType::Film && type != SceneType::Column)
+    why = "scene.type = " + cfg.string_value("scene.type") + " (its walls are not all planes)";
+  else if (film && film->length > 0)
+    why = "an undulating bed (bed.amplitude > 0)";
+  else if (sp.regime == Regime::Stokes)
+    why = "physics.regime = stokes";
+  else if (sp.viscosity != ViscosityMethod::Explicit)
+    why = "viscosity.method = " + cfg.string_value("viscosity.method");
+  if (!why.empty())
+    throw ConfigError(head + why +
+                      "; it needs the explicit viscous step and a scene whose walls are planes "
+                      "(the flat film, the column); allowed here: mirrored, own");
+}
+
 SceneParams scene_params(const Config& cfg) {
   const SceneType type =
       cfg.choice<SceneType>("scene.type", {{"film", SceneType::Film},
@@ -883,6 +920,7 @@ SceneParams scene_params(const Config& cfg) {
         slope_froude_gravity(std::get<SlopeSetup>(p.geometry), cfg.real_value("slope.froude"));
   derive_friction(cfg, p.geometry, sp);
   read_grip(cfg, p.geometry, sp);
+  check_extrapolated_walls(cfg, type, p.geometry, sp);
   p.time_stepping = read_time_stepping(cfg, sp.dt);
   p.end_time = cfg.real_value("time.end");
   p.speed_factor = cfg.real_value("watchdog.speed_factor");

@@ -166,6 +166,10 @@ TEST_CASE("every declared choice of every choice key maps, in every scene", "[co
         const bool stokes =
             (p.key == "physics.regime" && value == "stokes") || p.key.rfind("rheology.", 0) == 0;
         if (stokes && scene != "film") continue;
+        // Walls extrapolated through planes need a scene whose walls are planes (elsewhere it is
+        // refused, test_solver).
+        const bool planes = scene == "film" || scene == "column";
+        if (p.key == "physics.wall_velocity" && value == "extrapolated" && !planes) continue;
         if (stokes) {
           cfg.set("physics.regime", "stokes", "default");
           if (p.key != "rheology.law") cfg.set("rheology.law", "glen", "default");

@@ -20,6 +20,7 @@
 #include "glacier/core/parallel.hpp"
 #include "glacier/physics/density.hpp"
 #include "glacier/scene/lattice.hpp"
+#include "glacier/scene/scene_params.hpp"
 #include "glacier/scene/scenes.hpp"
 #include "glacier/solver/solver.hpp"
 #include "support/film.hpp"
@@ -797,6 +798,43 @@ TEST_CASE("the column's config holds the at-rest settings, and the new keys are 
              Catch::Contains("correction.wall_lambda") && Catch::Contains("shepard"));
 }
 
+TEST_CASE("the extrapolated walls and the Morris regularization reach the solver where they act",
+          "[solver][config]") {
+  const std::string dir = std::string(GLACIER_SOURCE_DIR) + "/configs/";
+  const std::vector<std::string> consistent{"physics.wall_velocity=extrapolated",
+                                            "viscosity.regularization=1e-6"};
+  const Scene film = make_scene(load_config(dir + "film.ini", consistent));
+  CHECK(film.solver.wall_velocity == WallVelocity::Extrapolated);
+  CHECK(film.solver.morris_regularization == 1e-6);
+  REQUIRE(film.solver.wall_planes.size() == 1);
+  CHECK(film.solver.wall_planes[0].normal == Vec3(0, 0, 1));
+  const Scene column = make_scene(load_config(dir + "column.ini", consistent));
+  CHECK(column.solver.wall_planes.size() == 5);
+  // The shipped defaults: Adami's mirror and Morris's 0.01.
+  const Scene plain = make_scene(load_config(dir + "film.ini", {}));
+  CHECK(plain.solver.wall_velocity == WallVelocity::Mirrored);
+  CHECK(plain.solver.morris_regularization == 0.01);
+  auto fails = [&](const std::string& file, const std::vector<std::string>& sets) {
+    try {
+      make_scene(load_config(dir + file, sets));
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  const std::string head =
+      "command line: physics.wall_velocity = extrapolated is not supported with ";
+  CHECK_THAT(fails("film.ini", {consistent[0], "viscosity.method=implicit"}),
+             Catch::Contains(head + "viscosity.method = implicit") &&
+                 Catch::Contains("allowed here: mirrored, own"));
+  CHECK_THAT(fails("obstacle_slope.ini", {consistent[0]}),
+             Catch::Contains(head + "scene.type = obstacle_slope"));
+  CHECK_THAT(fails("glen_slab.ini", {consistent[0]}),
+             Catch::Contains(head + "physics.regime = stokes"));
+  CHECK_THAT(fails("film.ini", {"viscosity.regularization=0"}),
+             Catch::Contains("viscosity.regularization = \"0\" is out of range; allowed: (0, 1]"));
+}
+
 TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver][physics]") {
   // 10 particles across the depth 1, 6 x 6 periodic cross-section,
   // g sin(alpha) = 2 with alpha = 10 deg, nu = 1 (u_s = 1), dt = 0.9 x the
@@ -813,6 +851,43 @@ TEST_CASE("Newtonian film on an incline reaches the analytic profile", "[solver]
   CHECK(sum.worst_density_error <= sc.solver.correction_params.tolerance);
   // The top layer's speed within 1 % of the analytic one at its height.
   CHECK(prof.u.back() == Approx(film_velocity(f, sc.solver, prof.z.back())).epsilon(0.01));
+}
+
+// The film at h = 2 spacings, where the cubic spline's lattice sums are the
+// continuum's (docs/model.md §1.5), with the walls extrapolated and the
+// Morris regularization at 1e-6 (docs/validation.md, the film's error against
+// resolution; scripts/film_resolution.py runs the same on one thread).
+// Measured on 2026-12-24: relative L2 error 0.975 % at 10 layers and 0.383 %
+// at 15, order 2.3; the bed layer 5.2 % fast at 15 layers. Asserted: at most
+// twice each, and order 1 at least. The other settings at 15 layers fail a
+// bound: shipped 1.27 %, walls alone 1.27 %, regularization alone 0.46 % with
+// the bed layer 16 % fast.
+TEST_CASE("the film at h = 2 spacings converges at order 1 at least with consistent walls",
+          "[solver][physics][slow]") {
+  const std::string ini = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
+  auto run = [&](int layers) {
+    const real s = real(1) / layers, dt = 0.9 * 0.125 * (2 * s) * (2 * s);
+    char spacing[48], step[48];
+    std::snprintf(spacing, sizeof spacing, "scene.spacing=%.12g", s);
+    std::snprintf(step, sizeof step, "time.dt=%.12g", dt);
+    const SceneParams sp = scene_params(load_config(
+        ini, {"scene.layers=" + std::to_string(layers), spacing, step, "scene.width=10",
+              "scene.wall_layers=4", "kernel.h_factor=2", "time.end=4", "correction.omega=0.1",
+              "output.snapshots=false", "physics.wall_velocity=extrapolated",
+              "viscosity.regularization=1e-6"}));
+    Scene sc = build_scene(sp);
+    run_scene(sc, nullptr);
+    return measure_film(sc.particles, std::get<FilmSetup>(sp.geometry), sc.solver);
+  };
+  const FilmProfile p10 = run(10), p15 = run(15);
+  const real e10 = p10.rel_l2, e15 = p15.rel_l2;
+  REQUIRE(!p15.u.empty());
+  const real bed = p15.u.front() / p15.u_exact.front() - 1;
+  INFO("relative L2 error " << e10 << " at 10 layers, " << e15 << " at 15; bed layer " << bed);
+  CHECK(e10 < 0.0195);
+  CHECK(e15 < 0.0077);
+  CHECK(std::log(e10 / e15) / std::log(1.5) >= 1);
+  CHECK(std::abs(bed) < 0.104);
 }
 
 // The collapse of a water column of width a and height 2a on a dry floor

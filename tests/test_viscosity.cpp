@@ -64,6 +64,23 @@ TEST_CASE("Laplacian of u = (z^2, 0, 0) is close to (2, 0, 0)", "[viscosity]") {
   }
 }
 
+TEST_CASE("the Morris regularization weakens the Laplacian by 1 % and 1e-6 removes it",
+          "[viscosity]") {
+  // At h = 2 s the cubic lattice's second-moment sum is the continuum's:
+  // sum_j V_j (-F_ij) z_ij^2 = 0.99995 without the regularization, 0.99047
+  // with eta^2 = 0.01 h^2 (the shell sums evaluated independently of this
+  // code; the lattice wide enough that every neighbour's density is the
+  // interior's). The Laplacian of z^2 is twice the moment over the lattice's
+  // kernel sum, 1.00008 (V_j = m_j / rho_j).
+  LatticeFixture f(0.1, 2.0, 17);
+  std::vector<Vec3> u(f.p.x.size());
+  for (std::size_t i = 0; i < u.size(); ++i) u[i] = Vec3(f.p.x[i].z() * f.p.x[i].z(), 0, 0);
+  const Vec3 shipped = laplacian_morris(f.p, u, f.nl, f.grid, f.kernel, f.centre);
+  const Vec3 bare = laplacian_morris(f.p, u, f.nl, f.grid, f.kernel, f.centre, 1e-6);
+  CHECK(shipped.x() == Approx(2 * 0.99047 / 1.00008).epsilon(2e-5));
+  CHECK(bare.x() == Approx(2 * 0.99995 / 1.00008).epsilon(2e-5));
+}
+
 TEST_CASE("viscous pair terms conserve momentum", "[viscosity]") {
   LatticeFixture f(0.1, 1.0, 7);
   std::mt19937 rng(7);
@@ -136,6 +153,61 @@ TEST_CASE("mirrored wall velocity vanishes on the interface", "[viscosity]") {
   }
   wall_velocity_field(p, nl, grid, k, WallVelocity::Own, u, Exec::Serial);
   CHECK(u[b].norm() == 0);
+}
+
+TEST_CASE("extrapolated wall velocity extends a linear profile through the wall", "[viscosity]") {
+  // At h = 2 s every wall layer in reach sees several fluid layers, and the
+  // Shepard mirror 2 v_w - (fluid average) is the profile's extension only
+  // where the fluid's weighted centre is the particle's mirror image. The
+  // extrapolated mode fits the fluid's velocity as linear in the distance
+  // from the interface and vanishing on it, so for u - v_w = 2 zeta it gives
+  // each wall particle v_w + 2 z exactly, at every depth; a wall particle
+  // behind no listed plane is mirrored as before.
+  const real s = 0.1, hs = 2;
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3(0, 0, 0.5 * s), 12, 12, 8, s, 1, id);
+  add_lattice(p, Kind::Boundary, Vec3(0, 0, -3.5 * s), 12, 12, 4, s, 1, id);
+  const Vec3 vw(0.3, -0.1, 0);
+  for (Index i = 0; i < p.size(); ++i)
+    p.v[i] = p.kind[i] == Kind::Fluid ? Vec3(vw + Vec3(2 * p.x[i].z(), 0.5 * p.x[i].z(), 0)) : vw;
+  GridSpec g;
+  g.radius = 2 * hs * s;
+  NeighborGrid grid(g);
+  grid.build(p.x, Exec::Serial);
+  NeighborList nl;
+  grid.build_list(p.x, nl, Exec::Serial);
+  const CubicSpline k(hs * s);
+  const std::vector<WallPlane> bed{{Vec3::Zero(), Vec3(0, 0, 1)}};
+  std::vector<Vec3> ext, mir, none;
+  wall_velocity_field(p, nl, grid, k, WallVelocity::Extrapolated, ext, Exec::Parallel, {}, bed);
+  wall_velocity_field(p, nl, grid, k, WallVelocity::Mirrored, mir, Exec::Serial);
+  wall_velocity_field(p, nl, grid, k, WallVelocity::Extrapolated, none, Exec::Serial);
+  int checked = 0;
+  for (Index i = 0; i < p.size(); ++i) {
+    const Vec3& x = p.x[i];
+    // Under the middle of the block, each of the four wall layers (three wet).
+    const bool middle = (Vec3(x.x(), x.y(), 0) - Vec3(6 * s, 6 * s, 0)).norm() < 1e-9;
+    if (p.kind[i] != Kind::Boundary || !middle) continue;
+    INFO("wall particle at z = " << x.z());
+    if (x.z() < -3 * s) {
+      // The lowest layer, 4 spacings below the first fluid layer: no fluid in
+      // reach, so its own velocity.
+      CHECK((ext[i] - vw).norm() == 0);
+      continue;
+    }
+    const Vec3 exact = vw + Vec3(2 * x.z(), 0.5 * x.z(), 0);
+    CHECK((ext[i] - exact).norm() < 1e-12);
+    CHECK((none[i] - mir[i]).norm() == 0);
+    // The Shepard mirror misses the deeper layers' extension by far.
+    if (x.z() < -s) CHECK((mir[i] - exact).norm() > 0.1 * std::abs(2 * x.z()));
+    ++checked;
+  }
+  CHECK(checked == 3);
+  // A plane that lies below the walls puts no wall particle behind it.
+  const std::vector<WallPlane> deep{{Vec3(0, 0, -1), Vec3(0, 0, 1)}};
+  wall_velocity_field(p, nl, grid, k, WallVelocity::Extrapolated, none, Exec::Serial, {}, deep);
+  for (Index i = 0; i < p.size(); ++i) CHECK((none[i] - mir[i]).norm() == 0);
 }
 
 TEST_CASE("explicit viscous time-step limit", "[viscosity]") {

@@ -35,11 +35,12 @@ inline void add_viscous_acceleration(const Particles& p, const std::vector<Vec3>
 /// split it is not touched.
 inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const NeighborList& nl,
                                const NeighborGrid& grid, const CubicSpline& kernel, real nu,
-                               const Vec3& g, real dt, std::vector<Vec3>& sums, Exec exec) {
+                               const Vec3& g, real dt, std::vector<Vec3>& sums, Exec exec,
+                               real regularization = kMorrisRegularization) {
   if (!nl.split.on) {
     parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       if (p.kind[i] != Kind::Fluid) return;
-      const Vec3 acc = g + nu * laplacian_morris(p, u, nl, grid, kernel, i);
+      const Vec3 acc = g + nu * laplacian_morris(p, u, nl, grid, kernel, i, regularization);
       p.v[i] += dt * acc;
     });
     return;
@@ -48,8 +49,8 @@ inline void apply_viscous_step(Particles& p, const std::vector<Vec3>& u, const N
   parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] == Kind::Fluid) sums[i] = Vec3::Zero();
   });
-  const MorrisLaplacianTerm term{MorrisWeight(kernel), p.mass.data(), p.rho.data(), u.data(),
-                                 sums.data()};
+  const MorrisLaplacianTerm term{MorrisWeight(kernel, regularization), p.mass.data(), p.rho.data(),
+                                 u.data(), sums.data()};
   split_pass(PairContext{nl, grid, p.x, &kernel}, exec, term,
              [&](Index i, const MorrisLaplacianTerm::Sum& s) { sums[i] += Vec3(s.x, s.y, s.z); });
   parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {

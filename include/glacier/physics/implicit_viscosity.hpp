@@ -40,6 +40,7 @@ struct ImplicitViscosityParams {
   real tolerance = 1e-6;     ///< stop at |r|_M <= tolerance |b|_M
   int max_iterations = 200;  ///< conjugate-gradient iteration cap
   bool warm_start = true;    ///< start from v* + the last step's increment
+  real regularization = kMorrisRegularization;  ///< eta^2 / h^2 of the Morris weight (morris.hpp)
 };
 
 struct ImplicitViscosityStats {
@@ -145,7 +146,7 @@ class ImplicitViscosity {
     const bool warm = prm.warm_start && warm_layout_ == p.layout && dv_.size() == sn;
 
     const PairContext c{nl, grid, p.x, &kernel};
-    const MorrisWeight weight(kernel);
+    const MorrisWeight weight(kernel, prm.regularization);
     // The friction law inside the system: dt c_i (I - n_i n_i^T) on the row
     // of each fluid particle near a sliding bed (not a cluster member: its
     // cluster is slid as a body after the clusters' mean), c_i = beta^2

@@ -15,14 +15,21 @@
 
 namespace glacier {
 
+/// eta^2 / h^2 in the Morris denominator |r_ij|^2 + eta^2 (Morris, Fox & Zhu's
+/// 0.01). It keeps the weight finite as r -> 0, and it weakens the Laplacian
+/// by about 1 % at any h / spacing (docs/model.md §1.5): a smaller value
+/// (viscosity.regularization) removes that bias.
+inline constexpr real kMorrisRegularization = 0.01;
+
 /// The Morris pair weight m (rho_i + rho_j)/(rho_i rho_j) (r_ij . grad_i W_ij)
-/// / (|r_ij|^2 + 0.01 h^2), with r_ij . grad_i W_ij = f r^2. With m = m_j it
+/// / (|r_ij|^2 + eta^2), with r_ij . grad_i W_ij = f r^2. With m = m_j it
 /// is j's weight in i's sum; with m = 1 it is the factor c_ij symmetric in i
 /// and j (1 times a number is that number exactly, so m_j c_ij rounds as the
 /// weight with m = m_j does not: a split pass takes m_j c_ij and m_i c_ij).
 struct MorrisWeight {
-  real eta2;  ///< 0.01 h^2
-  explicit MorrisWeight(const CubicSpline& kernel) : eta2(real(0.01) * kernel.h * kernel.h) {}
+  real eta2;  ///< eta^2 = regularization h^2
+  explicit MorrisWeight(const CubicSpline& kernel, real regularization = kMorrisRegularization)
+      : eta2(regularization * kernel.h * kernel.h) {}
   real operator()(real m, real rho_i, real rho_j, real f, real r2) const {
     return m * (rho_i + rho_j) / (rho_i * rho_j) * (f * r2) / (r2 + eta2);
   }
@@ -75,9 +82,10 @@ struct MorrisLaplacianTerm {
 /// Morris SPH Laplacian of a vector field `u` at particle i from its whole
 /// list (units of u / length^2).
 inline Vec3 laplacian_morris(const Particles& p, const std::vector<Vec3>& u, const NeighborList& nl,
-                             const NeighborGrid& grid, const CubicSpline& kernel, Index i) {
-  const MorrisLaplacianTerm term{MorrisWeight(kernel), p.mass.data(), p.rho.data(), u.data(),
-                                 nullptr};
+                             const NeighborGrid& grid, const CubicSpline& kernel, Index i,
+                             real regularization = kMorrisRegularization) {
+  const MorrisLaplacianTerm term{MorrisWeight(kernel, regularization), p.mass.data(),
+                                 p.rho.data(), u.data(), nullptr};
   const MorrisLaplacianTerm::Sum s =
       sum_whole_list(PairContext{nl, grid, p.x, &kernel}, term, i, {});
   return Vec3(s.x, s.y, s.z);

@@ -6,6 +6,7 @@
 
 #include <Eigen/Eigenvalues>
 #include <array>
+#include <limits>
 #include <vector>
 
 #include "glacier/core/kernel.hpp"
@@ -195,6 +196,76 @@ inline void fluid_fit_at_walls(const Particles& p, const NeighborList& nl,
       });
 }
 
+/// A plane wall's fluid-solid interface: the fluid lies on the side `normal`
+/// (a unit vector) points to. A scene with plane walls lists them
+/// (SolverParams::wall_planes) for WallVelocity::Extrapolated.
+struct WallPlane {
+  Vec3 point;   ///< a point on the interface
+  Vec3 normal;  ///< unit, into the fluid
+};
+
+/// The nearest interface a boundary particle at x lies behind: its normal n and
+/// the particle's depth d > 0 behind it; false where it lies behind none.
+inline bool nearest_interface(const std::vector<WallPlane>& planes, const Vec3& x, Vec3& n,
+                              real& d) {
+  d = std::numeric_limits<real>::infinity();
+  for (const WallPlane& w : planes) {
+    const real depth = -w.normal.dot(x - w.point);
+    if (depth > 0 && depth < d) {
+      d = depth;
+      n = w.normal;
+    }
+  }
+  return d < std::numeric_limits<real>::infinity();
+}
+
+/// The fluid's velocity relative to a wall particle's, fitted as linear in
+/// the distance zeta from the wall's interface and vanishing on it: the slope
+/// a = sum_j W_ij zeta_j (u_j - v_i) / sum_j W_ij zeta_j^2 over fluid j, with
+/// zeta_j = n . (x_j - x_i) - d (n, d: the particle's interface and depth).
+/// The pass also sums the Shepard average, which a particle behind no listed
+/// interface (d = 0) takes instead.
+struct InterfaceSlopeTerm {
+  static constexpr KernelTerms kTerms = KernelTerms::W;
+  const Kind* kind;
+  const Vec3* v;
+  const std::vector<WallPlane>* planes;
+  const std::vector<Vec3>* x;
+
+  struct Self {
+    Vec3 n, v;
+    real d;  ///< 0: behind no listed interface
+  };
+  struct Sum {
+    real w, ux, uy, uz;      ///< Shepard sums
+    real zz, zux, zuy, zuz;  ///< sum W zeta^2 and sum W zeta (u - v_i)
+  };
+  Self self(Index i) const {
+    Self me{Vec3::Zero(), v[i], 0};
+    if (!nearest_interface(*planes, (*x)[static_cast<std::size_t>(i)], me.n, me.d)) me.d = 0;
+    return me;
+  }
+  bool walls(const Self&) const { return true; }
+  template <Group G>
+  void pair(Sum& s, const Self& me, const Pair& q) const {
+    static_assert(G == Group::Whole, "a fit over a boundary particle's whole list");
+    // As FluidAverageTerm: a boundary neighbour's value is selected away.
+    const bool fluid = kind[q.j] == Kind::Fluid;
+    const Vec3 uj = fluid ? v[q.j] : me.v;
+    const real w = fluid ? q.w : real(0);
+    s.w += w;
+    s.ux += w * uj.x();
+    s.uy += w * uj.y();
+    s.uz += w * uj.z();
+    const real zeta = -(me.n.x() * q.dx + me.n.y() * q.dy + me.n.z() * q.dz) - me.d;
+    const real wz = w * zeta;
+    s.zz += wz * zeta;
+    s.zux += wz * (uj.x() - me.v.x());
+    s.zuy += wz * (uj.y() - me.v.y());
+    s.zuz += wz * (uj.z() - me.v.z());
+  }
+};
+
 /// How boundary particles enter the viscous term.
 enum class WallVelocity {
   /// Each boundary particle takes 2 v_wall - (Shepard average of the fluid
@@ -205,6 +276,14 @@ enum class WallVelocity {
   /// Boundary particles take their own velocity: the no-slip plane then lies on
   /// the first boundary layer, half a spacing too deep.
   Own,
+  /// Each boundary particle behind a plane wall (WallPlane) takes v_wall - a d:
+  /// the fluid's velocity extended through the wall, with a its slope fitted as
+  /// linear in the distance from the interface and vanishing on it
+  /// (InterfaceSlopeTerm) and d the particle's depth behind the interface. The
+  /// no-slip plane is then the interface for every wall layer in reach, not
+  /// only where the fluid's Shepard centre mirrors the particle (docs/model.md
+  /// §1.5). A boundary particle behind no listed plane is mirrored as above.
+  Extrapolated,
 };
 
 /// Velocity field seen by the viscous term: fluid particles their own velocity,
@@ -216,11 +295,31 @@ enum class WallVelocity {
 inline void wall_velocity_field(const Particles& p, const NeighborList& nl,
                                 const NeighborGrid& grid, const CubicSpline& kernel,
                                 WallVelocity mode, std::vector<Vec3>& u, Exec exec,
-                                const FrictionParams& friction = {}) {
+                                const FrictionParams& friction = {},
+                                const std::vector<WallPlane>& planes = {}) {
   u.resize(p.v.size());
   parallel_for(exec, p.size(), [&](Index i) { u[i] = p.v[i]; });
   const bool sliding_bed = friction.on();
-  if (mode != WallVelocity::Mirrored && !sliding_bed) return;
+  if (mode == WallVelocity::Own && !sliding_bed) return;
+  if (mode == WallVelocity::Extrapolated) {
+    const InterfaceSlopeTerm term{p.kind.data(), p.v.data(), &planes, &p.x};
+    whole_list_pass(
+        PairContext{nl, grid, p.x, &kernel}, p, exec, ParticleSet::wet_boundary(p, nl), term,
+        [](Index) { return InterfaceSlopeTerm::Sum{}; },
+        [&](Index i, const InterfaceSlopeTerm::Sum& s) {
+          if (!(s.w > 0)) return;
+          const Vec3 mean = Vec3(s.ux, s.uy, s.uz) / s.w;
+          Vec3 n;
+          real d;
+          if (sliding_bed && friction.is_bed(p.id[i]))
+            u[i] = mean;
+          else if (nearest_interface(planes, p.x[i], n, d) && s.zz > 0)
+            u[i] = p.v[i] - (d / s.zz) * Vec3(s.zux, s.zuy, s.zuz);
+          else
+            u[i] = 2 * p.v[i] - mean;
+        });
+    return;
+  }
   fluid_average_at_walls(p, nl, grid, kernel, p.v, exec, [&](Index i, const Vec3& s, real wsum) {
     if (!(wsum > 0)) return;
     if (sliding_bed && friction.is_bed(p.id[i]))

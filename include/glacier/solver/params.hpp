@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cstdint>
+#include <vector>
 
 #include "glacier/core/parallel.hpp"
 #include "glacier/core/types.hpp"
@@ -43,7 +44,13 @@ struct SolverParams {
   ViscosityMethod viscosity = ViscosityMethod::Explicit;
   real nu = 0;                       ///< kinematic viscosity [length^2/time]
   ImplicitViscosityParams implicit;  ///< conjugate-gradient settings of ViscosityMethod::Implicit
+  /// eta^2 / h^2 of the Morris weight, in the explicit and the implicit step
+  /// (morris.hpp; docs/model.md §1.5).
+  real morris_regularization = kMorrisRegularization;
   WallVelocity wall_velocity = WallVelocity::Mirrored;
+  /// The scene's plane walls, for WallVelocity::Extrapolated (the scene's
+  /// builder lists them; none elsewhere).
+  std::vector<WallPlane> wall_planes;
   FrictionParams friction;  ///< basal sliding law (off by default)
   bool correction = true;   ///< density uniformization on/off
   CorrectionParams correction_params;

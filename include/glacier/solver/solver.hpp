@@ -232,12 +232,12 @@ class Solver {
     }
     if (prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0) {
       wall_velocity_field(p, list_, grid_, kernel_, prm_.wall_velocity, u_visc_, prm_.exec,
-                          prm_.friction);
+                          prm_.friction, prm_.wall_planes);
       // Over a split list the step sums into the correction's sums buffer,
       // dead until the correction.
       corrector_.lend_sums_buffer(visc_sums_);
       apply_viscous_step(p, u_visc_, list_, grid_, kernel_, prm_.nu, step_gravity(), dt, visc_sums_,
-                         prm_.exec);
+                         prm_.exec, prm_.morris_regularization);
       corrector_.lend_sums_buffer(visc_sums_);
     } else {
       const Vec3 dv = dt * step_gravity();
@@ -248,9 +248,10 @@ class Solver {
     if (prm_.viscosity == ViscosityMethod::Implicit && prm_.nu > 0) {
       const BasalDrag basal{&prm_.friction, bed_column_weight_,
                             prm_.clusters ? p.cluster.data() : nullptr};
-      const ImplicitViscosityStats vs =
-          implicit_.solve(p, list_, grid_, kernel_, prm_.nu, dt, prm_.wall_velocity, prm_.implicit,
-                          prm_.exec, basal);
+      ImplicitViscosityParams ip = prm_.implicit;
+      ip.regularization = prm_.morris_regularization;
+      const ImplicitViscosityStats vs = implicit_.solve(p, list_, grid_, kernel_, prm_.nu, dt,
+                                                        prm_.wall_velocity, ip, prm_.exec, basal);
       st.viscosity_iterations = vs.iterations;
       st.viscosity_residual = vs.residual;
       st.viscosity_converged = vs.converged;
