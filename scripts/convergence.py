@@ -33,11 +33,14 @@ import argparse
 import csv
 import math
 import os
-import re
 import subprocess
 import sys
 import tempfile
 import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from glacier_tools.report import replace_section, write_rows  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NU, GX, DEPTH = 1.0, 2.0, 1.0  # configs/film.ini: u_s = g_x delta^2 / (2 nu) = 1
@@ -186,11 +189,7 @@ def main():
             row.setdefault("error_to_dt0_limit", "")
         print(f"spatial error of the dt -> 0 limit: {space_err:.4g}", flush=True)
 
-    os.makedirs(os.path.dirname(args.csv), exist_ok=True)
-    with open(args.csv, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(args.csv, rows)
 
     # --- plot ----------------------------------------------------------
     try:
@@ -246,14 +245,8 @@ def main():
                      f"| {'' if es is None else f'{es:.3e}'} | {fmt_order(ps)} |")
     lines += ["", END]
     block = "\n".join(lines)
-    if os.path.exists(args.doc):
-        text = open(args.doc).read()
-        if BEGIN in text and END in text:
-            text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda m: block, text, flags=re.S)
-            open(args.doc, "w").write(text)
-            print(f"updated {args.doc}")
-        else:
-            print(block)
+    if replace_section(args.doc, BEGIN, END, block):
+        print(f"updated {args.doc}")
     else:
         print(block)
 

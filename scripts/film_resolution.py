@@ -36,11 +36,14 @@ import concurrent.futures
 import csv
 import math
 import os
-import re
 import subprocess
 import sys
 import tempfile
 import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from glacier_tools.report import replace_section, write_rows  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BEGIN, END = "<!-- film-resolution:begin -->", "<!-- film-resolution:end -->"
@@ -116,11 +119,7 @@ def main():
             print(f"{name} {n} layers: relative L2 {e:.4g}, bed layer {bed:+.4f} "
                   f"({wall:.0f} s)", flush=True)
 
-    os.makedirs(os.path.dirname(args.csv), exist_ok=True)
-    with open(args.csv, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(args.csv, rows)
 
     try:
         import matplotlib
@@ -169,10 +168,7 @@ def main():
                          f"| {100 * bed:+.1f} % |")
     lines += ["", END]
     block = "\n".join(lines)
-    text = open(args.doc).read() if os.path.exists(args.doc) else ""
-    if BEGIN in text and END in text:
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda m: block, text, flags=re.S)
-        open(args.doc, "w").write(text)
+    if replace_section(args.doc, BEGIN, END, block):
         print(f"updated {args.doc}")
     else:
         print(block)
