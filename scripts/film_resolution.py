@@ -29,7 +29,8 @@ Writes docs/data/film_resolution.csv, docs/img/film_resolution.png and the
 table between the film-resolution markers of docs/validation.md.
 
     .venv/bin/python scripts/film_resolution.py            # ~15 min on 2 cores
-    .venv/bin/python scripts/film_resolution.py --quick    # 10 and 15 layers only
+    .venv/bin/python scripts/film_resolution.py --quick    # a smoke test: 2 settings, 10 and 15
+                                                           # layers, to t = 1 (not converged)
 """
 import argparse
 import concurrent.futures
@@ -56,13 +57,13 @@ SETTINGS = {
 }
 
 
-def run(exe, layers, sets):
-    """One film run; returns (z, u, u_exact, wall seconds)."""
+def run(exe, layers, sets, end):
+    """One film run to time `end`; returns (z, u, u_exact, wall seconds)."""
     with tempfile.TemporaryDirectory() as workdir:
-        return run_in(exe, layers, sets, workdir)
+        return run_in(exe, layers, sets, end, workdir)
 
 
-def run_in(exe, layers, sets, workdir):
+def run_in(exe, layers, sets, end, workdir):
     s = 1.0 / layers
     dt = 0.9 * 0.125 * (H_FACTOR * s) ** 2  # 0.9 x the explicit viscous limit, nu = 1
     prof = os.path.join(workdir, "profile.csv")
@@ -72,7 +73,7 @@ def run_in(exe, layers, sets, workdir):
            "--set", f"scene.layers={layers}", "--set", f"scene.spacing={s:.12g}",
            "--set", "scene.width=10", "--set", "scene.wall_layers=4",
            "--set", f"kernel.h_factor={H_FACTOR}", "--set", f"time.dt={dt:.12g}",
-           "--set", "time.end=4", "--set", "correction.omega=0.1", "--threads", "1"]
+           "--set", f"time.end={end}", "--set", "correction.omega=0.1", "--threads", "1"]
     for k, v in sets.items():
         cmd += ["--set", f"{k}={v}"]
     t0 = time.monotonic()
@@ -97,17 +98,20 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--exe", default=os.path.join(ROOT, "build", "release", "glacier_sph"))
-    ap.add_argument("--quick", action="store_true", help="10 and 15 layers only")
+    ap.add_argument("--quick", action="store_true",
+                    help="shipped and consistent at 10 and 15 layers to t = 1 (a smoke test)")
     ap.add_argument("--csv", default=os.path.join(ROOT, "docs", "data", "film_resolution.csv"))
     ap.add_argument("--img", default=os.path.join(ROOT, "docs", "img", "film_resolution.png"))
     ap.add_argument("--doc", default=os.path.join(ROOT, "docs", "validation.md"))
     args = ap.parse_args()
 
     layer_counts = [10, 15] if args.quick else [10, 15, 20, 30]
+    settings = {k: SETTINGS[k] for k in ("shipped", "consistent")} if args.quick else SETTINGS
+    end = 1 if args.quick else 4
     rows, results = [], {}
-    jobs = [(name, n) for name in SETTINGS for n in layer_counts]
+    jobs = [(name, n) for name in settings for n in layer_counts]
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
-        futures = {job: pool.submit(run, args.exe, job[1], SETTINGS[job[0]]) for job in jobs}
+        futures = {job: pool.submit(run, args.exe, job[1], settings[job[0]], end) for job in jobs}
         for name, n in jobs:
             z, u, ue, wall = futures[(name, n)].result()
             e = rel_l2(u, ue)
@@ -128,6 +132,8 @@ def main():
         fig, ax = plt.subplots(1, 2, figsize=(10, 4))
         for name, mark in (("shipped", "o-"), ("walls", "v--"), ("interior", "^--"),
                            ("consistent", "s-")):
+            if name not in results:
+                continue
             sp = [1.0 / r[0] for r in results[name]]
             ax[0].loglog(sp, [r[1] for r in results[name]], mark, label=name)
         sp = [1.0 / n for n in layer_counts]
@@ -157,7 +163,7 @@ def main():
              "| setting | wall velocity | regularization | layers | relative L2 error "
              "| observed order | bed layer |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
-    for name, sets in SETTINGS.items():
+    for name, sets in settings.items():
         for k, (n, e, bed, *_) in enumerate(results[name]):
             order = ""
             if k > 0:

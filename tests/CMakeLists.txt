@@ -108,4 +108,9 @@ if(NOT GLACIER_SANITIZE)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_convergence_script.sh
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
   set_tests_properties(convergence_script PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  # The resolution studies of the film and the column run and write their sections.
+  add_test(NAME resolution_scripts
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_resolution_scripts.sh
+                   $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(resolution_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
 endif()
