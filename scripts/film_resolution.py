@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The inclined film's error against resolution at a consistent h / spacing.
 
-The film of configs/film.ini (depth 1, u_s = 1) at 10, 15 and 20 layers, with
+The film of configs/film.ini (depth 1, u_s = 1) at 10, 15, 20 and 30 layers, with
 h = 2 spacings at every resolution: the ratio at which the cubic spline's
 lattice sums are those of the continuum (the kernel sum within 1e-4 of 1/s^3,
 the Laplacian's second moment within 5e-5 of 1 without the Morris term's

@@ -339,10 +339,11 @@ std::vector<ParamSpec> physics_specs() {
       choice_param("physics.wall_velocity", {"mirrored", "own", "extrapolated"},
                    "wall velocity seen by the viscous term: mirrored (2 v_wall minus the Shepard "
                    "average of the fluid around the wall particle: no-slip near the interface), "
-                   "own (no-slip on the first boundary layer), or extrapolated (2 v_wall minus "
-                   "the fluid's linear fit at the particle's mirror image across the interface: "
-                   "no-slip on it to second order; the flat film and the column, explicit "
-                   "viscosity only)"),
+                   "own (no-slip on the first boundary layer), or extrapolated (v_wall minus the "
+                   "particle's depth behind the interface times the fluid's velocity slope, "
+                   "fitted as linear in the distance from the interface and zero on it: no-slip "
+                   "on the interface at every wall depth; the flat film and the column, explicit "
+                   "viscosity, no friction law)"),
       choice_param("viscosity.method", {"explicit", "implicit", "off"},
                    "viscous term (Morris SPH Laplacian): explicit (limits dt to 0.125 h^2 / nu), "
                    "implicit (backward Euler, solved by a Jacobi-preconditioned conjugate "

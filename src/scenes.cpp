@@ -869,9 +869,12 @@ void check_extrapolated_walls(const Config& cfg, SceneType type, const SceneGeom
   if (type != SceneType::Film && type != SceneType::Column)
     why = "scene.type = " + cfg.string_value("scene.type") + " (its walls are not all planes)";
   else if (film && film->length > 0)
-    why = "an undulating bed (bed.amplitude > 0)";
+    why = "a bed built in columns (bed.wavelength > 0)";
   else if (sp.regime == Regime::Stokes)
     why = "physics.regime = stokes";
+  else if (sp.friction.on())
+    why = "friction.law = " + cfg.string_value("friction.law") +
+          " (the bed is free-slip in the viscous term, and the law grips the ice)";
   else if (sp.viscosity != ViscosityMethod::Explicit)
     why = "viscosity.method = " + cfg.string_value("viscosity.method");
   if (!why.empty())

@@ -831,6 +831,28 @@ TEST_CASE("the extrapolated walls and the Morris regularization reach the solver
              Catch::Contains(head + "scene.type = obstacle_slope"));
   CHECK_THAT(fails("glen_slab.ini", {consistent[0]}),
              Catch::Contains(head + "physics.regime = stokes"));
+  CHECK_THAT(fails("dam_break.ini", {consistent[0]}),
+             Catch::Contains(head + "scene.type = dam_break"));
+  CHECK_THAT(fails("column.ini", {consistent[0], "viscosity.method=implicit"}),
+             Catch::Contains(head + "viscosity.method = implicit"));
+  CHECK_THAT(fails("film.ini", {consistent[0], "friction.law=linear", "friction.speed=1"}),
+             Catch::Contains(head + "friction.law = linear"));
+  CHECK_THAT(fails("ismip_hom_b.ini", {consistent[0]}),
+             Catch::Contains(head + "a bed built in columns (bed.wavelength > 0)"));
+  // The regularization reaches both viscous steps: a step from the same start differs.
+  for (const char* method : {"viscosity.method=explicit", "viscosity.method=implicit"}) {
+    auto first_step = [&](const char* reg) {
+      Scene sc = make_scene(load_config(dir + "film.ini", {method, reg, "time.end=0.01"}));
+      run_scene(sc, nullptr);
+      return sc.particles.v;
+    };
+    const std::vector<Vec3> a = first_step("viscosity.regularization=0.01");
+    const std::vector<Vec3> b = first_step("viscosity.regularization=1e-6");
+    real diff = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) diff = std::max(diff, (a[i] - b[i]).norm());
+    INFO(method);
+    CHECK(diff > 1e-6);
+  }
   CHECK_THAT(fails("film.ini", {"viscosity.regularization=0"}),
              Catch::Contains("viscosity.regularization = \"0\" is out of range; allowed: (0, 1]"));
 }
