@@ -29,7 +29,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from glacier_tools.report import replace_section, write_rows  # noqa: E402
+from glacier_tools.report import write_rows, write_section  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BEGIN, END = "<!-- column-resolution:begin -->", "<!-- column-resolution:end -->"
@@ -120,12 +120,7 @@ def main():
         lines.append(f"| {x['settings']} | {x['resolution']:g} | {n} × {round(20 * x['resolution'])} "
                      f"| {x['steps']} | {x['peak']:.2e} ({x['peak_time']:.2f}) | {x['late']:.2e} "
                      f"| {x['worst_density_error']:.1e} |")
-    lines += ["", END]
-    block = "\n".join(lines)
-    if replace_section(args.doc, BEGIN, END, block):
-        print(f"updated {args.doc}")
-    else:
-        print(block)
+    write_section(args.doc, BEGIN, END, lines)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from glacier_tools.report import replace_section, write_rows  # noqa: E402
+from glacier_tools.report import write_rows, write_section  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NU, GX, DEPTH = 1.0, 2.0, 1.0  # configs/film.ini: u_s = g_x delta^2 / (2 nu) = 1
@@ -243,12 +243,7 @@ def main():
                                          self_orders):
         lines.append(f"| {dt:g} | {e:.3e} | {fmt_order(p)} | {et:.3e} | {fmt_order(pt)} "
                      f"| {'' if es is None else f'{es:.3e}'} | {fmt_order(ps)} |")
-    lines += ["", END]
-    block = "\n".join(lines)
-    if replace_section(args.doc, BEGIN, END, block):
-        print(f"updated {args.doc}")
-    else:
-        print(block)
+    write_section(args.doc, BEGIN, END, lines)
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from glacier_tools.report import replace_section, write_rows  # noqa: E402
+from glacier_tools.report import write_rows, write_section  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BEGIN, END = "<!-- film-resolution:begin -->", "<!-- film-resolution:end -->"
@@ -172,12 +172,7 @@ def main():
             lines.append(f"| {name} | {sets['physics.wall_velocity']} "
                          f"| {sets['viscosity.regularization']} | {n} | {e:.3e} | {order} "
                          f"| {100 * bed:+.1f} % |")
-    lines += ["", END]
-    block = "\n".join(lines)
-    if replace_section(args.doc, BEGIN, END, block):
-        print(f"updated {args.doc}")
-    else:
-        print(block)
+    write_section(args.doc, BEGIN, END, lines)
 
 
 if __name__ == "__main__":

@@ -30,6 +30,16 @@ using namespace glacier;
 namespace fs = std::filesystem;
 
 namespace {
+// The message a scene's config with `sets` is refused with ("no error" where it is not).
+std::string config_error(const std::string& path, const std::vector<std::string>& sets) {
+  try {
+    make_scene(load_config(path, sets));
+  } catch (const ConfigError& e) {
+    return std::string(e.what());
+  }
+  return std::string("no error");
+}
+
 // The column: 8 x 8 x 20 fluid particles of spacing 1 in an open box with
 // walls 3 layers thick, g = 1, nu = 1, dt = 0.05, 200 steps, h = the spacing.
 constexpr real kColumnG = 1, kColumnNu = 1, kColumnDt = 0.05;
@@ -778,12 +788,7 @@ TEST_CASE("the column's config holds the at-rest settings, and the new keys are 
   CHECK(cp.chebyshev_rho == rest.correction_params.chebyshev_rho);
   CHECK(cp.max_iterations == rest.correction_params.max_iterations);
   auto fails = [&](const std::string& file, const std::vector<std::string>& sets) {
-    try {
-      make_scene(load_config(dir + file, sets));
-    } catch (const ConfigError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
+    return config_error(dir + file, sets);
   };
   CHECK_THAT(fails("glen_slab.ini", {"physics.gravity_ramp=1"}),
              Catch::Contains("command line: physics.gravity_ramp = 1 is not used with "
@@ -815,12 +820,7 @@ TEST_CASE("the extrapolated walls and the Morris regularization reach the solver
   CHECK(plain.solver.wall_velocity == WallVelocity::Mirrored);
   CHECK(plain.solver.morris_regularization == 0.01);
   auto fails = [&](const std::string& file, const std::vector<std::string>& sets) {
-    try {
-      make_scene(load_config(dir + file, sets));
-    } catch (const ConfigError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
+    return config_error(dir + file, sets);
   };
   const std::string head =
       "command line: physics.wall_velocity = extrapolated is not supported with ";

@@ -26,3 +26,13 @@ def replace_section(doc, begin, end, block):
     with open(doc, "w") as f:
         f.write(text)
     return True
+
+
+def write_section(doc, begin, end, lines):
+    """Closes `lines` (which open with `begin`) with `end` and writes them into `doc` between the
+    markers; prints them where `doc` has no such section."""
+    block = "\n".join(lines + ["", end])
+    if replace_section(doc, begin, end, block):
+        print(f"updated {doc}")
+    else:
+        print(block)
