@@ -16,8 +16,9 @@
 namespace glacier {
 
 /// eta^2 / h^2 in the Morris denominator |r_ij|^2 + eta^2 (Morris, Fox & Zhu's
-/// 0.01). It keeps the weight finite as r -> 0, and it weakens the Laplacian
-/// by about 1 % at any h / spacing (docs/model.md §1.5): a smaller value
+/// 0.01). It avoids 0/0 at r = 0 (the cubic spline's (dW/dr)/r is finite
+/// there, so any eta > 0 bounds the weight), and it weakens the Laplacian by
+/// about 1 % at any h / spacing (docs/model.md §1.5): a smaller value
 /// (viscosity.regularization) removes that bias.
 inline constexpr real kMorrisRegularization = 0.01;
 
