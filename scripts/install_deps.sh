@@ -2,8 +2,8 @@
 # Installs the Debian 12 / Ubuntu packages glacier_sph builds, tests and runs
 # with (clang 14 and LLVM OpenMP only for the sanitizer, fuzz and ThreadSanitizer
 # builds). `--test` adds what only the test suite needs: ParaView with its
-# Python (the suite opens the output with ParaView's reader) and xvfb (it
-# renders an image off-screen).
+# Python (the suite opens the output with ParaView's reader), xvfb (it
+# renders an image off-screen) and x11-utils (xdpyinfo: the virtual display answers).
 # Idempotent; uses sudo when not run as root.
 set -euo pipefail
 SUDO=""
@@ -14,7 +14,7 @@ PACKAGES=(
   python3 python3-venv
   clang-14 libclang-rt-14-dev libomp-14-dev
 )
-if [ "${1:-}" = "--test" ]; then PACKAGES+=(paraview python3-paraview xvfb); fi
+if [ "${1:-}" = "--test" ]; then PACKAGES+=(paraview python3-paraview xvfb x11-utils); fi
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -58,7 +58,8 @@ foreach(mode IN ITEMS h5py paraview)
   add_test(NAME output_opens_in_${mode}
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_output_check.sh ${mode}
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
-  set_tests_properties(output_opens_in_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+  set_tests_properties(output_opens_in_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300
+                       RESOURCE_LOCK virtual_display)
 endforeach()
 # scripts/paraview_views.py: the seed scene's top, bed and side views rendered in
 # ParaView from a short obstacle-slope run's XDMF series (skipped, exit 77,
@@ -68,7 +69,8 @@ if(NOT GLACIER_SANITIZE)
   add_test(NAME seed_views_in_paraview
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_paraview_views_check.sh
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
-  set_tests_properties(seed_views_in_paraview PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+  set_tests_properties(seed_views_in_paraview PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300
+                       RESOURCE_LOCK virtual_display)
 endif()
 
 # The installed package, used by a project outside the tree. Not in the
