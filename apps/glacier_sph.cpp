@@ -518,10 +518,19 @@ std::optional<RestartState> restart(Session& s, const Options& o, RecorderOption
   }
   SnapshotData data = read_snapshot(path);
   std::vector<ConfigDifference> diffs;
+  std::vector<std::string> defaulted;
   try {
-    diffs = physics_differences(data.meta.config_text, s.cfg.to_ini());
+    diffs = physics_differences(data.meta.config_text, s.cfg.to_ini(), &defaulted);
   } catch (const ConfigError& e) {  // a damaged file
     throw IoError("snapshot '" + path + "': its config cannot be read: " + e.what());
+  }
+  if (!defaulted.empty()) {
+    std::string keys;
+    for (const std::string& k : defaulted) keys += (keys.empty() ? "" : ", ") + k;
+    s.say("snapshot '" + path + "' was written by glacier_sph " + data.meta.version +
+          ", which had no " + keys + ": taken at " +
+          (defaulted.size() > 1 ? "their defaults" : "its default") +
+          ", the behaviour before the key existed\n");
   }
   if (!diffs.empty()) {
     std::ostringstream os;

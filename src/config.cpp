@@ -896,7 +896,9 @@ std::string config_reference_markdown() {
   os << "\nA restart (`--restart`, `--resume`) refuses a config that differs from the snapshot's "
         "in a key that changes the physics, unless `--force` is given; the keys it may change "
         "say what to write and how far to go: "
-     << free << ".\n";
+     << free
+     << ". A key that a snapshot written by an older version lacks counts at its default, "
+        "the behaviour before the key existed.\n";
   std::string section;
   for (const ParamSpec& p : parameter_specs()) {
     const std::string sec = p.key.substr(0, p.key.find('.'));

@@ -27,15 +27,26 @@ bool changes_physics(const std::string& key) {
 }  // namespace
 
 std::vector<ConfigDifference> physics_differences(const std::string& snapshot_config,
-                                                  const std::string& current_config) {
+                                                  const std::string& current_config,
+                                                  std::vector<std::string>* defaulted) {
   const auto a = resolved_values(snapshot_config, "the snapshot's config");
   const auto b = resolved_values(current_config, "the current config");
   std::vector<ConfigDifference> out;
   for (const auto& [key, value] : b) {
     if (!changes_physics(key)) continue;
     const auto it = a.find(key);
-    const std::string old = it == a.end() ? "(not set: an older version)" : it->second;
-    if (old != value) out.push_back({key, old, value});
+    if (it == a.end()) {
+      // Declared (changes_physics is true for any key that is not): a key
+      // the snapshot's version did not have, at its default then.
+      const std::string def = find_param(key)->default_value;
+      if (value == def) {
+        if (defaulted) defaulted->push_back(key);
+      } else {
+        out.push_back({key, def + " (not in the snapshot's older version: its default)", value});
+      }
+      continue;
+    }
+    if (it->second != value) out.push_back({key, it->second, value});
   }
   for (const auto& [key, value] : a)
     if (changes_physics(key) && !b.count(key)) out.push_back({key, value, "(no such key now)"});

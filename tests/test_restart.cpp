@@ -187,6 +187,36 @@ TEST_CASE("only keys that change the physics count as a difference", "[restart][
   CHECK(d[0].current_value == "1e-4");
 }
 
+TEST_CASE("a key an older snapshot lacks counts at its default", "[restart][config]") {
+  // A snapshot written before viscosity.regularization existed: its config
+  // text without that line (friction.regularization, in another section, stays).
+  const Config a = load_config(kConfigs + "film.ini", {});
+  std::istringstream in(a.to_ini());
+  std::string older, line, section;
+  int dropped = 0;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line[0] == '[') section = line;
+    if (section == "[viscosity]" && line.rfind("regularization", 0) == 0) {
+      ++dropped;
+      continue;
+    }
+    older += line + "\n";
+  }
+  REQUIRE(dropped == 1);
+  std::vector<std::string> defaulted;
+  CHECK(physics_differences(older, a.to_ini(), &defaulted).empty());
+  CHECK(defaulted == std::vector<std::string>{"viscosity.regularization"});
+  // Set to another value now, it is a difference from the default.
+  const Config b = load_config(kConfigs + "film.ini", {"viscosity.regularization=0.02"});
+  defaulted.clear();
+  const auto d = physics_differences(older, b.to_ini(), &defaulted);
+  REQUIRE(d.size() == 1u);
+  CHECK(d[0].key == "viscosity.regularization");
+  CHECK(d[0].snapshot_value == "0.01 (not in the snapshot's older version: its default)");
+  CHECK(d[0].current_value == "0.02");
+  CHECK(defaulted.empty());
+}
+
 namespace {
 // A value of `p` other than its default that passes its own check.
 std::string other_value(const ParamSpec& p) {

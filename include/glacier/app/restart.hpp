@@ -38,8 +38,12 @@ struct ConfigDifference {
 /// no longer declared) and differ between two resolved configs
 /// (Config::to_ini text, read by the config's INI parser: a malformed text is
 /// a ConfigError). Output keys and time.end may differ freely: they say what
-/// to write and how far to go, not how a step is taken.
+/// to write and how far to go, not how a step is taken. A key the snapshot's
+/// config lacks (written by a version before the key existed) counts at its
+/// default, which is the behaviour before the key existed; such keys whose
+/// current value is the default are listed in `defaulted` where given.
 std::vector<ConfigDifference> physics_differences(const std::string& snapshot_config,
-                                                  const std::string& current_config);
+                                                  const std::string& current_config,
+                                                  std::vector<std::string>* defaulted = nullptr);
 
 }  // namespace glacier
