@@ -298,9 +298,20 @@ std::vector<ParamSpec> slope_specs() {
       int_param("ice.layers", "6", 1, 10000, "ice thickness in particles"),
       int_param("ice.length", "10", 0, 100000,
                 "initial ice block at the top of the slope, in layers along x (0: none)"),
+      real_param("ice.jitter", "0", "spacing", 0, 0.25,
+                 "each particle of the initial block is moved by a random offset, uniform in "
+                 "[-jitter, jitter] along each axis (a perturbation of the start, for robustness "
+                 "runs; 0: the lattice)"),
+      int_param("ice.jitter_seed", "1", 0, 2147483647,
+                "the seed of ice.jitter's offsets (the same seed gives the same start on every "
+                "machine)"),
       bool_param("inflow.enabled", "true",
                  "feed a new ice layer at the top each time the last one has advanced one "
                  "spacing"),
+      real_param("inflow.phase", "0", "spacing", 0, 0.99,
+                 "the initial block starts this far down the slope from the inlet, so that the "
+                 "first fed layer enters after the block has advanced 1 - phase spacings instead "
+                 "of one: the feed's phase against the flow"),
       bool_param("outflow.enabled", "true",
                  "remove ice that passes the end of the slope or falls below outflow.depth"),
       real_param("outflow.depth", "5", "spacing", 0, kInf,

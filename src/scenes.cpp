@@ -498,6 +498,9 @@ SlopeSetup slope_geometry(const Config& cfg, real spacing) {
   s.pillar_height = cfg.real_value("pillar.height");
   s.ice_layers = int_value(cfg, "ice.layers");
   s.ice_length = int_value(cfg, "ice.length");
+  s.ice_jitter = cfg.real_value("ice.jitter");
+  s.jitter_seed = static_cast<std::uint64_t>(int_value(cfg, "ice.jitter_seed"));
+  s.inflow_phase = cfg.real_value("inflow.phase");
   s.inflow = cfg.bool_value("inflow.enabled");
   s.outflow = cfg.bool_value("outflow.enabled");
   s.outflow_depth = cfg.real_value("outflow.depth");

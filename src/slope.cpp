@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <random>
 #include <sstream>
 
 #include "glacier/core/error.hpp"
@@ -186,17 +187,31 @@ InflowSpec inflow_spec(const SlopeSetup& s, real m, real rho0) {
 
 // The initial ice block, built one x-layer at a time from downstream up, so
 // that each layer's ids are contiguous; returns each layer's first id (the
-// inflow continues the upstream one, the last).
+// inflow continues the upstream one, the last). The block starts
+// inflow_phase spacings down from the inlet, and each particle is moved by
+// ice_jitter's offsets (docs/model.md §4.2): std::mt19937_64's sequence is
+// fixed by the standard, and its top 53 bits are mapped to [-1, 1) here
+// rather than by a library distribution, whose algorithm the standard leaves
+// open, so a seed gives the same start everywhere.
 std::vector<std::uint64_t> add_initial_ice(Particles& p, const SlopeSetup& s, const InflowSpec& in,
                                            std::uint64_t& id) {
   const real d = s.spacing;
+  const real x0 = in.x_insert + s.inflow_phase * d;
+  std::mt19937_64 rng(s.jitter_seed);
+  const real a = s.ice_jitter * d;
+  auto offset = [&] {
+    if (a == 0) return real(0);
+    return a * (2 * static_cast<real>(rng() >> 11) * 0x1.0p-53 - 1);
+  };
   std::vector<std::uint64_t> layer_first;
   for (int ix = s.ice_length - 1; ix >= 0; --ix) {
     layer_first.push_back(id);
     for (int iz = 0; iz < s.ice_layers; ++iz)
-      for (int iy = 0; iy < s.width; ++iy)
-        p.add(Kind::Fluid, Vec3(in.x_insert + ix * d, in.y0 + iy * d, in.z0 + iz * d), in.mass,
-              in.rho0, id++);
+      for (int iy = 0; iy < s.width; ++iy) {
+        Vec3 x(x0 + ix * d, in.y0 + iy * d, in.z0 + iz * d);
+        for (int k = 0; k < 3; ++k) x[k] += offset();
+        p.add(Kind::Fluid, x, in.mass, in.rho0, id++);
+      }
   }
   return layer_first;
 }

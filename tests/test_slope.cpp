@@ -214,6 +214,68 @@ TEST_CASE("the slope scene's geometry", "[slope]") {
   CHECK(sc.outflow->x_end == Approx(40));
 }
 
+TEST_CASE("ice.jitter moves each block particle by at most its amplitude and a seed repeats it",
+          "[slope]") {
+  SlopeSetup s = small_slope();
+  const Scene lattice = make_small_slope(s);
+  s.ice_jitter = 0.1;
+  s.jitter_seed = 7;
+  const Scene a = make_small_slope(s), again = make_small_slope(s);
+  s.jitter_seed = 8;
+  const Scene other = make_small_slope(s);
+  const Particles &p0 = lattice.particles, &p = a.particles;
+  REQUIRE(p.size() == p0.size());
+  // Built in the same order: the same ids at the same indices.
+  Vec3 sum = Vec3::Zero(), sq = Vec3::Zero(), biggest = Vec3::Zero();
+  Index ice = 0, moved_apart = 0;
+  for (Index i = 0; i < p.size(); ++i) {
+    REQUIRE(p.id[i] == p0.id[i]);
+    CHECK(again.particles.x[i] == p.x[i]);
+    if (p.kind[i] == Kind::Boundary) {
+      CHECK(p.x[i] == p0.x[i]);
+      continue;
+    }
+    const Vec3 e = p.x[i] - p0.x[i];
+    sum += e;
+    sq += e.cwiseProduct(e);
+    biggest = biggest.cwiseMax(e.cwiseAbs());
+    ++ice;
+    moved_apart += other.particles.x[i] != p.x[i] ? 1 : 0;
+  }
+  REQUIRE(ice == s.ice_length * s.width * s.ice_layers);  // 800
+  CHECK(moved_apart == ice);
+  for (int k = 0; k < 3; ++k) {
+    CHECK(biggest[k] <= 0.1);
+    CHECK(biggest[k] > 0.099);  // 800 uniform draws leave a gap of 1e-3 with chance 2e-4
+    // Uniform on [-0.1, 0.1]: mean 0 (standard error 0.1 / sqrt(3 x 800) = 2e-3) and
+    // r.m.s. 0.1 / sqrt(3) = 0.0577 (standard error 1.6 %).
+    CHECK(std::abs(sum[k] / ice) < 0.01);
+    CHECK(std::sqrt(sq[k] / ice) == Approx(0.1 / std::sqrt(3.0)).epsilon(0.08));
+  }
+}
+
+TEST_CASE("inflow.phase starts the block down the slope and brings the first fed layer forward",
+          "[slope][inflow]") {
+  SlopeSetup s = small_slope();
+  s.inflow_phase = 0.3;
+  Scene sc = make_small_slope(s);
+  Particles& p = sc.particles;
+  real lo = 1e9;
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.kind[i] == Kind::Fluid) lo = std::min(lo, p.x[i].x());
+  CHECK(lo == Approx(0.8));  // the inlet's sites are at x = 0.5
+  REQUIRE(sc.inflow);
+  std::uint64_t next_id = sc.next_id;
+  auto advance = [&](real by) {
+    for (Index i = 0; i < p.size(); ++i)
+      if (p.kind[i] == Kind::Fluid) p.x[i].x() += by;
+  };
+  advance(0.7 - 1e-6);
+  CHECK(sc.inflow->apply(p, next_id) == 0);
+  advance(2e-6);  // 1 - phase spacings in all
+  CHECK(sc.inflow->apply(p, next_id) == s.width * s.ice_layers);
+}
+
 TEST_CASE("balance gravity drives a laminar film of the ice thickness at mean speed 1", "[slope]") {
   SlopeSetup s;
   const real nu = 1.0 / 1585;

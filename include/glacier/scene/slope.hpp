@@ -9,6 +9,7 @@
 // z = 0 and its upstream end x = 0.
 #pragma once
 
+#include <cstdint>
 #include <string>
 
 #include "glacier/scene/scenes.hpp"
@@ -44,6 +45,9 @@ struct SlopeSetup {
   // Ice.
   int ice_layers = 0;  ///< thickness in particles
   int ice_length = 0;  ///< initial block, in layers along x from the top
+  real ice_jitter = 0;         ///< the block's random offsets, at most this (in spacings) per axis
+  std::uint64_t jitter_seed = 1;
+  real inflow_phase = 0;  ///< the block starts this far (in spacings) down from the inlet
   bool inflow = false;
   bool outflow = false;
   real outflow_depth = 0;  ///< ice below z = -depth is removed too
