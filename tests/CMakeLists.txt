@@ -91,6 +91,13 @@ if(NOT GLACIER_SANITIZE)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_seed_scripts.sh
                    $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
   set_tests_properties(seed_scene_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  # The seed scene in the glacier regime, reduced (a shorter bed, the pillar
+  # nearer the inlet, earlier times): the six observations against their
+  # thresholds (docs/seed_scene.md, "The reduced scene in CI").
+  add_test(NAME seed_glacier_observations
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/scripts/run_seed_glacier_check.sh
+                   $<TARGET_FILE:glacier_sph> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(seed_glacier_observations PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1200)
   # scripts/batch.py: a sweep of four film runs interrupted with SIGTERM and
   # resumed (finished runs skipped, the others continued, the result bit-equal
   # to an uninterrupted run), and bad sweeps refused.

@@ -147,3 +147,12 @@ def bed_cover(snap, g: SlopeGeometry, within: float = 6.0) -> dict:
         return float((m & fluid).sum() / m.sum()) if m.any() else float("nan")
 
     return {"cover": cover, "near": frac(ring), "elsewhere": frac(rest)}
+
+
+def inlet_fluid(snap, x_hi: float) -> float:
+    """The fluid fraction of the ice at x < x_hi: the fed ice should join the
+    body it feeds, not decay into fluid (docs/seed_scene.md)."""
+    ice = snap.fluid & (snap["position"][:, 0] < x_hi)
+    if not ice.any():
+        return float("nan")
+    return float((snap["cluster_id"][ice] < 0).mean())

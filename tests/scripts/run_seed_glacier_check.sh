@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# The seed scene in the glacier regime, reduced: the glacier-regime command of
+# docs/seed_scene.md on a bed 70 long (the full width, 26) with the pillar at
+# x = 24, to t = 240. scripts/seed_observations.py measures the six observations from its
+# snapshots, and each is asserted against its threshold; where the full run
+# falls short of the paper (the lee, observation 4) the test holds the full
+# run's value as a floor, so that the physics cannot get worse unseen. The
+# thresholds and the full run's numbers: docs/seed_scene.md, "The reduced scene
+# in CI".
+#   run_seed_glacier_check.sh GLACIER_SPH SOURCE_DIR
+# Exits 77 (CTest: skipped) when there is no .venv with the script requirements.
+set -euo pipefail
+app=$1 src=$2
+py="$src/.venv/bin/python"
+if [ ! -x "$py" ] || ! "$py" -c "import h5py, numpy" 2>/dev/null; then
+  echo "SKIP: no $src/.venv with h5py (python3 -m venv .venv && .venv/bin/pip install -r requirements.txt)"
+  exit 77
+fi
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+out="$work/glacier"
+# The glacier regime: froude gravity, linear friction for the reference speed,
+# dt bounded by epsilon / (g_x) (docs/seed_scene.md, "The glacier regime").
+"$app" "$src/configs/obstacle_slope.ini" --quiet --set "output.dir=$out" \
+  --set slope.gravity=froude --set friction.law=linear --set friction.speed=1 \
+  --set friction.grip=column --set time.dt=0.15 --set time.end=240 \
+  --set clusters.epsilon=0.06 --set clusters.rigid_correction=true --set clusters.yield=true \
+  --set clusters.yield_distance=4 --set clusters.yield_bodies=true \
+  --set clusters.yield_compressed=false --set clusters.member_shift=10 \
+  --set clusters.yield_body_size=50 --set output.interval=20 \
+  --set slope.length=70 --set pillar.x=24 \
+  > "$work/log" 2>&1 || { cat "$work/log"; exit 1; }
+# The speed band 8-20 spacings upstream of the pillar's face (as the full run's
+# [10, 40) lies upstream of its pillar); the views at t = 160 and 240, the ice
+# tracked from t = 200 (at U it needs about 40 time units to reach the band
+# 20-40 spacings past the pillar).
+"$py" "$src/scripts/seed_observations.py" "$out" --x 2,14 --steady-from 100 \
+  --grounded-from 20 --times 160,240 --track-from 200 --json "$work/obs.json" | tee "$work/obs.md"
+"$py" - "$work/obs.json" "$out/diagnostics.csv" <<'PY'
+import csv, json, sys
+doc = json.load(open(sys.argv[1]))
+o = {r["n"]: r for r in doc["observations"]}
+fails = []
+def need(ok, what):
+    print(("ok:   " if ok else "FAIL: ") + what)
+    if not ok:
+        fails.append(what)
+r = o[1]
+need(r["snapshots"] >= 7 and 0.75 <= r["speed_min"] and r["speed_max"] <= 1.25,
+     f"1 speed {r['speed_min']:.3f}-{r['speed_max']:.3f} U within 0.75-1.25 at "
+     f"{r['snapshots']} snapshots")
+r = o[2]
+need(r["froude_max"] < 0.5, f"2 Froude {r['froude_max']:.3f} < 0.5")
+need(r["highest_h"] <= 2.0, f"2 highest ice {r['highest_h']:.2f} H <= 2 H")
+r = o[3]
+need(r["broken"] >= 0.5, f"3 break-up {r['broken']:.3f} >= 0.5")
+# The lee: the paper's fill is 0.8; the full and the reduced run reach 0.67-0.74.
+# 0.6 keeps them, and fails a pillar that leaves a cavity (0.27 in the regime
+# without friction).
+r = o[4]
+need(min(r["lee"]) >= 0.6, f"4 lee {r['lee'][0]:.3f} / {r['lee'][1]:.3f} >= 0.6 (the paper: 0.8)")
+r = o[5]
+need(r["largest_share"] >= 0.6 and r["fluid"] <= 0.2,
+     f"5 largest cluster {r['largest_share']:.3f} >= 0.6, fluid {r['fluid']:.3f} <= 0.2")
+need(r["tracked"] >= 50 and r["arrived"] >= 0.25 * r["tracked"] and r["in_large"] >= 0.5,
+     f"5 tracked {r['tracked']}, {r['arrived']} arrived, {r['in_large']:.3f} in large clusters")
+r = o[6]
+need(r["cover"] >= 0.5 and r["near"] >= 2 * r["elsewhere"],
+     f"6 bed cover {r['cover']:.2f}, fluid {r['near']:.3f} >= 2 x {r['elsewhere']:.3f}")
+# The fed ice joins the body it feeds (clusters.yield_body_size).
+need(doc["inlet_fluid_max"] is not None and doc["inlet_fluid_max"] <= 0.05,
+     f"inlet fluid fraction {doc['inlet_fluid_max']} <= 0.05")
+# The run's health: no correction at its cap, no kick.
+rows = list(csv.DictReader(open(sys.argv[2])))
+capped = sum(1 for x in rows if int(x["iterations"]) >= 100)  # correction.max_iterations
+vmax = max(float(x["max_speed"]) for x in rows)
+need(capped == 0, f"{capped} steps with the correction at its cap")
+need(vmax < 5.0, f"peak speed {vmax:.2f} U < 5 U")
+sys.exit(1 if fails else 0)
+PY
+echo "seed glacier observations: ok"
