@@ -585,6 +585,10 @@ std::vector<ParamSpec> cluster_specs() {
                  "with clusters.yield_bodies: a member whose density at the step's start is "
                  "above rho0 (1 + correction.tolerance) leaves its body at once; false: only "
                  "members touching another body yield there"),
+      real_param("clusters.link_distance", "0", "spacing", 0, kInf,
+                 "group formation links two particles whose centres are closer than this (and "
+                 "whose velocities match within epsilon); at most the kernel support (0: the "
+                 "support, 2h; about 1.1: the nearest lattice neighbours alone)"),
       int_param("clusters.yield_body_size", "1", 1, 1000000000,
                 "with clusters.yield_bodies: a member yields at another cluster's contact only "
                 "where that cluster has at least this many particles (a smaller one is moved "

@@ -737,6 +737,20 @@ void read_switches(const Config& cfg, SolverParams& sp) {
   read_correction(cfg, sp.correction_params);
   sp.clusters = cfg.bool_value("clusters.enabled");
   sp.cluster_epsilon = cfg.real_value("clusters.epsilon");
+  {
+    // In particle spacings (sp.h is kernel.h_factor spacings).
+    const real spacing = sp.h / cfg.real_value("kernel.h_factor");
+    sp.cluster_link_distance = cfg.real_value("clusters.link_distance") * spacing;
+    const real most = CubicSpline(sp.h).support() / spacing;
+    if (sp.cluster_link_distance > CubicSpline(sp.h).support() * (1 + 1e-12)) {
+      std::ostringstream os;
+      os << cfg.setting("clusters.link_distance").origin
+         << ": clusters.link_distance = " << cfg.string_value("clusters.link_distance")
+         << " reaches past the kernel support 2h, the neighbour lists' reach; allowed: [0, "
+         << most << "] spacings";
+      throw ConfigError(os.str());
+    }
+  }
   sp.fluidization = cfg.choice<FluidizationRule>(
       "clusters.fluidization", {{"any", FluidizationRule::Any}, {"all", FluidizationRule::All}});
   sp.skin = cfg.real_value("grid.skin");

@@ -171,6 +171,35 @@ TEST_CASE("velocity matching and both fluidization rules", "[clusters]") {
   CHECK_FALSE(fluidizes(Vec3(1.05, 0.95, 1.0), prev, eps, FluidizationRule::All));
 }
 
+TEST_CASE("group formation links only the pairs closer than its reach", "[clusters]") {
+  // A row of four particles 1.5 apart and a pair 1 apart, at one velocity
+  // (the lists reach 2.2): within the support (2) the row is one cluster; a
+  // reach of 1.1 (clusters.link_distance: the nearest lattice neighbours)
+  // leaves the row apart and keeps the pair.
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3(0.5, 0.5, 0.5), 4, 1, 1, 1.5, 1, id);
+  add_lattice(p, Kind::Fluid, Vec3(0.5, 10.5, 0.5), 2, 1, 1, 1, 1, id);
+  GridSpec gs;
+  gs.radius = 2.2;
+  NeighborGrid grid(gs);
+  grid.build(p.x, Exec::Serial);
+  NeighborList nl;
+  grid.build_list(p.x, nl, Exec::Serial, &p.kind, false);
+  const std::vector<Vec3> vel(p.size(), Vec3(1, 0, 0));
+  const std::vector<std::uint8_t> eligible(p.size(), 1);
+  UnionFind uf;
+  ClusterSet cs;
+  build_clusters(p, vel, eligible, nl, grid, 2.0, 0.01, uf, cs);
+  REQUIRE(cs.count() == 2);
+  CHECK(cs.size[0] == 4);
+  CHECK(cs.size[1] == 2);
+  build_clusters(p, vel, eligible, nl, grid, 1.1, 0.01, uf, cs);
+  REQUIRE(cs.count() == 1);
+  CHECK(cs.size[0] == 2);
+  for (Index i = 0; i < 4; ++i) CHECK(cs.id[i] == kNoCluster);
+}
+
 TEST_CASE("clusters.yield_body_size keeps a body whole against a small cluster", "[clusters]") {
   // A body of 3 x 3 x 3 members and, one spacing past its face x = 2.5, a
   // cluster of two at (3.5, 0.5, 0.5) and (3.5, 1.5, 0.5) (s = h = 1, the

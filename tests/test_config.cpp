@@ -335,6 +335,28 @@ TEST_CASE("scene.resolution refines the film, the column and the dam break", "[c
   CHECK(precise.real_value("correction.tolerance") == Approx(1e-3));  // set in the file
 }
 
+TEST_CASE("clusters.link_distance is read in spacings and refused past the kernel support",
+          "[config][clusters]") {
+  // The film at resolution 2 and h = 1.3 spacings: a spacing is 0.05, the support 2.6 spacings.
+  const std::string film = GLACIER_SOURCE_DIR "/configs/film.ini";
+  const std::vector<std::string> base{"scene.resolution=2", "kernel.h_factor=1.3",
+                                      "clusters.enabled=true", "clusters.epsilon=0.01"};
+  auto with = [&](const std::string& set) {
+    std::vector<std::string> sets = base;
+    sets.push_back(set);
+    return load_config(film, sets);
+  };
+  const real s = 0.1 / 2.0;
+  CHECK(scene_params(with("clusters.link_distance=1.1")).solver.cluster_link_distance ==
+        Approx(1.1 * s));
+  CHECK(scene_params(with("clusters.link_distance=2.6")).solver.cluster_link_distance ==
+        Approx(2.6 * s));
+  CHECK(scene_params(load_config(film, base)).solver.cluster_link_distance == 0);  // the support
+  CHECK_THROWS_WITH(scene_params(with("clusters.link_distance=2.7")),
+                    Catch::Contains("command line") && Catch::Contains("clusters.link_distance = 2.7") &&
+                        Catch::Contains("[0, 2.6] spacings"));
+}
+
 // The revision a snapshot records is the one --version prints, and, in a git
 // checkout, the commit the sources are at: it is read when the executable is
 // built, not when the build was configured (a build configured at an older

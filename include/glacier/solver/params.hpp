@@ -56,6 +56,8 @@ struct SolverParams {
   CorrectionParams correction_params;
   bool clusters = false;     ///< group formation and fluidization on/off
   real cluster_epsilon = 0;  ///< velocity tolerance of group formation [length/time]
+  /// Group formation links pairs closer than this (0: the kernel support, 2h).
+  real cluster_link_distance = 0;
   FluidizationRule fluidization = FluidizationRule::Any;
   bool rigid_correction = false;  ///< the correction moves clusters as bodies (§1.15)
   /// With the rigid correction: a member in the obstacle's yield zone that the

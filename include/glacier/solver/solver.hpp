@@ -126,7 +126,7 @@ class Solver {
     grid_stage(p);
     // The rigid correction's bodies exist from the start (ClusterStage::seed).
     if (prm_.clusters && prm_.rigid_correction && steps_ == 0)
-      clusters_.seed(p, list_, grid_, kernel_.support(), prm_.cluster_epsilon);
+      clusters_.seed(p, list_, grid_, link_reach(), prm_.cluster_epsilon);
     st.times.grid = clock.lap();
     viscosity_stage(p, st);
     st.times.viscosity = clock.lap();
@@ -154,6 +154,11 @@ class Solver {
   const std::vector<real>& strain_rate2() const { return stokes_.strain_rate2(); }
 
  private:
+  // Group formation's reach: clusters.link_distance, else the kernel support.
+  real link_reach() const {
+    return prm_.cluster_link_distance > 0 ? prm_.cluster_link_distance : kernel_.support();
+  }
+
   // One step of the Stokes regime (docs/model.md §1.16): the velocity and the
   // pressure solve the Stokes problem at the current positions, the particles
   // move with that velocity for dt, and the density correction (where on)
@@ -572,7 +577,7 @@ class Solver {
   // Group formation over a list that holds every pair within the support.
   void form_clusters(Particles& p, StepStats& st) {
     refresh_list(p);
-    clusters_.form(p, list_, grid_, kernel_.support(), prm_.cluster_epsilon, prm_.fluidization,
+    clusters_.form(p, list_, grid_, link_reach(), prm_.cluster_epsilon, prm_.fluidization,
                    x_old_, prm_.dt, st);
   }
 
