@@ -80,6 +80,21 @@ bool same_partition(const std::vector<std::int32_t>& a, const std::vector<int>& 
   }
   return true;
 }
+// The particles' grid and whole (or split) lists, reaching 2.2 (the support 2
+// and a skin).
+struct Listed {
+  NeighborGrid grid;
+  NeighborList nl;
+  Listed(const Particles& p, bool split) : grid(spec()) {
+    grid.build(p.x, Exec::Serial);
+    grid.build_list(p.x, nl, Exec::Serial, &p.kind, split);
+  }
+  static GridSpec spec() {
+    GridSpec gs;
+    gs.radius = 2.2;
+    return gs;
+  }
+};
 }  // namespace
 
 TEST_CASE("clusters equal BFS components on random graphs", "[clusters]") {
@@ -180,12 +195,9 @@ TEST_CASE("group formation links only the pairs closer than its reach", "[cluste
   std::uint64_t id = 0;
   add_lattice(p, Kind::Fluid, Vec3(0.5, 0.5, 0.5), 4, 1, 1, 1.5, 1, id);
   add_lattice(p, Kind::Fluid, Vec3(0.5, 10.5, 0.5), 2, 1, 1, 1, 1, id);
-  GridSpec gs;
-  gs.radius = 2.2;
-  NeighborGrid grid(gs);
-  grid.build(p.x, Exec::Serial);
-  NeighborList nl;
-  grid.build_list(p.x, nl, Exec::Serial, &p.kind, false);
+  const Listed lists(p, false);
+  const NeighborGrid& grid = lists.grid;
+  const NeighborList& nl = lists.nl;
   const std::vector<Vec3> vel(p.size(), Vec3(1, 0, 0));
   const std::vector<std::uint8_t> eligible(p.size(), 1);
   UnionFind uf;
@@ -216,12 +228,9 @@ TEST_CASE("clusters.yield_body_size keeps a body whole against a small cluster",
     p.cluster[i] = i < 27 ? 0 : 1;
     p.cluster_size[i] = i < 27 ? 27 : 2;
   }
-  GridSpec gs;
-  gs.radius = 2.2;
-  NeighborGrid grid(gs);
-  grid.build(p.x, Exec::Serial);
-  NeighborList nl;
-  grid.build_list(p.x, nl, Exec::Serial, &p.kind, false);
+  const Listed lists(p, false);
+  const NeighborGrid& grid = lists.grid;
+  const NeighborList& nl = lists.nl;
   const real dt = 0.1, limit = 0.01;
   const std::vector<Vec3> x_old = p.x;
   for (const std::int32_t min_size : {1, 3}) {
@@ -266,12 +275,9 @@ TEST_CASE("clusters.yield_bodies frees the members touching another body or comp
       p.cluster[i] = i < 27 ? 0 : 1;
       p.cluster_size[i] = 27;
     }
-    GridSpec gs;
-    gs.radius = 2.2;
-    NeighborGrid grid(gs);
-    grid.build(p.x, Exec::Serial);
-    NeighborList nl;
-    grid.build_list(p.x, nl, Exec::Serial, &p.kind, split);
+    const Listed lists(p, split);
+    const NeighborGrid& grid = lists.grid;
+    const NeighborList& nl = lists.nl;
     const real dt = 0.1, limit = 0.01;
     const std::vector<Vec3> x_old = p.x;  // at rest: x* = x_old
     for (bool marked : {false, true}) {
