@@ -2,12 +2,16 @@
 """Animate an obstacle-slope run: one view of every snapshot, as a GIF or MP4.
 
     python scripts/make_movie.py out/obstacle_slope [--view top] [-o movie.gif]
+        [--every N] [--fps F]
 
 Renders the chosen view (top, side or bed; see render_views.py) of each
 snapshot into a frames folder, then joins the frames: an MP4 through ffmpeg
 when the output ends in .mp4 and ffmpeg is on the PATH, otherwise an animated
 GIF through Pillow (installed with matplotlib). Colours of clusters are stable
-from frame to frame (keyed on each cluster's smallest particle id).
+from frame to frame (keyed on each cluster's smallest particle id). --every N
+takes every N-th snapshot (the first and the last always). A view framed
+tightly round what it shows may come out a few pixels larger or smaller from
+one snapshot to the next; each frame is pasted onto the first one's size.
 """
 import argparse
 import glob
@@ -22,6 +26,20 @@ from glacier_tools import snapshot_files  # noqa: E402
 from render_views import VIEWS, render  # noqa: E402
 
 
+def same_size(paths):
+    """Pastes each frame onto a white canvas of the first frame's size."""
+    from PIL import Image
+
+    size = Image.open(paths[0]).size
+    for p in paths[1:]:
+        im = Image.open(p)
+        if im.size == size:
+            continue
+        canvas = Image.new("RGB", size, "white")
+        canvas.paste(im.convert("RGB").crop((0, 0) + size), (0, 0))
+        canvas.save(p)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", help="output folder of an obstacle-slope run")
@@ -29,8 +47,14 @@ def main():
     ap.add_argument("--view", default="top", choices=sorted(VIEWS))
     ap.add_argument("-o", "--output", help="movie file, .gif or .mp4 (default: FOLDER/VIEW.gif)")
     ap.add_argument("--fps", type=float, default=4)
+    ap.add_argument("--every", type=int, default=1, help="every N-th snapshot (default: all)")
     args = ap.parse_args()
+    if args.every < 1:
+        print(f"make_movie.py: error: --every {args.every}: give 1 or more", file=sys.stderr)
+        return 2
     snaps = snapshot_files(args.folder, args.prefix)
+    if snaps:
+        snaps = snaps[::args.every] + ([snaps[-1]] if (len(snaps) - 1) % args.every else [])
     if not snaps:
         print(f"make_movie.py: error: {args.folder}: no snapshots", file=sys.stderr)
         return 2
@@ -46,6 +70,7 @@ def main():
     except ValueError as e:
         print(f"make_movie.py: error: {e}", file=sys.stderr)
         return 2
+    same_size(paths)
     if out.endswith(".mp4"):
         if shutil.which("ffmpeg") is None:
             print("make_movie.py: error: ffmpeg is not installed; write a .gif instead",

@@ -68,7 +68,7 @@ def side_view(snap, g, path):
     ax.set_title(title(snap, f"side view (slope {g.angle_deg:g} deg)"))
     ax.legend(loc="upper right", fontsize=8, markerscale=3)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight", pad_inches=0.05)  # no empty margins at equal aspect
     plt.close(fig)
 
 
@@ -96,7 +96,7 @@ def top_view(snap, g, path):
     n_cl = len(np.unique(keys[keys >= 0]))
     ax.set_title(title(snap, f"top view: {n_cl} clusters (colours), fluid dark blue"))
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight", pad_inches=0.05)  # no empty margins at equal aspect
     plt.close(fig)
 
 
@@ -123,7 +123,7 @@ def bed_view(snap, g, path):
     ax.set_title(title(snap, "bed view: lowest ice layer from below"))
     ax.legend(loc="upper right", fontsize=8, markerscale=2)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight", pad_inches=0.05)  # no empty margins at equal aspect
     plt.close(fig)
 
 
