@@ -78,4 +78,22 @@ need(capped == 0, f"{capped} steps with the correction at its cap")
 need(vmax < 5.0, f"peak speed {vmax:.2f} U < 5 U")
 sys.exit(1 if fails else 0)
 PY
+# scripts/seed_robustness.py on a batch folder of two runs (the same one twice):
+# its table has the six observations, and --require fails it on the lee.
+batch="$work/batch"
+mkdir -p "$batch"
+ln -s "$out" "$batch/000_a"
+ln -s "$out" "$batch/001_b"
+cat > "$batch/batch.json" <<'JSON'
+{"runs": [{"name": "000_a", "vary": {"clusters.epsilon": "0.06"}},
+          {"name": "001_b", "vary": {"clusters.epsilon": "0.07"}}]}
+JSON
+if "$py" "$src/scripts/seed_robustness.py" "$batch" --need 2 --require > "$work/rob.md"; then
+  cat "$work/rob.md"; echo "seed_robustness.py --require passed a failing lee"; exit 1
+fi
+cat "$work/rob.md"
+test "$(grep -c '^| [1-6] .* | 2 of 2 |$' "$work/rob.md")" -eq 5
+grep -q '^| 4 the lee fills .* | 0 of 2 |$' "$work/rob.md"
+grep -q '| base | clusters.epsilon = 0.07 |' "$work/rob.md"
+grep -q '^short of 2 of 2: 4 the lee fills$' "$work/rob.md"
 echo "seed glacier observations: ok"
