@@ -560,6 +560,10 @@ std::vector<ParamSpec> cluster_specs() {
       choice_param("clusters.fluidization", {"any", "all"},
                    "a cluster particle fluidizes when any (or all) velocity components change "
                    "by epsilon or more"),
+      choice_param("clusters.fluidize_on", {"after", "provisional"},
+                   "the velocity a cluster particle's change is tested on: its velocity after "
+                   "the step (a cluster's member: its cluster's), or its own provisional "
+                   "velocity, after the forces and before its cluster's mean replaces it"),
       bool_param("clusters.rigid_correction", "false",
                  "the density correction moves each cluster as one body at every iteration "
                  "(along the bed normal as far as its bed contacts need, across it with the "

@@ -753,6 +753,8 @@ void read_switches(const Config& cfg, SolverParams& sp) {
   }
   sp.fluidization = cfg.choice<FluidizationRule>(
       "clusters.fluidization", {{"any", FluidizationRule::Any}, {"all", FluidizationRule::All}});
+  sp.fluidize_on_provisional =
+      cfg.choice<bool>("clusters.fluidize_on", {{"after", false}, {"provisional", true}});
   sp.skin = cfg.real_value("grid.skin");
   sp.rigid_correction = cfg.bool_value("clusters.rigid_correction");
   if (sp.rigid_correction && sp.correction_params.linearize)

@@ -212,6 +212,43 @@ TEST_CASE("group formation links only the pairs closer than its reach", "[cluste
   for (Index i = 0; i < 4; ++i) CHECK(cs.id[i] == kNoCluster);
 }
 
+TEST_CASE("clusters.fluidize_on = provisional tests a member's own velocity before the mean",
+          "[clusters]") {
+  // A body of 3 x 3 x 3 members moving at (1, 0, 0) last step. The forces
+  // give one member 2 epsilon more along x; the body's mean changes by
+  // 2 epsilon / 27. Tested after the step (the body's velocity) no member
+  // fluidizes; tested on its own provisional velocity, that member does, and
+  // the rest stay one cluster. p.v stands for the velocities after the forces
+  // and the correction (no correction moves here).
+  const real eps = 0.01, dt = 0.1;
+  Particles p;
+  std::uint64_t id = 0;
+  add_lattice(p, Kind::Fluid, Vec3(0.5, 0.5, 0.5), 3, 3, 3, 1, 1, id);
+  p.keep_v_prev(true);
+  for (Index i = 0; i < p.size(); ++i) {
+    p.cluster[i] = 0;
+    p.cluster_size[i] = 27;
+    p.v_prev[i] = Vec3(1, 0, 0);
+    p.v[i] = Vec3(i == 13 ? 1 + 2 * eps : 1, 0, 0);
+  }
+  const Listed lists(p, false);
+  const std::vector<Vec3> x_old = p.x;
+  for (const bool own : {false, true}) {
+    INFO("provisional " << own);
+    Particles q = p;
+    ClusterStage stage;
+    stage.rigid_velocities(q, own);
+    CHECK(q.v[13].x() == Approx(1 + 2 * eps / 27));
+    if (own) stage.test_own_velocities(q, eps, FluidizationRule::Any);
+    StepStats st;
+    stage.form(q, lists.nl, lists.grid, 2, eps, FluidizationRule::Any, x_old, dt, st);
+    CHECK(st.fluidized == (own ? 1 : 0));
+    CHECK((q.cluster[13] == kNoCluster) == own);
+    CHECK(st.clusters == 1);
+    CHECK(st.largest_cluster == (own ? 26 : 27));
+  }
+}
+
 TEST_CASE("clusters.yield_body_size keeps a body whole against a small cluster", "[clusters]") {
   // A body of 3 x 3 x 3 members and, one spacing past its face x = 2.5, a
   // cluster of two at (3.5, 0.5, 0.5) and (3.5, 1.5, 0.5) (s = h = 1, the

@@ -29,10 +29,14 @@ class ClusterStage {
  public:
   // The clusters of the previous step (compact ids in p.cluster; particles
   // removed since only leave gaps) each get their members' mean velocity.
-  void rigid_velocities(Particles& p) {
+  // With keep_own, each member's departure from that mean is kept for
+  // test_own_velocities.
+  void rigid_velocities(Particles& p, bool keep_own = false) {
     const Index n = p.size();
     std::int32_t count = 0;
     for (Index i = 0; i < n; ++i) count = std::max(count, p.cluster[i] + 1);
+    own_departure_.clear();
+    own_fluidized_.clear();
     if (count == 0) {
       rigid_mass_.clear();  // no clusters: bodies() names none
       return;
@@ -45,10 +49,29 @@ class ClusterStage {
       rigid_momentum_[c] += p.mass[i] * p.v[i];
       rigid_mass_[c] += p.mass[i];
     }
+    if (keep_own) own_departure_.assign(static_cast<std::size_t>(n), Vec3::Zero());
     for (Index i = 0; i < n; ++i) {
       const std::int32_t c = p.cluster[i];
-      if (c != kNoCluster && p.kind[i] == Kind::Fluid) p.v[i] = rigid_momentum_[c] / rigid_mass_[c];
+      if (c == kNoCluster || p.kind[i] != Kind::Fluid) continue;
+      const Vec3 mean = rigid_momentum_[c] / rigid_mass_[c];
+      if (keep_own) own_departure_[i] = p.v[i] - mean;
+      p.v[i] = mean;
     }
+  }
+
+  // clusters.fluidize_on = provisional (docs/model.md §1.13): after the
+  // forces, each member's own provisional velocity is its body's (p.v) plus
+  // its departure from the body's mean before the mean replaced it; a member
+  // whose own velocity changed by epsilon or more since the last step is
+  // marked, and form() fluidizes the marked members instead of testing the
+  // velocity after the correction. Needs rigid_velocities(p, true) first.
+  void test_own_velocities(const Particles& p, real eps, FluidizationRule rule) {
+    own_fluidized_.assign(static_cast<std::size_t>(p.size()), 0);
+    if (own_departure_.empty()) return;  // no clusters
+    for (Index i = 0; i < p.size(); ++i)
+      if (p.cluster[i] != kNoCluster && p.kind[i] == Kind::Fluid &&
+          fluidizes(p.v[i] + own_departure_[i], p.v_prev[i], eps, rule))
+        own_fluidized_[i] = 1;
   }
 
   // Group formation on the state a run starts from: every fluid particle
@@ -234,7 +257,9 @@ class ClusterStage {
       if (p.kind[i] != Kind::Fluid) continue;
       if (!yielded_.empty() && yielded_[i]) continue;  // counted in `yielded`
       const bool was_in_cluster = p.cluster[i] != kNoCluster;
-      if (was_in_cluster && fluidizes(p.v[i], p.v_prev[i], eps, rule)) {
+      const bool changed = own_fluidized_.empty() ? fluidizes(p.v[i], p.v_prev[i], eps, rule)
+                                                  : own_fluidized_[i] != 0;
+      if (was_in_cluster && changed) {
         ++fluidized;
         continue;
       }
@@ -255,6 +280,8 @@ class ClusterStage {
     st.fluidized = fluidized + yielded;
     st.yielded = yielded;
     yielded_.clear();
+    own_fluidized_.clear();
+    own_departure_.clear();
   }
 
   /// The clusters as bodies for the friction law (after rigid_velocities):
@@ -272,8 +299,8 @@ class ClusterStage {
            (rigid_mass_.capacity() + body_area_.capacity() + member_area_.capacity() +
             support_mass_.capacity() + support_density_.capacity()) *
                sizeof(real) +
-           yielded_.capacity() + member_support_.capacity() +
-           member_shift_.capacity() * sizeof(Vec3);
+           yielded_.capacity() + member_support_.capacity() + own_fluidized_.capacity() +
+           (member_shift_.capacity() + own_departure_.capacity()) * sizeof(Vec3);
   }
 
   // After support_bodies, for clusters.yield_bodies: the members with a
@@ -332,6 +359,8 @@ class ClusterStage {
   real yield_limit_ = 0;
   FluidizationRule yield_rule_ = FluidizationRule::Any;
   std::vector<std::uint8_t> yielded_;
+  std::vector<Vec3> own_departure_;        // clusters.fluidize_on = provisional
+  std::vector<std::uint8_t> own_fluidized_;
   // clusters.member_shift: per particle, the shift held over form() (empty
   // where none is held).
   std::vector<Vec3> member_shift_;

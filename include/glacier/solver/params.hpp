@@ -59,6 +59,10 @@ struct SolverParams {
   /// Group formation links pairs closer than this (0: the kernel support, 2h).
   real cluster_link_distance = 0;
   FluidizationRule fluidization = FluidizationRule::Any;
+  /// Fluidization tests a member's own provisional velocity (after the
+  /// forces, before its cluster's mean replaces it) instead of its velocity
+  /// after the step (clusters.fluidize_on = provisional).
+  bool fluidize_on_provisional = false;
   bool rigid_correction = false;  ///< the correction moves clusters as bodies (§1.15)
   /// With the rigid correction: a member in the obstacle's yield zone that the
   /// correction pushes by epsilon dt or more across its bed normal leaves its

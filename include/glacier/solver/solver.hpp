@@ -266,7 +266,8 @@ class Solver {
     // of their provisional velocities (the cluster's momentum after the summed
     // forces). The correction then sees the cluster where it would go; after
     // it, form_clusters moves cluster particles rigidly again.
-    if (prm_.clusters) clusters_.rigid_velocities(p);
+    const bool own_test = prm_.clusters && prm_.fluidize_on_provisional;
+    if (prm_.clusters) clusters_.rigid_velocities(p, own_test);
     // The bed's grip on the ice near it (physics/friction.hpp), after the
     // clusters' mean: a cluster is slowed as one body by its members' drag.
     // With the implicit viscosity the fluid was slid inside its system, and
@@ -279,6 +280,7 @@ class Solver {
       apply_basal_friction(p, list_, grid_, kernel_, prm_.friction, bed_column_weight_, dt,
                            prm_.exec, prm_.clusters ? &bodies : nullptr, implicit_visc);
     }
+    if (own_test) clusters_.test_own_velocities(p, prm_.cluster_epsilon, prm_.fluidization);
     // The rigid correction's bodies on the bed (ClusterStage::support_bodies).
     if (prm_.clusters && prm_.correction && prm_.rigid_correction) {
       if (yield_zone_beyond_support() && obstacle_points_.empty()) gather_obstacle(p);
