@@ -5,8 +5,8 @@
         [--steady-from 1000] [--grounded-from 200] [--times 2000,4000]
         [--track-from T] [--require] [--json FILE]
 
-From an obstacle-slope run's snapshots (docs/seed_scene.md, "The observations,
-measured"): 1 the steady speed in an x-band, 2 subcritical and grounded, 3 the
+From an obstacle-slope run's snapshots (docs/seed_scene.md, "The six
+observations"): 1 the steady speed in an x-band, 2 subcritical and grounded, 3 the
 break-up beside the pillar, 4 the lee filling, 5 re-merging downstream (with
 tracked particle ids), 6 the bed round the pillar. Prints a Markdown table;
 with --require exits 1 when an observation does not hold. The reduced scene's

@@ -1,5 +1,5 @@
 """The seed scene's observations as numbers with thresholds (docs/seed_scene.md,
-"The observations, measured"): what a glacier-like run past the pillar must show.
+"The six observations"): what a glacier-like run past the pillar must show.
 
 Each measure is computed from snapshots alone (positions, velocities, cluster
 ids, particle ids and the stored configuration and gravity). The thresholds are
