@@ -96,25 +96,36 @@ def observe(folder, w: ob.Window, prefix="snapshot", track_from=None):
     return rows, inlet
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder")
-    ap.add_argument("--x", default="10,40", help="the steady-speed band in x: LO,HI")
-    ap.add_argument("--steady-from", type=float, default=1000.0)
-    ap.add_argument("--grounded-from", type=float, default=200.0)
-    ap.add_argument("--times", default="2000,4000", help="the two view times: MID,END")
-    ap.add_argument("--track-from", type=float, default=None,
+def add_window_arguments(ap, x="10,40", steady_from=1000.0, grounded_from=200.0,
+                         times="2000,4000", track_from=None):
+    """The options that place the measures (the full run's window by default)."""
+    ap.add_argument("--x", default=x, help="the steady-speed band in x: LO,HI")
+    ap.add_argument("--steady-from", type=float, default=steady_from)
+    ap.add_argument("--grounded-from", type=float, default=grounded_from)
+    ap.add_argument("--times", default=times, help="the two view times: MID,END")
+    ap.add_argument("--track-from", type=float, default=track_from,
                     help="the time whose broken ice observation 5 tracks to END (default: "
                     "MID; ice at U passes the band 20-40 spacings past the pillar within "
                     "about 40 time units)")
+
+
+def window(a) -> ob.Window:
+    """The window the parsed options name."""
+    lo, hi = (float(v) for v in a.x.split(","))
+    t_mid, t_end = (float(v) for v in a.times.split(","))
+    return ob.Window(lo, hi, a.steady_from, a.grounded_from, t_mid, t_end)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folder")
+    add_window_arguments(ap)
     ap.add_argument("--prefix", default="snapshot")
     ap.add_argument("--require", action="store_true", help="exit 1 unless every one holds")
     ap.add_argument("--json", metavar="FILE", help="also write each observation's numbers "
                     "(and the inlet's fluid fraction) to FILE as JSON")
     a = ap.parse_args(argv)
-    lo, hi = (float(v) for v in a.x.split(","))
-    t_mid, t_end = (float(v) for v in a.times.split(","))
-    w = ob.Window(lo, hi, a.steady_from, a.grounded_from, t_mid, t_end)
+    w = window(a)
     try:
         rows, inlet = observe(a.folder, w, a.prefix, a.track_from)
     except ValueError as e:

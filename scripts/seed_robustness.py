@@ -21,8 +21,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from glacier_tools import observations as ob  # noqa: E402
-from seed_observations import observe  # noqa: E402
+from seed_observations import add_window_arguments, observe, window  # noqa: E402
 
 
 def short(n, v):
@@ -45,11 +44,8 @@ def short(n, v):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("batch")
-    ap.add_argument("--x", default="2,14", help="the steady-speed band in x: LO,HI")
-    ap.add_argument("--steady-from", type=float, default=100.0)
-    ap.add_argument("--grounded-from", type=float, default=20.0)
-    ap.add_argument("--times", default="160,240", help="the two view times: MID,END")
-    ap.add_argument("--track-from", type=float, default=200.0)
+    add_window_arguments(ap, x="2,14", steady_from=100.0, grounded_from=20.0, times="160,240",
+                         track_from=200.0)
     ap.add_argument("--need", type=int, default=4, help="runs an observation must hold in")
     ap.add_argument("--require", action="store_true",
                     help="exit 1 unless each observation holds in at least --need runs")
@@ -60,9 +56,7 @@ def main(argv=None):
     except (OSError, ValueError, KeyError) as e:
         print(f"seed_robustness.py: {a.batch}: no batch.py batch.json ({e})", file=sys.stderr)
         return 2
-    lo, hi = (float(v) for v in a.x.split(","))
-    t_mid, t_end = (float(v) for v in a.times.split(","))
-    w = ob.Window(lo, hi, a.steady_from, a.grounded_from, t_mid, t_end)
+    w = window(a)
     base = runs[0]["vary"]
     heads, cols = [], []
     for r in runs:
