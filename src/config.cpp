@@ -603,6 +603,17 @@ std::vector<ParamSpec> cluster_specs() {
                 "rest of the correction (up to correction.max_iterations in all), and their "
                 "moves shift their positions without entering their velocity, which stays "
                 "their body's (0: never)"),
+      choice_param("clusters.member_shift_zone", {"all", "pressed"},
+                   "with clusters.member_shift: which members move alone after the rigid "
+                   "iterations: all, or only those within the support of a particle whose "
+                   "density is above correction.tolerance (where the rigid iterations left them, "
+                   "and where the moves press more), the rest of each body holding still (its "
+                   "pairs summed once: fewer pairs an iteration)"),
+      bool_param("clusters.frozen_pairs", "true",
+                 "with clusters.rigid_correction: the pairs of two members of one body that "
+                 "cannot yield are summed once a correction, not at each rigid iteration (their "
+                 "distance does not change; the same result to rounding; false: every pair at "
+                 "every iteration)"),
       real_param("grid.skin", "0.1", "", 0, 2,
                  "neighbour-list skin as a fraction of the kernel support"),
   };

@@ -803,6 +803,23 @@ void read_switches(const Config& cfg, SolverParams& sp) {
                       ": clusters.member_shift = " + cfg.string_value("clusters.member_shift") +
                       " is used only with clusters.enabled = true and clusters.rigid_correction "
                       "= true; allowed without them: 0");
+  sp.cluster_shift_pressed_only =
+      cfg.choice<bool>("clusters.member_shift_zone", {{"all", false}, {"pressed", true}});
+  // (A choice set as a default counts as not set: no scene has a use for it.)
+  const bool zone_set = cfg.setting("clusters.member_shift_zone").origin != "default";
+  if (sp.cluster_shift_pressed_only && sp.cluster_member_shift == 0 && zone_set)
+    throw ConfigError(cfg.setting("clusters.member_shift_zone").origin +
+                      ": clusters.member_shift_zone = pressed is used only with "
+                      "clusters.member_shift > 0; allowed without it: all");
+  sp.cluster_frozen_pairs = cfg.bool_value("clusters.frozen_pairs");
+  if (sp.cluster_shift_pressed_only && !sp.cluster_frozen_pairs && zone_set)
+    throw ConfigError(cfg.setting("clusters.member_shift_zone").origin +
+                      ": clusters.member_shift_zone = pressed holds members still through "
+                      "frozen pairs, and clusters.frozen_pairs is false; allowed with it: all");
+  if (!sp.cluster_frozen_pairs && !(sp.clusters && sp.rigid_correction))
+    throw ConfigError(cfg.setting("clusters.frozen_pairs").origin +
+                      ": clusters.frozen_pairs = false is used only with clusters.enabled = true "
+                      "and clusters.rigid_correction = true; allowed without them: true");
   read_friction(cfg, sp);
 }
 

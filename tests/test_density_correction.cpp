@@ -883,3 +883,153 @@ TEST_CASE("a max tolerance bounds the worst particle under the mean norm", "[cor
   CHECK(s3.iterations == s1.iterations);
   CHECK(loose.p.x == mean_only.p.x);
 }
+
+namespace {
+// The box's fluid in three groups by height (the lowest layers -1, then 0,
+// then 1 from the middle up), for frozen pairs.
+std::vector<std::int32_t> height_groups(const Particles& p, int n) {
+  std::vector<std::int32_t> g(static_cast<std::size_t>(p.size()), -1);
+  for (Index i = 0; i < p.size(); ++i) {
+    if (p.kind[i] != Kind::Fluid) continue;
+    const real z = p.x[i].z();
+    g[i] = z < 2 ? -1 : z < n / 2 ? 0 : 1;
+  }
+  return g;
+}
+}  // namespace
+
+// The pairs of one group (frozen_pairs.hpp) summed once and left out of the
+// list, in a correction whose groups move rigidly (each by its members'
+// mass-weighted mean move, as the solver's bodies do) or are held still: the
+// same moves as over the whole list with the same projection, the members'
+// pushes on each other cancelling in their group's mean.
+TEST_CASE("frozen pairs give the whole list's moves of rigid and held groups", "[correction]") {
+  const std::int32_t held = GENERATE(-1, 1);
+  INFO("held group " << held);
+  const int n = 8;
+  BoxFixture whole(0.15, n, 3), cut(0.15, n, 3);
+  split_list(whole, false);
+  split_list(cut, false);
+  const std::vector<std::int32_t> group = height_groups(cut.p, n);
+  FrozenPairs fz;
+  fz.build(cut.p, cut.nl, cut.grid, cut.kernel, FrozenGroups{group.data(), held},
+           Exec::Parallel);
+  // Every pair within a group has left the list.
+  CHECK(fz.pairs() < cut.nl.pairs() * 3 / 4);
+  const Particles start = whole.p;
+  // Each group moves by its members' mean move; the held one not at all.
+  auto projector = [&](Particles& p, std::vector<Vec3>& prev) {
+    return [&p, &prev, &group, held] {
+      Vec3 sum[2] = {Vec3::Zero(), Vec3::Zero()};
+      real mass[2] = {0, 0};
+      for (Index i = 0; i < p.size(); ++i) {
+        if (p.kind[i] != Kind::Fluid || group[i] < 0) continue;
+        sum[group[i]] += p.mass[i] * (p.x[i] - prev[i]);
+        mass[group[i]] += p.mass[i];
+      }
+      for (Index i = 0; i < p.size(); ++i) {
+        if (p.kind[i] != Kind::Fluid) continue;
+        const std::int32_t g = group[i];
+        if (g == held) p.x[i] = prev[i];
+        else if (g >= 0) p.x[i] = prev[i] + sum[g] / mass[g];
+      }
+      prev = p.x;
+    };
+  };
+  std::vector<Vec3> prev_whole = whole.p.x, prev_cut = cut.p.x;
+  CorrectionParams prm;
+  prm.tolerance = 0;
+  prm.max_iterations = 4;
+  DensityCorrector a, b;
+  const CorrectionStats sa = a.apply(whole.p, whole.nl, whole.grid, whole.kernel, 1, prm,
+                                     Exec::Parallel, {}, projector(whole.p, prev_whole));
+  const CorrectionStats sb = b.apply(cut.p, cut.nl, cut.grid, cut.kernel, 1, prm,
+                                     Exec::Parallel, {}, projector(cut.p, prev_cut), &fz);
+  REQUIRE(sa.iterations == 4);
+  REQUIRE(sb.iterations == 4);
+  CHECK(sb.max_error == Approx(sa.max_error).epsilon(1e-10));
+  CHECK(sb.mean_error == Approx(sa.mean_error).epsilon(1e-10));
+  real largest = 0, worst = 0;
+  Vec3 group_move[2] = {Vec3::Zero(), Vec3::Zero()};
+  for (Index i = 0; i < start.size(); ++i) {
+    if (start.kind[i] != Kind::Fluid) continue;
+    largest = std::max(largest, (whole.p.x[i] - start.x[i]).norm());
+    worst = std::max(worst, (cut.p.x[i] - whole.p.x[i]).norm());
+    if (group[i] == held) CHECK(cut.p.x[i] == start.x[i]);
+    if (group[i] >= 0) group_move[group[i]] = whole.p.x[i] - start.x[i];
+  }
+  CHECK(largest > 1e-2);  // the correction moved particles far
+  CHECK(worst < 1e-12);
+  // The groups that move moved.
+  for (int g = 0; g < 2; ++g)
+    if (g != held) CHECK(group_move[g].norm() > 1e-4);
+}
+
+TEST_CASE("frozen pairs' density at the start matches the whole list's", "[correction]") {
+  const int n = 8;
+  BoxFixture whole(0.15, n, 3), cut(0.15, n, 3);
+  split_list(whole, false);
+  split_list(cut, false);
+  const std::vector<std::int32_t> group = height_groups(cut.p, n);
+  FrozenPairs fz;
+  fz.build(cut.p, cut.nl, cut.grid, cut.kernel, FrozenGroups{group.data(), 0}, Exec::Serial);
+  CorrectionParams prm;
+  prm.tolerance = 0;
+  prm.max_iterations = 0;  // evaluate only
+  DensityCorrector a, b;
+  a.apply(whole.p, whole.nl, whole.grid, whole.kernel, 1, prm, Exec::Serial);
+  b.apply(cut.p, cut.nl, cut.grid, cut.kernel, 1, prm, Exec::Serial, {}, {}, &fz);
+  for (Index i = 0; i < cut.p.size(); ++i)
+    if (cut.p.kind[i] == Kind::Fluid) CHECK(cut.p.rho[i] == Approx(whole.p.rho[i]).epsilon(1e-13));
+  CHECK(cut.p.x == whole.p.x);
+}
+
+TEST_CASE("frozen pairs need the nonlinear iteration over a split list", "[correction]") {
+  BoxFixture f(0.1, 5, 3);
+  std::vector<std::int32_t> group(static_cast<std::size_t>(f.p.size()), 0);
+  split_list(f, false);
+  FrozenPairs fz;
+  fz.build(f.p, f.nl, f.grid, f.kernel, FrozenGroups{group.data(), -1}, Exec::Serial);
+  CorrectionParams prm;
+  prm.linearize = true;
+  DensityCorrector dc;
+  CHECK_THROWS_WITH(dc.apply(f.p, f.nl, f.grid, f.kernel, 1, prm, Exec::Serial, {}, {}, &fz),
+                    Catch::Contains("frozen pairs"));
+}
+
+// Freeing held particles (FrozenPairs::release) updates the sums and the
+// list where they change; a build with the new groups gives the same.
+TEST_CASE("releasing held particles gives a fresh build's frozen pairs", "[correction]") {
+  const int n = 8;
+  BoxFixture f(0.15, n, 3);
+  f.grid.build_list(f.p.x, f.nl, Exec::Serial, &f.p.kind, true, false);
+  std::vector<std::int32_t> group = height_groups(f.p, n);
+  const std::int32_t held = 0;
+  FrozenPairs released;
+  released.build(f.p, f.nl, f.grid, f.kernel, FrozenGroups{group.data(), held}, Exec::Parallel);
+  // Free every held particle in one column of the lattice, and a scattered few.
+  std::vector<Index> freed;
+  for (Index i = 0; i < f.p.size(); ++i) {
+    if (f.p.kind[i] != Kind::Fluid || group[i] != held) continue;
+    const Vec3& x = f.p.x[i];
+    if ((x.x() < 3 && x.y() < 3) || i % 17 == 0) {
+      group[i] = -1;
+      freed.push_back(i);
+    }
+  }
+  REQUIRE(freed.size() > 10);
+  released.release(f.p, f.nl, f.grid, f.kernel, freed, Exec::Parallel);
+  FrozenPairs fresh;
+  fresh.build(f.p, f.nl, f.grid, f.kernel, FrozenGroups{group.data(), held}, Exec::Parallel);
+  CHECK(released.pairs() == fresh.pairs());
+  const NeighborList &a = released.list(), &b = fresh.list();
+  for (Index i = 0; i < f.p.size(); ++i) {
+    CHECK(released.rho(i) == Approx(fresh.rho(i)).margin(1e-13));
+    CHECK((released.grad(i) - fresh.grad(i)).norm() < 1e-13);
+    CHECK(released.sq(i) == Approx(fresh.sq(i)).margin(1e-13));
+    REQUIRE(a.counts[i] == b.counts[i]);
+    CHECK(a.split.forward[i] == b.split.forward[i]);
+    CHECK(a.split.walls[i] == b.split.walls[i]);
+    CHECK(std::equal(a.neighbors(i), a.neighbors(i) + a.counts[i], b.neighbors(i)));
+  }
+}

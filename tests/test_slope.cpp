@@ -1,11 +1,15 @@
 // The obstacle-slope scene: inflow, outflow, the pillar, and the shipped config.
 
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <set>
+#include <string>
+#include <tuple>
 #include <unordered_map>
+#include <vector>
 
 #include "glacier/app/config.hpp"
 #include "glacier/app/output.hpp"
@@ -602,6 +606,21 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
         "no error");
   CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=-1"}),
              Catch::Contains("clusters.member_shift"));
+  CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift_zone=pressed"}),
+             Catch::Contains("command line: clusters.member_shift_zone = pressed is used only with "
+                             "clusters.member_shift > 0; allowed without it: all"));
+  CHECK(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=10",
+                      "clusters.member_shift_zone=pressed"}) == "no error");
+  CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=10",
+                           "clusters.member_shift_zone=pressed", "clusters.frozen_pairs=false"}),
+             Catch::Contains("clusters.frozen_pairs is false; allowed with it: all"));
+  CHECK_THAT(fails(slope, {"clusters.member_shift_zone=some"}),
+             Catch::Contains("clusters.member_shift_zone"));
+  CHECK_THAT(fails(slope, {"clusters.frozen_pairs=false"}),
+             Catch::Contains("command line: clusters.frozen_pairs = false is used only with "
+                             "clusters.enabled = true and clusters.rigid_correction = true"));
+  CHECK(fails(slope, {"clusters.rigid_correction=true", "clusters.frozen_pairs=false"}) ==
+        "no error");
   CHECK_THAT(fails(slope, {"friction.law=linear", "friction.beta2=1 + x / L",
                            "friction.grip=column"}),
              Catch::Contains("friction.grip = column is not supported with an expression for "
@@ -748,6 +767,21 @@ TEST_CASE("with clusters.yield only members in the pillar's yield zone leave the
   CHECK(off.yielded == 0);
 }
 
+namespace {
+// The glacier regime's block of ice, 15 long, sliding into the pillar from
+// t = 0 (no inflow) on a bed 60 long, to t = 14 unless `extra` says otherwise.
+Scene pillar_block(std::vector<std::string> extra) {
+  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  std::vector<std::string> keys = {
+      "slope.gravity=froude",   "friction.law=linear", "friction.speed=1",
+      "time.dt=0.15",           "time.end=14",         "clusters.epsilon=0.06",
+      "inflow.enabled=false",   "ice.length=15",       "slope.length=60",
+      "pillar.x=24",            "clusters.rigid_correction=true", "clusters.yield=true"};
+  keys.insert(keys.end(), extra.begin(), extra.end());
+  return make_scene(load_config(slope, keys));
+}
+}  // namespace
+
 TEST_CASE("clusters.member_shift converges the rigid correction at the pillar without kicks",
           "[slope][clusters][physics]") {
   // The yield test's block (above) into the pillar to t = 14, 94 steps. With
@@ -762,13 +796,8 @@ TEST_CASE("clusters.member_shift converges the rigid correction at the pillar wi
   // velocity, plus its shift; the largest shift measured was 0.0085
   // spacings (the bound, 0.05, is a twentieth of a spacing, far beyond the
   // density's needs; the shifts must also be there, above 1e-6).
-  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
   auto run = [&](int shift_after) {
-    Scene sc = make_scene(load_config(
-        slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
-                "time.end=14", "clusters.epsilon=0.06", "inflow.enabled=false", "ice.length=15",
-                "slope.length=60", "pillar.x=24", "clusters.rigid_correction=true",
-                "clusters.yield=true", "clusters.member_shift=" + std::to_string(shift_after)}));
+    Scene sc = pillar_block({"clusters.member_shift=" + std::to_string(shift_after)});
     const real dt = sc.solver.dt, width = sc.solver.domain_hi.y() - sc.solver.domain_lo.y();
     std::unordered_map<std::uint64_t, Vec3> before;
     for (Index i = 0; i < sc.particles.size(); ++i) before[sc.particles.id[i]] = sc.particles.x[i];
@@ -806,6 +835,87 @@ TEST_CASE("clusters.member_shift converges the rigid correction at the pillar wi
   CHECK(shifted.shifted > 10);
   CHECK(shifted.largest_shift > 1e-6);
   CHECK(shifted.largest_shift < 0.05);
+}
+
+// Frozen pairs (docs/model.md §1.15) are a way of computing the rigid
+// correction: the pairs inside a body summed once a correction. Over the
+// pillar block's 94 steps (the body meets the pillar, members yield, and the
+// member shift runs in 30 of them) every step takes the same iterations with
+// them as without, and the positions differ by rounding (2026-12-25: at most
+// 3.4e-12 at the end; the runs would part later as the flow amplifies it).
+TEST_CASE("clusters.frozen_pairs gives the rigid correction's result to rounding",
+          "[slope][clusters]") {
+  auto run = [&](bool frozen) {
+    Scene sc = pillar_block({"clusters.member_shift=10",
+                             "clusters.yield_bodies=true", "clusters.yield_compressed=false",
+                             std::string("clusters.frozen_pairs=") + (frozen ? "true" : "false")});
+    std::vector<int> iterations, shifted;
+    run_scene(sc, nullptr, 0, [&](const Solver&, const Particles&, const StepStats& st) {
+      iterations.push_back(st.iterations);
+      shifted.push_back(st.shift_iterations);
+    });
+    return std::make_tuple(iterations, shifted, sc.particles);
+  };
+  const auto [it_with, shift_with, a] = run(true);
+  const auto [it_without, shift_without, b] = run(false);
+  REQUIRE(it_with.size() == 94);
+  CHECK(it_with == it_without);
+  CHECK(shift_with == shift_without);
+  // The member shift ran: the pairs of held and of rigid members both left out.
+  CHECK(std::count_if(shift_with.begin(), shift_with.end(), [](int k) { return k > 0; }) > 5);
+  REQUIRE(a.size() == b.size());
+  real worst = 0;
+  for (Index i = 0; i < a.size(); ++i) worst = std::max(worst, (a.x[i] - b.x[i]).norm());
+  INFO("largest difference " << worst);
+  CHECK(worst < 1e-9);
+}
+
+// clusters.member_shift_zone = pressed (docs/model.md §1.15): after the rigid
+// iterations only the members near the compression move alone. On the pillar
+// block to t = 14 the correction still meets the tolerance at every step, and
+// far fewer members shift than with every member moving alone.
+TEST_CASE("clusters.member_shift_zone = pressed shifts only the members near the compression",
+          "[slope][clusters][physics]") {
+  auto run = [&](const std::string& zone) {
+    Scene sc = pillar_block({"clusters.member_shift=10", "clusters.yield_bodies=true",
+                             "clusters.yield_compressed=false",
+                             "clusters.member_shift_zone=" + zone});
+    const real dt = sc.solver.dt, width = sc.solver.domain_hi.y() - sc.solver.domain_lo.y();
+    std::unordered_map<std::uint64_t, Vec3> before;
+    for (Index i = 0; i < sc.particles.size(); ++i) before[sc.particles.id[i]] = sc.particles.x[i];
+    struct Out {
+      long capped = 0, shifted_steps = 0, shifted_members = 0, members = 0;
+      real worst_error = 0;
+    } out;
+    run_scene(sc, nullptr, 0, [&](const Solver&, const Particles& p, const StepStats& st) {
+      if (!st.converged) ++out.capped;
+      out.worst_error = std::max(out.worst_error, st.max_density_error);
+      const bool shifted = st.shift_iterations > 0;
+      out.shifted_steps += shifted;
+      for (Index i = 0; i < p.size(); ++i) {
+        Vec3& x0 = before[p.id[i]];
+        if (shifted && p.kind[i] == Kind::Fluid && p.cluster[i] != kNoCluster) {
+          Vec3 d = p.x[i] - x0 - dt * p.v[i];
+          d.y() -= width * std::round(d.y() / width);
+          ++out.members;
+          out.shifted_members += d.norm() > 1e-9;
+        }
+        x0 = p.x[i];
+      }
+    });
+    return out;
+  };
+  const auto all = run("all"), pressed = run("pressed");
+  INFO("all: " << all.shifted_members << " of " << all.members << " members shifted in "
+               << all.shifted_steps << " steps; pressed: " << pressed.shifted_members << " of "
+               << pressed.members << " in " << pressed.shifted_steps << ", worst error "
+               << pressed.worst_error);
+  CHECK(all.capped == 0);
+  CHECK(pressed.capped == 0);
+  CHECK(pressed.worst_error <= 1e-3);
+  CHECK(pressed.shifted_steps > 10);
+  CHECK(all.shifted_members > all.members * 3 / 4);
+  CHECK(pressed.shifted_members < all.shifted_members / 2);
 }
 
 TEST_CASE("in the subcritical regime the fed ice joins the body and slides at the reference speed",

@@ -34,21 +34,38 @@ class DensityCorrector {
   /// Corrects p.x (each iteration writes the new positions to a scratch array
   /// and swaps it with p.x, so p.x's storage changes). `refresh()` is called
   /// before each density evaluation and may rebuild the neighbour list when
-  /// particles moved far.
+  /// particles moved far; `project()` after each move.
+  ///
+  /// With `frozen` (frozen_pairs.hpp, built from nl and kept current by the
+  /// caller, refresh included) the passes run over its list and add its
+  /// sums, and the particles it holds still do not move. `regroup()`, where
+  /// given, is called after each measure of the density error and returns
+  /// whether it rebuilt `frozen` (with other groups): the density is then
+  /// evaluated again at the same positions.
   CorrectionStats apply(Particles& p, const NeighborList& nl, const NeighborGrid& grid,
                         const CubicSpline& kernel, real rho0, const CorrectionParams& prm,
                         Exec exec, const std::function<void()>& refresh = {},
-                        const std::function<void()>& project = {}) {
+                        const std::function<void()>& project = {},
+                        const FrozenPairs* frozen = nullptr,
+                        const std::function<bool()>& regroup = {}) {
     cs_.lambda.assign(static_cast<std::size_t>(p.size()), 0);
     cs_.wall_fit_current = false;
     const Index nfluid = p.count(Kind::Fluid);
-    const PairContext c{nl, grid, p.x, &kernel};
+    if (frozen && (linearized(prm) || !nl.split.on || paper_shift(prm)))
+      throw std::invalid_argument(
+          "frozen pairs: only for the nonlinear iteration over a split list, not the paper's "
+          "shift");
+    cs_.frozen = frozen;
+    const PairContext c{frozen ? frozen->list() : nl, grid, p.x, &kernel};
     if (linearized(prm)) {
       if (!nl.split.on)
         throw std::invalid_argument("linearized correction: the neighbour list is not split");
       return apply_linearized(p, c, rho0, prm, nfluid, exec, refresh);
     }
-    return apply_jacobi(p, c, rho0, prm, nfluid, exec, refresh, project);
+    const CorrectionStats st =
+        apply_jacobi(p, c, rho0, prm, nfluid, exec, refresh, project, regroup);
+    cs_.frozen = nullptr;
+    return st;
   }
 
   /// Lends the correction a buffer of Vec3 that the caller holds and that is
@@ -68,6 +85,9 @@ class DensityCorrector {
   static bool linearized(const CorrectionParams& prm) {
     return prm.linearize && prm.method == CorrectionMethod::PositionBased;
   }
+  static bool paper_shift(const CorrectionParams& prm) {
+    return prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
+  }
 
   // The nonlinear iteration: each iteration evaluates lambda at the current
   // positions and moves the fluid by one Jacobi step (Chebyshev-accelerated
@@ -75,10 +95,10 @@ class DensityCorrector {
   CorrectionStats apply_jacobi(Particles& p, const PairContext& c, real rho0,
                                const CorrectionParams& prm, Index nfluid, Exec exec,
                                const std::function<void()>& refresh,
-                               const std::function<void()>& project) {
+                               const std::function<void()>& project,
+                               const std::function<bool()>& regroup) {
     CorrectionStats st;
-    const bool paper_shift =
-        prm.method == CorrectionMethod::GradientShift && prm.shift_weight == ShiftWeight::Paper;
+    const bool paper_shift = DensityCorrector::paper_shift(prm);
     const bool cheb = prm.chebyshev_rho > 0 && !paper_shift;
     const bool newton = prm.method == CorrectionMethod::PositionBased;
     // The evaluations that need the density alone: the kernel-weighted shift's
@@ -93,7 +113,13 @@ class DensityCorrector {
     // The position after a displacement d of fluid particle i, written to
     // next[i] (only i's entry is read or written, so the passes stay
     // parallel). With the acceleration, next[i] holds x_i one iteration back.
+    const FrozenPairs* fz = cs_.frozen;
+    const bool holds = fz && fz->holds_any();
     auto emit = [&](Index i, const Vec3& d) {
+      if (holds && fz->held(i)) {
+        next[i] = p.x[i];
+        return;
+      }
       if (!cheb) {
         next[i] = p.x[i] + d;
         return;
@@ -101,8 +127,7 @@ class DensityCorrector {
       const Vec3 jacobi = p.x[i] + d;
       next[i] = w * (jacobi - next[i]) + next[i];
     };
-    for (int it = 0;; ++it) {
-      if (refresh) refresh();
+    auto evaluate = [&](int it) {
       if (paper_shift)
         evaluate_density_all(p, c, rho0, prm, cs_, exec);
       else if (!newton || (keep_denom && it > 0))
@@ -110,6 +135,11 @@ class DensityCorrector {
       else
         evaluate_lambda(p, c, rho0, prm, keep_denom, cs_, exec);
       measure_density_error(p, rho0, prm, nfluid, exec, st);
+    };
+    for (int it = 0;; ++it) {
+      if (refresh) refresh();
+      evaluate(it);
+      if (regroup && regroup()) evaluate(it);
       st.converged = meets_tolerance(st, prm, prm.tolerance, prm.max_tolerance);
       if ((st.converged && it >= prm.min_iterations) || it >= prm.max_iterations) break;
       if (cheb && it >= prm.chebyshev_delay) {

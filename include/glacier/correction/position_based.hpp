@@ -174,11 +174,17 @@ inline void evaluate_lambda(Particles& p, const PairContext& c, real rho0,
   // into lambda.
   std::vector<Vec3>& acc = cs.acc;
   acc.resize(static_cast<std::size_t>(p.size()));
+  const FrozenPairs* fz = cs.frozen;
   parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] != Kind::Fluid) return;
     p.rho[i] = p.mass[i] * w0;
     acc[i] = Vec3::Zero();
     lambda[i] = 0;
+    if (fz) {
+      p.rho[i] += fz->rho(i);
+      acc[i] = fz->grad(i);
+      lambda[i] = fz->sq(i);
+    }
   });
   const LambdaSumsTerm<> term{p.mass.data(), p.kind.data(), p.rho.data(), acc.data(),
                               lambda.data()};
@@ -203,8 +209,10 @@ inline void evaluate_lambda_from_density(Particles& p, const PairContext& c, rea
   compute_fluid_density(p, c.nl, c.grid, *c.kernel, exec);
   const bool newton = prm.method == CorrectionMethod::PositionBased;
   const real shift = prm.shift_step * c.kernel->h * c.kernel->h;
+  const FrozenPairs* fz = cs.frozen;
   parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
     if (p.kind[i] != Kind::Fluid) return;
+    if (fz) p.rho[i] += fz->rho(i);
     const real con = density_constraint(p.rho[i], rho0, prm.clamp);
     cs.lambda[i] = newton ? -prm.omega * con / cs.denom[i] : -shift * con;
   });

@@ -13,6 +13,7 @@
 
 #include "glacier/core/parallel.hpp"
 #include "glacier/core/particles.hpp"
+#include "glacier/correction/frozen_pairs.hpp"
 #include "glacier/correction/params.hpp"
 
 namespace glacier {
@@ -67,6 +68,9 @@ struct CorrectionState {
   /// (`wall_fit_current`), indexed as the particles.
   std::vector<std::array<real, 6>> wall_fit;
   bool wall_fit_current = false;
+  /// Where a correction is given frozen pairs (frozen_pairs.hpp): their
+  /// sums, added to the ones its passes take over the list without them.
+  const FrozenPairs* frozen = nullptr;
 
   std::size_t bytes() const {
     return (lambda.capacity() + compared.capacity() + denom.capacity() + rho_start.capacity() +

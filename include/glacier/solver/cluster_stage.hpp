@@ -234,6 +234,20 @@ class ClusterStage {
     member_shift_.clear();
   }
 
+  // The rigid iterations' frozen pairs (correction/frozen_pairs.hpp), after
+  // start_rigid_correction: each member's body where no move can make it
+  // leave (it is in no yield zone, or nothing yields), else -1. Two members
+  // of one body keep their distance while it moves rigidly.
+  void rigid_groups(const Particles& p, std::vector<std::int32_t>& group) const {
+    group.assign(static_cast<std::size_t>(p.size()), -1);
+    const bool yields = !yielded_.empty();
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid || p.cluster[i] == kNoCluster) continue;
+      if (yields && (member_support_[i] & (kTouchesObstacle | kTouchesBody))) continue;
+      group[i] = p.cluster[i];
+    }
+  }
+
   /// Members that yielded in this step's correction so far.
   Index yielded() const {
     Index k = 0;

@@ -86,6 +86,13 @@ struct SolverParams {
   /// moves shift their positions without entering their velocity (§1.15;
   /// 0: never).
   int cluster_member_shift = 0;
+  /// With the rigid correction: the pairs inside a body are summed once a
+  /// correction (correction/frozen_pairs.hpp; clusters.frozen_pairs).
+  bool cluster_frozen_pairs = true;
+  /// With the member shift: only members within the support of a particle
+  /// above the tolerance move alone, the rest hold still
+  /// (clusters.member_shift_zone = pressed).
+  bool cluster_shift_pressed_only = false;
   std::uint64_t obstacle_id_begin = 0, obstacle_id_end = 0;
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)

@@ -75,7 +75,8 @@ class Solver {
     const bool explicit_visc = prm_.viscosity == ViscosityMethod::Explicit && prm_.nu > 0;
     m.viscosity = (explicit_visc ? shared : 0) + implicit_.bytes() + stokes_.bytes();
     m.correction = corrector_.bytes() + (explicit_visc ? 0 : shared);
-    m.clusters = clusters_.bytes() + x_rigid_.capacity() * sizeof(Vec3);
+    m.clusters = clusters_.bytes() + x_rigid_.capacity() * sizeof(Vec3) + frozen_.bytes() +
+                 frozen_group_.capacity() * sizeof(std::int32_t);
     return m;
   }
 
@@ -317,17 +318,54 @@ class Solver {
     const int shift_after = rigid ? prm_.cluster_member_shift : 0;
     CorrectionParams rigid_prm = prm_.correction_params;
     if (shift_after > 0) rigid_prm.max_iterations = std::min(rigid_prm.max_iterations, shift_after);
+    // clusters.frozen_pairs: the pairs inside a body, summed once; a list
+    // rebuilt in the correction is filtered again.
+    const bool freeze = rigid && prm_.cluster_frozen_pairs && split_list();
+    std::int32_t held = -1;  // the group held still (the members' shift where they are not pressed)
+    auto freeze_pairs = [&] {
+      frozen_.build(p, list_, grid_, kernel_, FrozenGroups{frozen_group_.data(), held}, prm_.exec);
+    };
+    auto refresh_frozen = [&] {
+      const int before = builds_;
+      refresh_list(p);
+      if (builds_ != before) freeze_pairs();
+    };
+    if (freeze) {
+      clusters_.rigid_groups(p, frozen_group_);
+      refresh_list(p);
+      freeze_pairs();
+    }
     CorrectionStats cs = corrector_.apply(
-        p, list_, grid_, kernel_, prm_.rho0, rigid_prm, prm_.exec, refresh,
-        rigid ? std::function<void()>(rigid_move) : std::function<void()>());
+        p, list_, grid_, kernel_, prm_.rho0, rigid_prm, prm_.exec,
+        freeze ? std::function<void()>(refresh_frozen) : std::function<void()>(refresh),
+        rigid ? std::function<void()>(rigid_move) : std::function<void()>(),
+        freeze ? &frozen_ : nullptr);
     const int left = prm_.correction_params.max_iterations - cs.iterations;
     if (shift_after > 0 && !cs.converged && left > 0) {
       x_rigid_ = p.x;
       CorrectionParams alone = prm_.correction_params;
       alone.max_iterations = left;
       alone.min_iterations = 0;
-      const CorrectionStats more =
-          corrector_.apply(p, list_, grid_, kernel_, prm_.rho0, alone, prm_.exec, refresh);
+      // clusters.member_shift_zone = pressed: members away from the pressed
+      // particles hold still (group 0), their pairs frozen.
+      const bool zone = freeze && prm_.cluster_shift_pressed_only;
+      auto regroup = [&] {
+        if (!free_pressed_members(p, false)) return false;
+        frozen_.release(p, list_, grid_, kernel_, zone_freed_, prm_.exec);
+        return true;
+      };
+      if (zone) {
+        held = 0;
+        for (Index i = 0; i < p.size(); ++i)
+          frozen_group_[i] = p.kind[i] == Kind::Fluid && p.cluster[i] != kNoCluster ? 0 : -1;
+        free_pressed_members(p, true);
+        freeze_pairs();
+      }
+      const CorrectionStats more = corrector_.apply(
+          p, list_, grid_, kernel_, prm_.rho0, alone, prm_.exec,
+          zone ? std::function<void()>(refresh_frozen) : std::function<void()>(refresh), {},
+          zone ? &frozen_ : nullptr,
+          zone ? std::function<bool()>(regroup) : std::function<bool()>());
       clusters_.hold_member_shifts(p, x_rigid_);
       st.shift_iterations = more.iterations;
       cs.iterations += more.iterations;
@@ -343,6 +381,46 @@ class Solver {
     st.correction_rounds = cs.rounds;
     st.correction_fallbacks = cs.fallbacks;
   }
+
+  // clusters.member_shift_zone = pressed, in the iterations where members
+  // move alone. The first call (`first`) frees the particles whose density is
+  // above the tolerance (rho0 (1 + correction.tolerance), where the last
+  // evaluation left p.rho), and the members held still (frozen_group_ 0)
+  // within the support of one, in kZoneRings rings; a later call frees a held
+  // member pressed above the tolerance since, with its ring. Returns whether
+  // any was freed.
+  bool free_pressed_members(const Particles& p, bool first) {
+    const real limit = prm_.rho0 * (1 + prm_.correction_params.tolerance);
+    const real s2 = kernel_.support() * kernel_.support();
+    zone_sources_.clear();
+    zone_freed_.clear();
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid || !(p.rho[i] > limit)) continue;
+      if (!first && frozen_group_[i] != 0) continue;  // a free one moves itself
+      if (frozen_group_[i] == 0) zone_freed_.push_back(i);
+      frozen_group_[i] = -1;
+      zone_sources_.push_back(i);
+    }
+    for (int ring = 0; ring < (first ? kZoneRings : 1); ++ring) {
+      zone_next_.clear();
+      for (const Index i : zone_sources_) {
+        const Index* js = list_.neighbors(i);
+        for (Index k = 0; k < list_.counts[i]; ++k) {
+          const Index j = js[k];
+          if (frozen_group_[j] != 0 || p.kind[j] != Kind::Fluid) continue;
+          if (grid_.displacement(p.x[i], p.x[j]).squaredNorm() >= s2) continue;
+          frozen_group_[j] = -1;
+          zone_next_.push_back(j);
+          zone_freed_.push_back(j);
+        }
+      }
+      zone_sources_.swap(zone_next_);
+    }
+    return !zone_freed_.empty();
+  }
+  // The rings of the first zone: one support would put held members at the
+  // edge of the compression, which the moves then press (a release each).
+  static constexpr int kZoneRings = 2;
 
   // The corrected position is the true one; the velocity follows from it:
   // (x - x_old) / dt, written as v* + (correction's move) / dt. The two are
@@ -600,6 +678,10 @@ class Solver {
   Vec3 obstacle_lo_ = Vec3::Zero(), obstacle_hi_ = Vec3::Zero();  ///< and their box
   std::vector<Vec3> x_old_, x_list_, u_visc_;
   std::vector<Vec3> x_rigid_;  ///< clusters.member_shift: where the rigid iterations left p.x
+  FrozenPairs frozen_;         ///< clusters.frozen_pairs: the correction's frozen pairs
+  std::vector<std::int32_t> frozen_group_;  ///< and each particle's group
+  std::vector<Index> zone_sources_, zone_next_;  ///< free_pressed_members' rings
+  std::vector<Index> zone_freed_;                ///< and the members it freed
   std::vector<Vec3> visc_sums_;  ///< empty but during the viscous step (the corrector's sums)
   std::vector<Index> moved_;     ///< refresh_list: the fluid particles that moved far
   real time_ = 0;
