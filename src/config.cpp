@@ -609,6 +609,11 @@ std::vector<ParamSpec> cluster_specs() {
                    "density is above correction.tolerance (where the rigid iterations left them, "
                    "and where the moves press more), the rest of each body holding still (its "
                    "pairs summed once: fewer pairs an iteration)"),
+      real_param("clusters.member_shift_chebyshev", "0", "", 0, 0.9999,
+                 "with clusters.member_shift: Chebyshev acceleration of the iterations in which "
+                 "members move alone (the estimated spectral radius rho, from their third; the "
+                 "rigid iterations before them stay as correction.chebyshev sets them; 0: these "
+                 "take correction.chebyshev too)"),
       bool_param("clusters.frozen_pairs", "true",
                  "with clusters.rigid_correction: the pairs of two members of one body that "
                  "cannot yield are summed once a correction, not at each rigid iteration (their "

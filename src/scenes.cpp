@@ -811,6 +811,20 @@ void read_switches(const Config& cfg, SolverParams& sp) {
     throw ConfigError(cfg.setting("clusters.member_shift_zone").origin +
                       ": clusters.member_shift_zone = pressed is used only with "
                       "clusters.member_shift > 0; allowed without it: all");
+  sp.cluster_shift_chebyshev = cfg.real_value("clusters.member_shift_chebyshev");
+  if (sp.cluster_shift_chebyshev > 0 && sp.cluster_member_shift == 0)
+    throw ConfigError(cfg.setting("clusters.member_shift_chebyshev").origin +
+                      ": clusters.member_shift_chebyshev = " +
+                      cfg.string_value("clusters.member_shift_chebyshev") +
+                      " is used only with clusters.member_shift > 0; allowed without it: 0");
+  if (sp.cluster_shift_chebyshev > 0 &&
+      sp.correction_params.method == CorrectionMethod::GradientShift &&
+      sp.correction_params.shift_weight == ShiftWeight::Paper)
+    throw ConfigError(cfg.setting("clusters.member_shift_chebyshev").origin +
+                      ": clusters.member_shift_chebyshev = " +
+                      cfg.string_value("clusters.member_shift_chebyshev") +
+                      " accelerates a Jacobi iteration, and correction.shift_weight = paper is "
+                      "not one; allowed with it: 0");
   sp.cluster_frozen_pairs = cfg.bool_value("clusters.frozen_pairs");
   if (sp.cluster_shift_pressed_only && !sp.cluster_frozen_pairs && zone_set)
     throw ConfigError(cfg.setting("clusters.member_shift_zone").origin +

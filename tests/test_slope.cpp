@@ -614,6 +614,14 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
   CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=10",
                            "clusters.member_shift_zone=pressed", "clusters.frozen_pairs=false"}),
              Catch::Contains("clusters.frozen_pairs is false; allowed with it: all"));
+  CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift_chebyshev=0.9"}),
+             Catch::Contains("command line: clusters.member_shift_chebyshev = 0.9 is used only "
+                             "with clusters.member_shift > 0; allowed without it: 0"));
+  CHECK(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=10",
+                      "clusters.member_shift_chebyshev=0.9"}) == "no error");
+  CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=10",
+                           "clusters.member_shift_chebyshev=1"}),
+             Catch::Contains("clusters.member_shift_chebyshev"));
   CHECK_THAT(fails(slope, {"clusters.member_shift_zone=some"}),
              Catch::Contains("clusters.member_shift_zone"));
   CHECK_THAT(fails(slope, {"clusters.frozen_pairs=false"}),
@@ -916,6 +924,41 @@ TEST_CASE("clusters.member_shift_zone = pressed shifts only the members near the
   CHECK(pressed.shifted_steps > 10);
   CHECK(all.shifted_members > all.members * 3 / 4);
   CHECK(pressed.shifted_members < all.shifted_members / 2);
+}
+
+// clusters.member_shift_chebyshev (docs/model.md §1.15): the iterations in
+// which members move alone, accelerated, meet the same tolerance in fewer of
+// them. On the pillar block with the zone (the test above) no step reaches
+// the cap either way, every step ends below the tolerance, and the shift
+// iterations fall (2026-12-25: 273 plain, 134 at rho = 0.9).
+TEST_CASE("clusters.member_shift_chebyshev meets the tolerance in fewer iterations",
+          "[slope][clusters]") {
+  auto run = [&](const std::string& rho) {
+    Scene sc = pillar_block({"clusters.member_shift=10", "clusters.yield_bodies=true",
+                             "clusters.yield_compressed=false",
+                             "clusters.member_shift_zone=pressed",
+                             "clusters.member_shift_chebyshev=" + rho});
+    struct Out {
+      long capped = 0, shift_iterations = 0, shifted_steps = 0;
+      real worst_error = 0;
+    } out;
+    run_scene(sc, nullptr, 0, [&](const Solver&, const Particles&, const StepStats& st) {
+      if (!st.converged) ++out.capped;
+      out.worst_error = std::max(out.worst_error, st.max_density_error);
+      out.shift_iterations += st.shift_iterations;
+      out.shifted_steps += st.shift_iterations > 0;
+    });
+    return out;
+  };
+  const auto plain = run("0"), fast = run("0.9");
+  INFO("plain: " << plain.shift_iterations << " shift iterations in " << plain.shifted_steps
+                 << " steps; rho 0.9: " << fast.shift_iterations << " in " << fast.shifted_steps
+                 << ", worst error " << fast.worst_error);
+  CHECK(plain.capped == 0);
+  CHECK(fast.capped == 0);
+  CHECK(fast.worst_error <= 1e-3);
+  CHECK(fast.shifted_steps > 10);
+  CHECK(fast.shift_iterations < plain.shift_iterations * 3 / 4);
 }
 
 TEST_CASE("in the subcritical regime the fed ice joins the body and slides at the reference speed",

@@ -93,6 +93,11 @@ struct SolverParams {
   /// above the tolerance move alone, the rest hold still
   /// (clusters.member_shift_zone = pressed).
   bool cluster_shift_pressed_only = false;
+  /// With the member shift: where positive, the Chebyshev acceleration (the
+  /// estimated spectral radius) of the iterations in which members move
+  /// alone (clusters.member_shift_chebyshev; 0: those iterations take
+  /// correction.chebyshev).
+  real cluster_shift_chebyshev = 0;
   std::uint64_t obstacle_id_begin = 0, obstacle_id_end = 0;
   std::array<bool, 3> periodic{false, false, false};
   Vec3 domain_lo = Vec3::Zero();  ///< periodic box (periodic axes only)

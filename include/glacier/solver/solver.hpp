@@ -346,6 +346,9 @@ class Solver {
       CorrectionParams alone = prm_.correction_params;
       alone.max_iterations = left;
       alone.min_iterations = 0;
+      // clusters.member_shift_chebyshev: these iterations accelerated, the
+      // rigid ones before them plain.
+      if (prm_.cluster_shift_chebyshev > 0) alone.chebyshev_rho = prm_.cluster_shift_chebyshev;
       // clusters.member_shift_zone = pressed: members away from the pressed
       // particles hold still (group 0), their pairs frozen.
       const bool zone = freeze && prm_.cluster_shift_pressed_only;
