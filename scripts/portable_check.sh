@@ -17,12 +17,14 @@ portable=build/portable/glacier_sph
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 # The dam break (linearized correction, kept lists), the film with the
-# implicit viscosity (conjugate gradient, periodic), the obstacle slope
-# (clusters, inflow).
+# implicit viscosity (conjugate gradient, periodic), the obstacle slope in the
+# paper's literal regime (clusters, inflow) and as a glacier, shortened so that
+# the ice meets the pillar (bodies, friction, yield, members moving alone).
 scenes=(
   "dam configs/dam_break_coarse.ini --set time.end=0.3"
   "film configs/film.ini --set viscosity.method=implicit --set time.end=20"
-  "slope configs/obstacle_slope.ini --set time.end=150"
+  "slope configs/obstacle_slope_balance.ini --set time.end=150"
+  "glacier configs/obstacle_slope.ini --set time.end=20 --set slope.length=30 --set pillar.x=14"
 )
 status=0
 for s in "${scenes[@]}"; do

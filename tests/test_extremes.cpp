@@ -5,6 +5,7 @@
 //   build/release/tests/test_extremes "[long]"
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <cstdlib>
@@ -400,9 +401,9 @@ TEST_CASE("fluid leaving the domain with no outflow is removed and counted", "[e
 
 TEST_CASE("the seed (Re = 1585), the slope at 0 and 89 degrees, pillars 1 and 26 wide",
           "[extremes][slope]") {
-  // 20 steps of the seed scene each: the run completes within the density
-  // tolerance, and no ice enters a solid.
-  const Config seed = load_config(kConfigs + "obstacle_slope.ini", {});
+  // 20 steps of the seed scene in the paper's literal regime each: the run
+  // completes within the density tolerance, and no ice enters a solid.
+  const Config seed = load_config(kConfigs + "obstacle_slope_balance.ini", {});
   const real tol = seed.real_value("correction.tolerance");
   // The balance gravity of the seed, in m/s^2, as a vector straight down.
   const real u = seed.real_value("scales.velocity"), l = seed.real_value("scales.length");
@@ -417,7 +418,7 @@ TEST_CASE("the seed (Re = 1585), the slope at 0 and 89 degrees, pillars 1 and 26
       {"pillar.size=26", "pillar.shape=square"},
   };
   for (const auto& sets : cases) {
-    Scene sc = make_scene(load_config(kConfigs + "obstacle_slope.ini", sets));
+    Scene sc = make_scene(load_config(kConfigs + "obstacle_slope_balance.ini", sets));
     INFO(sets.front());
     REQUIRE(exceeded_dt_limits(sc).empty());
     const Outcome o = run(sc, 20);
@@ -425,8 +426,61 @@ TEST_CASE("the seed (Re = 1585), the slope at 0 and 89 degrees, pillars 1 and 26
     CHECK(o.sum.worst_density_error <= tol);
   }
   // A flat bed has no balance gravity: refused with the fix named.
-  CHECK_THROWS_WITH(make_scene(load_config(kConfigs + "obstacle_slope.ini", {"slope.angle=0"})),
-                    Catch::Contains("slope.gravity = vector"));
+  CHECK_THROWS_WITH(
+      make_scene(load_config(kConfigs + "obstacle_slope_balance.ini", {"slope.angle=0"})),
+      Catch::Contains("slope.gravity = vector"));
+}
+
+TEST_CASE("the glacier regime at slopes of 3 and 45 degrees, Froude 0.1 and 0.6, pillars 1 and 26",
+          "[extremes][slope][clusters]") {
+  // The shipped config (bodies, friction, yield, members moving alone) on a
+  // short bed with the pillar's face at x = 10 (x = 12 for the pillar 26
+  // wide, on a bed 60 long), against the initial ice's front: the ice
+  // presses on it from the first step. 30 steps each: every correction meets
+  // its tolerance (none at the cap), the ice stays on its bed (none more than
+  // 2H above it, the seed scene's observation 2), and none passes into a
+  // solid. The full run presses ice to 0.39-0.69 spacings of a pillar
+  // column's centre (2026-12-25, 14 snapshots); these runs to 0.34-1.0. An
+  // ice particle crossing a column would come nearer than 0.25.
+  const std::vector<std::string> shortbed = {"slope.length=30", "pillar.x=12"};
+  const std::vector<std::vector<std::string>> cases = {
+      shortbed,
+      {"slope.length=30", "pillar.x=12", "slope.angle=3"},
+      {"slope.length=30", "pillar.x=12", "slope.angle=45"},  // body-force limit 0.156 > dt
+      {"slope.length=30", "pillar.x=12", "slope.froude=0.1", "time.dt=0.05"},  // limit 0.061
+      {"slope.length=30", "pillar.x=12", "slope.froude=0.6"},
+      {"slope.length=30", "pillar.x=12", "pillar.size=1"},
+      {"slope.length=60", "pillar.x=25", "pillar.size=26", "pillar.shape=square"},
+  };
+  for (const auto& sets : cases) {
+    Scene sc = make_scene(load_config(kConfigs + "obstacle_slope.ini", sets));
+    INFO((sets.size() == 2 ? std::string("as shipped") : sets.back()));
+    REQUIRE(exceeded_dt_limits(sc).empty());
+    const real tol = sc.solver.correction_params.tolerance;
+    const int cap = sc.solver.correction_params.max_iterations;
+    const Outcome o = run(sc, 30);
+    CHECK(o.sum.steps == 30);
+    CHECK(*std::max_element(o.iterations.begin(), o.iterations.end()) < cap);
+    CHECK(*std::max_element(o.max_error.begin(), o.max_error.end()) <= tol);
+    const Particles& p = sc.particles;
+    const real width = sc.solver.domain_hi.y() - sc.solver.domain_lo.y();
+    real closest = 1e30, fastest = 0, highest = -1e30;
+    for (Index i = 0; i < p.size(); ++i) {
+      if (p.kind[i] != Kind::Fluid) continue;
+      fastest = std::max(fastest, p.v[i].norm());
+      highest = std::max(highest, p.x[i].z());
+      for (Index j = 0; j < p.size(); ++j) {
+        if (p.kind[j] == Kind::Fluid) continue;
+        Vec3 d = p.x[i] - p.x[j];
+        d.y() -= width * std::round(d.y() / width);
+        closest = std::min(closest, d.norm());
+      }
+    }
+    INFO("closest ice-solid distance " << closest << ", highest ice " << highest
+                                       << ", fastest ice " << fastest << " U");
+    CHECK(closest > 0.25);
+    CHECK(highest <= 2 * sc.thickness);  // the bed's surface is z = 0
+  }
 }
 
 TEST_CASE("a pillar as wide as the domain holds the ice back", "[extremes][slope][.long]") {
@@ -436,7 +490,7 @@ TEST_CASE("a pillar as wide as the domain holds the ice back", "[extremes][slope
   // no ice centre passes the face.
   auto front_after = [](bool pillar) {
     Scene sc =
-        make_scene(load_config(kConfigs + "obstacle_slope.ini",
+        make_scene(load_config(kConfigs + "obstacle_slope_balance.ini",
                                {"pillar.size=26", "pillar.shape=square", "pillar.x=25",
                                 std::string("pillar.enabled=") + (pillar ? "true" : "false")}));
     const Outcome o = run(sc, 1000);

@@ -134,7 +134,13 @@ TEST_CASE("a restarted run matches the straight run to the last bit", "[restart]
                   {"correction.max_tolerance=0", "correction.linear_rounds=2"}, 17);
   }
   SECTION("the seed scene: inflow, outflow, clusters and fluidization") {
-    check_restart("obstacle_slope.ini", {}, 150);
+    check_restart("obstacle_slope_balance.ini", {}, 150);
+  }
+  SECTION("the seed scene as a glacier: bodies, yield, members moving alone, frozen pairs") {
+    // The shipped config on a bed 30 long with the pillar at x = 14: the ice
+    // meets the pillar from about step 40, and members move alone in most
+    // steps after it.
+    check_restart("obstacle_slope.ini", {"slope.length=30", "pillar.x=14"}, 40);
   }
   SECTION("the Glen slab: the Stokes solve warm-started from the saved pressure") {
     check_restart("glen_slab.ini", {}, 8);
@@ -350,7 +356,8 @@ TEST_CASE("SIGTERM and SIGKILL lose nothing: --resume ends where the straight ru
   // The seed scene to t = 250 (500 steps), a snapshot every 2.5 (5 steps), so
   // that much of the run is spent writing and a kill lands in a write.
   const fs::path base = fs::temp_directory_path() / "glacier_kill";
-  const std::string args = kConfigs + "obstacle_slope.ini --quiet --set time.end=250 " +
+  const std::string args = kConfigs +
+                           "obstacle_slope_balance.ini --quiet --set time.end=250 "
                            "--set output.interval=2.5 --set output.dir=";
   fs::remove_all(base);
   REQUIRE(test::run_app(args + (base / "straight").string()).exit_code == kExitOk);

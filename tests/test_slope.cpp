@@ -380,23 +380,24 @@ TEST_CASE("the pillar deflects the ice around it and no ice enters it", "[slope]
 
 TEST_CASE("a short run of the shipped obstacle_slope config forms clusters and fluid",
           "[slope][app][slow]") {
-  // The shipped config, shortened: the pillar moved up to the initial ice so
-  // that the ice meets it within a short run, and a shorter bed. [slow]: over
-  // a minute under the sanitizers, where the seed scene's stages are run by
-  // test_restart's restart of it and the executable's by the film's.
+  // The shipped config (the glacier regime), shortened: the pillar moved up
+  // to the initial ice so that the ice meets it within a short run, and a
+  // shorter bed. [slow]: over a minute under the sanitizers, where the seed
+  // scene's stages are run by test_restart's restarts of it and the
+  // executable's by the film's.
   namespace fs = std::filesystem;
   const fs::path out = fs::temp_directory_path() / "glacier_obstacle_slope_short";
   fs::remove_all(out);
   const test::AppRun r = test::run_app(std::string(GLACIER_SOURCE_DIR) +
                                        "/configs/obstacle_slope.ini --quiet --overwrite --set "
-                                       "time.end=400 --set slope.length=30 --set pillar.x=14 "
+                                       "time.end=45 --set slope.length=30 --set pillar.x=14 "
                                        "--set output.interval=0 --set \"output.dir=" +
                                        out.string() + "\"");
   INFO(r.out << r.err);
   REQUIRE(r.exit_code >= 0);
   REQUIRE(r.exit_code == 0);
   const SnapshotData last = read_snapshot((out / "snapshot_000001.h5").string());
-  CHECK(last.meta.time == Approx(400));
+  CHECK(last.meta.time == Approx(45));
   const Particles& p = last.particles;
   Index fluid = 0, in_clusters = 0, largest = 0;
   for (Index i = 0; i < p.size(); ++i) {
@@ -421,7 +422,7 @@ TEST_CASE("the density error is reported where the clusters' rigid moves leave t
   // be the error at the step's final positions: here against a brute-force
   // density sum over every pair (y periodic), at every tenth step.
   Scene sc = make_scene(
-      load_config(std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini",
+      load_config(std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope_balance.ini",
                   {"slope.length=30", "pillar.x=14"}));
   Solver solver(sc.solver);
   Particles& p = sc.particles;
@@ -468,10 +469,18 @@ TEST_CASE("the shipped config derives Re = 1585 from its scales", "[slope][confi
   CHECK(sc.solver.periodic == std::array<bool, 3>{false, true, false});
   CHECK(sc.solver.clusters);
   CHECK(sc.particles.count(Kind::Fluid) == 26 * 6 * 10);  // the initial block
+  // The glacier regime's group formation (docs/seed_scene.md).
+  CHECK(sc.solver.cluster_epsilon == Approx(0.06));
+  CHECK(sc.solver.rigid_correction);
+  CHECK(sc.solver.cluster_yield);
+  CHECK(sc.solver.cluster_member_shift == 10);
+  CHECK(sc.solver.cluster_shift_pressed_only);
+  CHECK(sc.solver.cluster_shift_chebyshev == Approx(0.9));
 }
 
 TEST_CASE("a key the scene does not use is an error naming it", "[slope][config]") {
-  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string slope =
+      std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope_balance.ini";
   const std::string film = std::string(GLACIER_SOURCE_DIR) + "/configs/film.ini";
   CHECK_THROWS_WITH(make_scene(load_config(film, {"pillar.x=3"})),
                     Catch::Contains("pillar.x = 3 is not used by scene.type = film"));
@@ -510,11 +519,12 @@ TEST_CASE("inflow leaves a site empty where a particle is in the way", "[slope][
 
 TEST_CASE("froude gravity and a steady-speed friction law set the glacier regime",
           "[slope][friction]") {
-  // slope.gravity = froude: 1 / sqrt(g cos a H) = 0.3 at U = 1, H = 6;
-  // friction.speed = 1: beta2 = rho0 g sin a H (docs/model.md §4.2).
+  // The shipped config. slope.gravity = froude: 1 / sqrt(g cos a H) = 0.3 at
+  // U = 1, H = 6; friction.speed = 1: beta2 = rho0 g sin a H (docs/model.md
+  // §4.2).
   const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
-  const Scene sc = make_scene(load_config(
-      slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15"}));
+  const Scene sc = make_scene(load_config(slope, {}));
+  CHECK(sc.solver.friction.law == FrictionLaw::Linear);
   const Vec3 g = sc.solver.gravity;
   const real H = 6;
   CHECK(froude_number(1, g, H) == Approx(0.3).epsilon(1e-12));
@@ -534,12 +544,17 @@ TEST_CASE("froude gravity and a steady-speed friction law set the glacier regime
                                     "(subcritical)"));
   CHECK_THAT(r.out, Catch::Contains("sliding speed    1 steady"));
   CHECK_THAT(r.out, Catch::Contains("friction         weertman"));
-  // The shipped regime, for contrast, is supercritical at the speed it reaches.
-  CHECK_THAT(test::run_app(slope + " --dry-run").out, Catch::Contains("(supercritical)"));
+  // The paper's literal regime, for contrast, is supercritical at the speed
+  // it reaches.
+  CHECK_THAT(test::run_app(std::string(GLACIER_SOURCE_DIR) +
+                           "/configs/obstacle_slope_balance.ini --dry-run")
+                 .out,
+             Catch::Contains("(supercritical)"));
 }
 
 TEST_CASE("friction keys are checked against the law and the scene", "[slope][friction][config]") {
-  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string slope =
+      std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope_balance.ini";
   const std::string dam = std::string(GLACIER_SOURCE_DIR) + "/configs/dam_break_coarse.ini";
   auto fails = [&](const std::string& cfg, std::vector<std::string> sets) {
     try {
@@ -614,7 +629,8 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
   CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=10",
                            "clusters.member_shift_zone=pressed", "clusters.frozen_pairs=false"}),
              Catch::Contains("clusters.frozen_pairs is false; allowed with it: all"));
-  CHECK_THAT(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift_chebyshev=0.9"}),
+  CHECK_THAT(fails(slope,
+                   {"clusters.rigid_correction=true", "clusters.member_shift_chebyshev=0.9"}),
              Catch::Contains("command line: clusters.member_shift_chebyshev = 0.9 is used only "
                              "with clusters.member_shift > 0; allowed without it: 0"));
   CHECK(fails(slope, {"clusters.rigid_correction=true", "clusters.member_shift=10",
@@ -675,7 +691,8 @@ TEST_CASE("in the subcritical regime a block of ice slides as one body at the re
   // "The glacier regime"); its members moved alone, it sprays (peak 5.0: a
   // contrast, left loose). The Froude number is 0.3 times the mean, so its
   // loose bound leaves the mean's check to catch a change.
-  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string slope =
+      std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope_balance.ini";
   auto run = [&](bool rigid) {
     Scene sc = make_scene(load_config(
         slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
@@ -729,7 +746,8 @@ TEST_CASE("with clusters.yield only members in the pillar's yield zone leave the
   // given. Each step's yielded count is at most the number of ice particles
   // that near the pillar. A wider zone frees more. Without the key no member
   // yields.
-  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string slope =
+      std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope_balance.ini";
   auto run = [&](bool yield, real distance) {
     std::vector<std::string> keys{
         "slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
@@ -779,7 +797,8 @@ namespace {
 // The glacier regime's block of ice, 15 long, sliding into the pillar from
 // t = 0 (no inflow) on a bed 60 long, to t = 14 unless `extra` says otherwise.
 Scene pillar_block(std::vector<std::string> extra) {
-  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string slope =
+      std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope_balance.ini";
   std::vector<std::string> keys = {
       "slope.gravity=froude",   "friction.law=linear", "friction.speed=1",
       "time.dt=0.15",           "time.end=14",         "clusters.epsilon=0.06",
@@ -972,7 +991,8 @@ TEST_CASE("in the subcritical regime the fed ice joins the body and slides at th
   // change), a layer slumped under this gravity (g_n = 1.85) before it could
   // join, and the ice broke into 45-55 pieces moving at 5-12 U by t = 10-15.
   // The mean's bound is 1 %, the rest as in the block test above.
-  const std::string slope = std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope.ini";
+  const std::string slope =
+      std::string(GLACIER_SOURCE_DIR) + "/configs/obstacle_slope_balance.ini";
   Scene sc = make_scene(load_config(
       slope, {"slope.gravity=froude", "friction.law=linear", "friction.speed=1", "time.dt=0.15",
               "time.end=20", "clusters.epsilon=0.06", "pillar.enabled=false", "slope.length=60",

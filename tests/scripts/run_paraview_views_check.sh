@@ -20,7 +20,7 @@ start_virtual_display "$work"
 # The seed scene, short (run_seed_scripts.sh's): snapshots at t = 0, 200, 400.
 # One thread: on a loaded machine OpenMP's waiting threads would slow it down.
 out="$work/slope run"
-"$app" "$src/configs/obstacle_slope.ini" --quiet --threads 1 --set "output.dir=$out" \
+"$app" "$src/configs/obstacle_slope_balance.ini" --quiet --threads 1 --set "output.dir=$out" \
   --set time.end=400 --set slope.length=30 --set pillar.x=14 --set output.interval=200 \
   > "$work/log" 2>&1 || { cat "$work/log"; exit 1; }
 views="$src/scripts/paraview_views.py"
@@ -101,7 +101,7 @@ expect_error() {
 expect_error "t = 300 is not in the series" "$out/snapshot.xmf" --time 300
 expect_error "no such file" "$work/none.xmf"
 slim="$work/slim"
-"$app" "$src/configs/obstacle_slope.ini" --quiet --threads 1 --set "output.dir=$slim" \
+"$app" "$src/configs/obstacle_slope_balance.ini" --quiet --threads 1 --set "output.dir=$slim" \
   --set time.end=1 --set slope.length=30 --set pillar.x=14 \
   --set output.fields=position,velocity > "$work/log" 2>&1 \
   || { cat "$work/log"; exit 1; }

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The seed scene in the glacier regime, reduced: the glacier-regime command of
-# docs/seed_scene.md on a bed 70 long (the full width, 26) with the pillar at
-# x = 24, to t = 240. scripts/seed_observations.py measures the six observations from its
+# The seed scene in the glacier regime, reduced: the shipped config
+# (configs/obstacle_slope.ini) on a bed 70 long (the full width, 26) with the
+# pillar at x = 24, to t = 240. scripts/seed_observations.py measures the six observations from its
 # snapshots, and each is asserted against its threshold; where the full run
 # falls short of the paper (the lee, observation 4) the test holds the full
 # run's value as a floor, so that the physics cannot get worse unseen. The
@@ -19,16 +19,8 @@ fi
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 out="$work/glacier"
-# The glacier regime: froude gravity, linear friction for the reference speed,
-# dt bounded by epsilon / (g_x) (docs/seed_scene.md, "The glacier regime").
 "$app" "$src/configs/obstacle_slope.ini" --quiet --set "output.dir=$out" \
-  --set slope.gravity=froude --set friction.law=linear --set friction.speed=1 \
-  --set friction.grip=column --set time.dt=0.15 --set time.end=240 \
-  --set clusters.epsilon=0.06 --set clusters.rigid_correction=true --set clusters.yield=true \
-  --set clusters.yield_distance=4 --set clusters.yield_bodies=true \
-  --set clusters.yield_compressed=false --set clusters.member_shift=10 \
-  --set clusters.yield_body_size=50 --set output.interval=20 \
-  --set slope.length=70 --set pillar.x=24 \
+  --set time.end=240 --set slope.length=70 --set pillar.x=24 \
   > "$work/log" 2>&1 || { cat "$work/log"; exit 1; }
 # The speed band 8-20 spacings upstream of the pillar's face (as the full run's
 # [10, 40) lies upstream of its pillar); the views at t = 160 and 240, the ice

@@ -15,7 +15,7 @@ fi
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 out="$work/slope run"
-"$app" "$src/configs/obstacle_slope.ini" --quiet --set "output.dir=$out" --set time.end=400 \
+"$app" "$src/configs/obstacle_slope_balance.ini" --quiet --set "output.dir=$out" --set time.end=400 \
   --set slope.length=30 --set pillar.x=14 --set output.interval=200 > "$work/log" 2>&1 \
   || { cat "$work/log"; exit 1; }
 ls "$out"/snapshot_00000[0-2].h5 > /dev/null
