@@ -116,6 +116,17 @@ TEST_CASE("clusters equal BFS components on random graphs", "[clusters]") {
           ++members;
         }
       CHECK(members == cs.members());
+      // The link tests in parallel, the unions after them: the same clusters
+      // to the bit, with the marks' scratch reused.
+      ClusterLinks links;
+      for (int again = 0; again < 2; ++again) {
+        ClusterSet par;
+        build_clusters(sc.p, sc.p.v, sc.eligible, sc.nl, sc.grid, 0.8, eps, uf, par,
+                       Exec::Parallel, &links);
+        CHECK(par.id == cs.id);
+        CHECK(par.size == cs.size);
+        CHECK(par.mean_velocity == cs.mean_velocity);
+      }
     }
   }
 }
@@ -241,7 +252,8 @@ TEST_CASE("clusters.fluidize_on = provisional tests a member's own velocity befo
     CHECK(q.v[13].x() == Approx(1 + 2 * eps / 27));
     if (own) stage.test_own_velocities(q, eps, FluidizationRule::Any);
     StepStats st;
-    stage.form(q, lists.nl, lists.grid, 2, eps, FluidizationRule::Any, x_old, dt, st);
+    stage.form(q, lists.nl, lists.grid, 2, eps, FluidizationRule::Any, x_old, dt, st,
+               Exec::Serial);
     CHECK(st.fluidized == (own ? 1 : 0));
     CHECK((q.cluster[13] == kNoCluster) == own);
     CHECK(st.clusters == 1);
@@ -279,7 +291,7 @@ TEST_CASE("clusters.yield_body_size keeps a body whole against a small cluster",
     stage.mark_body_contacts(q, nl, grid, 2, min_size);
     stage.start_rigid_correction(q, limit, FluidizationRule::Any);
     for (Index i = 0; i < q.size(); ++i) q.x[i] = x_old[i] + Vec3(0, 2 * limit, 0);
-    stage.rigid_move(q, x_old, dt);
+    stage.rigid_move(q, x_old, dt, Exec::Serial);
     Index from_body = 0;
     for (Index i = 0; i < 27; ++i)
       if (q.cluster[i] == kNoCluster) {
@@ -326,7 +338,7 @@ TEST_CASE("clusters.yield_bodies frees the members touching another body or comp
       if (marked) stage.mark_body_contacts(q, nl, grid, 2);
       stage.start_rigid_correction(q, limit, FluidizationRule::Any);
       for (Index i = 0; i < q.size(); ++i) q.x[i] = x_old[i] + Vec3(0, 2 * limit, 0);
-      stage.rigid_move(q, x_old, dt);
+      stage.rigid_move(q, x_old, dt, Exec::Serial);
       Index facing = 0;
       for (Index i = 0; i < q.size(); ++i)
         if (q.cluster[i] == kNoCluster) {

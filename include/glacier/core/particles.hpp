@@ -103,17 +103,19 @@ struct Particles {
   }
 
   /// Reorders every field so that new index n holds what old index order[n] held.
-  void permute(const std::vector<Index>& order) {
+  void permute(const std::vector<Index>& order, Exec exec = Exec::Serial) {
     assert(static_cast<Index>(order.size()) == size());
-    for_each_field([&](auto& field) { permute_field(field, order); });
+    for_each_field([&](auto& field) { permute_field(field, order, exec); });
     ++layout;
   }
 
   template <class T>
-  static void permute_field(std::vector<T>& field, const std::vector<Index>& order) {
+  static void permute_field(std::vector<T>& field, const std::vector<Index>& order,
+                            Exec exec = Exec::Serial) {
     std::vector<T> tmp(field.size());
-    for (std::size_t n = 0; n < order.size(); ++n)
-      tmp[n] = field[static_cast<std::size_t>(order[n])];
+    parallel_for(exec, static_cast<Index>(order.size()), [&](Index n) {
+      tmp[static_cast<std::size_t>(n)] = field[static_cast<std::size_t>(order[n])];
+    });
     field.swap(tmp);
   }
 };

@@ -93,27 +93,43 @@ struct ClusterSet {
 
 /// The group-formation link as a pair term (docs/model.md §1.12): i and j,
 /// both eligible, closer than `reach` and with velocities matching within
-/// eps, join one set. Each pair once (j > i), in list order.
+/// eps, are linked (j > i: each pair once). The term marks each of i's
+/// entries, linked or not, in `flags` (laid out as the list's blocks); the
+/// unions are made afterwards.
 struct ClusterLinkTerm {
   static constexpr KernelTerms kTerms = KernelTerms::None;
   const std::uint8_t* eligible;
   const Vec3* vel;
   real reach2, eps;
-  UnionFind* uf;
+  const NeighborList* nl;
+  std::vector<std::vector<std::uint8_t>>* flags;
 
   struct Self {
     Index i;
     Vec3 v;
+    std::uint8_t* f;  ///< i's entries' marks
   };
   struct Sum {};
-  Self self(Index i) const { return {i, vel[i]}; }
+  Self self(Index i) const {
+    return {i, vel[i],
+            (*flags)[static_cast<std::size_t>(i / kBlock)].data() + nl->first[i]};
+  }
   bool walls(const Self&) const { return true; }
   template <Group G>
   void pair(Sum&, const Self& me, const Pair& q) const {
     static_assert(G == Group::Whole, "clusters read whole fluid lists");
     const Index j = q.j;
-    if (j > me.i && eligible[j] && q.r2 < reach2 && velocities_match(me.v, vel[j], eps))
-      uf->unite(me.i, j);
+    me.f[q.e] = j > me.i && eligible[j] && q.r2 < reach2 && velocities_match(me.v, vel[j], eps);
+  }
+};
+
+/// Scratch of build_clusters: a mark per list entry, kept between calls.
+struct ClusterLinks {
+  std::vector<std::vector<std::uint8_t>> flags;
+  std::size_t bytes() const {
+    std::size_t b = 0;
+    for (const auto& f : flags) b += f.capacity();
+    return b;
   }
 };
 
@@ -123,17 +139,31 @@ struct ClusterLinkTerm {
 inline void build_clusters(const Particles& p, const std::vector<Vec3>& vel,
                            const std::vector<std::uint8_t>& eligible, const NeighborList& nl,
                            const NeighborGrid& grid, real reach, real eps, UnionFind& uf,
-                           ClusterSet& out) {
+                           ClusterSet& out, Exec exec = Exec::Serial,
+                           ClusterLinks* scratch = nullptr) {
   const Index n = p.size();
   uf.reset(n);
   if (eps > 0) {
-    // Every entry is visited (the term tests the reach), and the unions run
-    // in index order on one thread: the sets' roots, and so the cluster ids,
-    // are the same with any number of threads.
-    const ClusterLinkTerm term{eligible.data(), vel.data(), reach * reach, eps, &uf};
+    // Every entry is tested (the term tests the reach) in parallel, and the
+    // unions run afterwards in index and list order on one thread: the sets'
+    // roots, and so everything built from them, are the same with any number
+    // of threads.
+    ClusterLinks local;
+    ClusterLinks& links = scratch ? *scratch : local;
+    links.flags.resize(nl.blocks.size());
+    for (std::size_t b = 0; b < nl.blocks.size(); ++b) links.flags[b].resize(nl.blocks[b].size());
+    const ClusterLinkTerm term{eligible.data(), vel.data(), reach * reach, eps, &nl, &links.flags};
     whole_list_pass<Entries::Every>(
-        PairContext{nl, grid, p.x}, p, Exec::Serial, ParticleSet::flagged(p, eligible.data()), term,
+        PairContext{nl, grid, p.x}, p, exec, ParticleSet::flagged(p, eligible.data()), term,
         [](Index) { return ClusterLinkTerm::Sum{}; }, [](Index, const ClusterLinkTerm::Sum&) {});
+    for (Index i = 0; i < n; ++i) {
+      if (!eligible[i]) continue;
+      const Index* js = nl.neighbors(i);
+      const std::uint8_t* f =
+          links.flags[static_cast<std::size_t>(i / kBlock)].data() + nl.first[i];
+      for (Index k = 0; k < nl.counts[i]; ++k)
+        if (f[k]) uf.unite(i, js[k]);
+    }
   }
   out.id.assign(static_cast<std::size_t>(n), kNoCluster);
   out.size.clear();

@@ -79,11 +79,11 @@ class ClusterStage {
   // rigid correction starts from it (ice at rest is one body before the
   // first step's forces and correction tell its particles apart).
   void seed(Particles& p, const NeighborList& list, const NeighborGrid& grid, real reach,
-            real eps) {
+            real eps, Exec exec) {
     const Index n = p.size();
     eligible_.assign(static_cast<std::size_t>(n), 0);
     for (Index i = 0; i < n; ++i) eligible_[i] = p.kind[i] == Kind::Fluid ? 1 : 0;
-    build_clusters(p, p.v, eligible_, list, grid, reach, eps, uf_, clusters_);
+    build_clusters(p, p.v, eligible_, list, grid, reach, eps, uf_, clusters_, exec, &links_);
     for (Index i = 0; i < n; ++i) {
       const std::int32_t c = clusters_.id[i];
       p.cluster[i] = c;
@@ -174,7 +174,7 @@ class ClusterStage {
   // ice it meets. Members' pushes on each other cancel in the sum. A member
   // that yields (start_rigid_correction) keeps its own move and leaves the
   // body: its mass and its support no longer count.
-  void rigid_move(Particles& p, const std::vector<Vec3>& x_old, real dt) {
+  void rigid_move(Particles& p, const std::vector<Vec3>& x_old, real dt, Exec exec) {
     const std::size_t count = rigid_mass_.size();
     if (count == 0) return;
     sum_.assign(count, Vec3::Zero());
@@ -202,10 +202,10 @@ class ClusterStage {
       shift_[c] += (sum_[c] - sn * n) / rigid_mass_[c];
       if (supported) shift_[c] += sn / support_mass_[c] * n;
     }
-    for (Index i = 0; i < p.size(); ++i) {
+    parallel_for(exec, p.span(Kind::Fluid), [&](Index i) {
       const std::int32_t c = p.cluster[i];
       if (c != kNoCluster && p.kind[i] == Kind::Fluid) p.x[i] = x_old[i] + dt * p.v[i] + shift_[c];
-    }
+    });
   }
 
   // clusters.member_shift (docs/model.md §1.15), after the correction's
@@ -262,7 +262,8 @@ class ClusterStage {
   // it over the step (the correction's small moves of cluster particles are
   // discarded: they are what the cluster's rigidity resists).
   void form(Particles& p, const NeighborList& list, const NeighborGrid& grid, real reach, real eps,
-            FluidizationRule rule, const std::vector<Vec3>& x_old, real dt, StepStats& st) {
+            FluidizationRule rule, const std::vector<Vec3>& x_old, real dt, StepStats& st,
+            Exec exec) {
     const Index n = p.size();
     eligible_.assign(static_cast<std::size_t>(n), 0);
     Index fluidized = 0;
@@ -279,7 +280,7 @@ class ClusterStage {
       }
       eligible_[i] = 1;
     }
-    build_clusters(p, p.v, eligible_, list, grid, reach, eps, uf_, clusters_);
+    build_clusters(p, p.v, eligible_, list, grid, reach, eps, uf_, clusters_, exec, &links_);
     for (Index i = 0; i < n; ++i) {
       const std::int32_t c = clusters_.id[i];
       p.cluster[i] = c;
@@ -306,7 +307,7 @@ class ClusterStage {
   }
 
   std::size_t bytes() const {
-    return uf_.bytes() + clusters_.bytes() + eligible_.capacity() +
+    return uf_.bytes() + links_.bytes() + clusters_.bytes() + eligible_.capacity() +
            (rigid_momentum_.capacity() + body_normal_.capacity() + member_normal_.capacity() +
             shift_.capacity() + sum_.capacity() + support_normal_.capacity()) *
                sizeof(Vec3) +
@@ -354,6 +355,7 @@ class ClusterStage {
   }
 
   UnionFind uf_;
+  ClusterLinks links_;  ///< build_clusters' marks, kept between steps
   ClusterSet clusters_;
   std::vector<std::uint8_t> eligible_;
   std::vector<Vec3> rigid_momentum_;

@@ -127,7 +127,7 @@ class Solver {
     grid_stage(p);
     // The rigid correction's bodies exist from the start (ClusterStage::seed).
     if (prm_.clusters && prm_.rigid_correction && steps_ == 0)
-      clusters_.seed(p, list_, grid_, link_reach(), prm_.cluster_epsilon);
+      clusters_.seed(p, list_, grid_, link_reach(), prm_.cluster_epsilon, prm_.exec);
     st.times.grid = clock.lap();
     viscosity_stage(p, st);
     st.times.viscosity = clock.lap();
@@ -215,7 +215,7 @@ class Solver {
     if (p.layout != list_layout_ || list_.size() != n || since_sort_ >= prm_.sort_interval) {
       bin(p.x, p);
       const std::uint64_t before = p.layout;
-      p.permute(grid_.cell_order());
+      p.permute(grid_.cell_order(), prm_.exec);
       implicit_.permute(grid_.cell_order(), before, p.layout);
       stokes_.permute(grid_.cell_order(), before, p.layout);
       grid_.renumber_to_cell_order();
@@ -311,7 +311,7 @@ class Solver {
           prm_.cluster_yield_bodies && prm_.cluster_yield_compressed
               ? prm_.rho0 * (1 + prm_.correction_params.tolerance)
               : real(0));
-    auto rigid_move = [&] { clusters_.rigid_move(p, x_old_, prm_.dt); };
+    auto rigid_move = [&] { clusters_.rigid_move(p, x_old_, prm_.dt, prm_.exec); };
     // clusters.member_shift: the rigid iterations are capped at its count;
     // where they fall short of the tolerance, the rest of the iterations move
     // members alone, as a shift of position (ClusterStage::hold_member_shifts).
@@ -661,7 +661,7 @@ class Solver {
   void form_clusters(Particles& p, StepStats& st) {
     refresh_list(p);
     clusters_.form(p, list_, grid_, link_reach(), prm_.cluster_epsilon, prm_.fluidization,
-                   x_old_, prm_.dt, st);
+                   x_old_, prm_.dt, st, prm_.exec);
   }
 
   void check_state(const Particles& p, WatchdogStage stage) const {
