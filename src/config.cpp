@@ -316,6 +316,13 @@ std::vector<ParamSpec> slope_specs() {
                  "remove ice that passes the end of the slope or falls below outflow.depth"),
       real_param("outflow.depth", "5", "spacing", 0, kInf,
                  "ice below this distance under the bed surface is removed", true),
+      choice_param("outflow.timing", {"step", "inflow"},
+                   "when that ice is removed: step, before every step; inflow, before the steps "
+                   "at which the inflow adds a layer and before every 50th step (a removal "
+                   "renumbers the particles, which makes the next step reorder them and build "
+                   "its neighbour list afresh, as an inflow step does anyway; the ice lingers "
+                   "past the end for at most that long, about one spacing at the inflow's pace). "
+                   "inflow needs inflow.enabled"),
   };
 }
 

@@ -14,11 +14,16 @@
 
 namespace glacier {
 
-void apply_flow_boundaries(Scene& sc, StepStats& st) {
-  st.removed = sc.outflow ? sc.outflow->apply(sc.particles) : 0;
+void apply_flow_boundaries(Scene& sc, long step, StepStats& st) {
+  // With outflow.timing = inflow the inflow goes first, as the removal waits
+  // for its insertions (it tracks its layer by id: the order is free).
+  const bool wait = sc.outflow && sc.outflow->with_inflow;
+  st.inserted = wait && sc.inflow ? sc.inflow->apply(sc.particles, sc.next_id) : 0;
+  st.removed = sc.outflow && sc.outflow->due(step, st.inserted) ? sc.outflow->apply(sc.particles)
+                                                                : 0;
   st.escaped = sc.escape ? sc.escape->apply(sc.particles) : 0;
   st.removed += st.escaped;
-  st.inserted = sc.inflow ? sc.inflow->apply(sc.particles, sc.next_id) : 0;
+  if (!wait && sc.inflow) st.inserted = sc.inflow->apply(sc.particles, sc.next_id);
 }
 
 std::vector<DtLimit> exceeded_dt_limits(const Scene& sc) {
@@ -187,7 +192,7 @@ RunSummary run_scene(Scene& sc, std::ostream* log, long report_every, const Step
     if (adaptive ? solver.time() >= sc.end_time - tiny : k >= nsteps) break;
     if (max_steps > 0 && k - first >= max_steps) break;
     StepStats flow;
-    apply_flow_boundaries(sc, flow);
+    apply_flow_boundaries(sc, k, flow);
     const char* reason = "fixed";
     if (adaptive) {
       // The inflow's new particles move at their partners' speed, so the

@@ -504,6 +504,11 @@ SlopeSetup slope_geometry(const Config& cfg, real spacing) {
   s.inflow = cfg.bool_value("inflow.enabled");
   s.outflow = cfg.bool_value("outflow.enabled");
   s.outflow_depth = cfg.real_value("outflow.depth");
+  s.outflow_with_inflow = cfg.choice<bool>("outflow.timing", {{"step", false}, {"inflow", true}});
+  if (s.outflow_with_inflow && !(s.outflow && s.inflow))
+    throw ConfigError(cfg.setting("outflow.timing").origin +
+                      ": outflow.timing = inflow is used only with outflow.enabled = true and "
+                      "inflow.enabled = true; allowed without them: step");
   return s;
 }
 

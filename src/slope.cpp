@@ -253,6 +253,7 @@ Scene make_obstacle_slope(const SlopeSetup& s, const SolverParams& params, real 
     Outflow out;
     out.x_end = s.bed_length();
     out.z_floor = -s.outflow_depth;
+    out.with_inflow = s.outflow_with_inflow;
     sc.outflow = out;
   }
   sc.next_id = id;

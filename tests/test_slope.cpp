@@ -176,6 +176,52 @@ TEST_CASE("outflow removes ice past the end or below the floor, never solids", "
   CHECK(out.apply(p) == 0);
 }
 
+TEST_CASE("outflow.timing = inflow removes the ice past the end only before the inflow's steps",
+          "[slope][outflow]") {
+  SlopeSetup s = small_slope();
+  s.outflow_with_inflow = true;
+  Scene sc = make_small_slope(s);
+  REQUIRE(sc.inflow);
+  REQUIRE(sc.outflow);
+  REQUIRE(sc.outflow->with_inflow);
+  Particles& p = sc.particles;
+  const Index n0 = p.size();
+  // Two ice particles past the end of the bed (x = 40).
+  p.add(Kind::Fluid, Vec3(40.5, 3.5, 1.5), 1, 1, sc.next_id++);
+  p.add(Kind::Fluid, Vec3(41.5, 7.5, 1.5), 1, 1, sc.next_id++);
+  require_consistent(p);
+  StepStats st;
+  // No layer is due (the last one is still at the inlet): they stay.
+  apply_flow_boundaries(sc, 7, st);
+  CHECK(st.inserted == 0);
+  CHECK(st.removed == 0);
+  CHECK(p.size() == n0 + 2);
+  // The last layer advances one spacing: its layer is inserted, and both go.
+  const std::uint64_t first = sc.inflow->last_first();
+  const std::uint64_t end = first + static_cast<std::uint64_t>(sc.inflow->layer_size());
+  for (Index i = 0; i < p.size(); ++i)
+    if (p.id[i] >= first && p.id[i] < end) p.x[i].x() += 1;
+  apply_flow_boundaries(sc, 8, st);
+  CHECK(st.inserted == sc.inflow->layer_size());
+  CHECK(st.removed == 2);
+  CHECK(p.size() == n0 + sc.inflow->layer_size());
+  // Without a layer, before a step that is a multiple of Outflow::kMaxWait.
+  p.add(Kind::Fluid, Vec3(40.5, 3.5, 1.5), 1, 1, sc.next_id++);
+  apply_flow_boundaries(sc, Outflow::kMaxWait + 1, st);
+  CHECK(st.removed == 0);
+  apply_flow_boundaries(sc, 2 * Outflow::kMaxWait, st);
+  CHECK(st.inserted == 0);
+  CHECK(st.removed == 1);
+  require_consistent(p);
+  // outflow.timing = step removes before every step.
+  s.outflow_with_inflow = false;
+  Scene every = make_small_slope(s);
+  every.particles.add(Kind::Fluid, Vec3(40.5, 3.5, 1.5), 1, 1, every.next_id++);
+  apply_flow_boundaries(every, 7, st);
+  CHECK(st.inserted == 0);
+  CHECK(st.removed == 1);
+}
+
 TEST_CASE("ice overlapping a solid at the start is refused, naming the solid and the place",
           "[slope][config]") {
   SlopeSetup s = small_slope();
@@ -640,6 +686,14 @@ TEST_CASE("friction keys are checked against the law and the scene", "[slope][fr
              Catch::Contains("clusters.member_shift_chebyshev"));
   CHECK_THAT(fails(slope, {"clusters.member_shift_zone=some"}),
              Catch::Contains("clusters.member_shift_zone"));
+  CHECK(fails(slope, {"outflow.timing=inflow"}) == "no error");
+  CHECK_THAT(fails(slope, {"outflow.timing=inflow", "inflow.enabled=false"}),
+             Catch::Contains("command line: outflow.timing = inflow is used only with "
+                             "outflow.enabled = true and inflow.enabled = true; allowed without "
+                             "them: step"));
+  CHECK_THAT(fails(slope, {"outflow.timing=inflow", "outflow.enabled=false"}),
+             Catch::Contains("outflow.timing = inflow is used only with"));
+  CHECK_THAT(fails(slope, {"outflow.timing=sometimes"}), Catch::Contains("outflow.timing"));
   CHECK_THAT(fails(slope, {"clusters.frozen_pairs=false"}),
              Catch::Contains("command line: clusters.frozen_pairs = false is used only with "
                              "clusters.enabled = true and clusters.rigid_correction = true"));

@@ -2,7 +2,9 @@
 # display where there is none. Xvfb (24-bit, for OpenGL) picks a free display
 # number and writes it to fd 3 once it accepts connections (-displayfd): its
 # socket appears before that, and a client that connects on the socket alone
-# can be refused on a loaded machine.
+# can be refused on a loaded machine. -noreset: by default the server resets
+# when its last client leaves, and a test's next pvpython, connecting during
+# that reset, was refused ("bad X server connection").
 # The EXIT trap stops it, waits until it has exited (a server still shutting
 # down when the next test's starts can unlink the new one's socket, whose
 # display number it just freed: the next test then finds no server), and
@@ -23,7 +25,7 @@ start_virtual_display() {
   # another started (xdpyinfo, x11-utils, checks where it is installed).
   for attempt in 1 2 3; do
     rm -f "$virtual_display_work/display"
-    Xvfb -displayfd 3 -screen 0 1024x768x24 -nolisten tcp 3> "$virtual_display_work/display" \
+    Xvfb -displayfd 3 -screen 0 1024x768x24 -nolisten tcp -noreset 3> "$virtual_display_work/display" \
       > "$virtual_display_work/xvfb.log" 2>&1 &
     virtual_display_pid=$!
     for _ in $(seq 300); do [ -s "$virtual_display_work/display" ] && break; sleep 0.1; done

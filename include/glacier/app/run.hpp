@@ -40,9 +40,10 @@ struct RunSummary {
 /// Sees the state after each step; st.last marks the run's last step.
 using StepObserver = std::function<void(const Solver&, const Particles&, const StepStats&)>;
 
-/// Applies the scene's outflow, then its inflow (between steps). Returns the
-/// counts in st.inserted and st.removed.
-void apply_flow_boundaries(Scene& sc, StepStats& st);
+/// Applies the scene's outflow, then its inflow, before step `step` (with
+/// outflow.timing = inflow: the inflow, then the outflow where it is due,
+/// Outflow::due). Returns the counts in st.inserted and st.removed.
+void apply_flow_boundaries(Scene& sc, long step, StepStats& st);
 
 /// The limits (at the scene's velocity scale) that a fixed time step exceeds;
 /// none under the adaptive policy, whose time.dt is only the largest step.

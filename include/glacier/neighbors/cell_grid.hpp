@@ -76,8 +76,10 @@ class CellGrid {
     return b;
   }
 
-  /// Minimum-image displacement x_i - x_j.
-  Vec3 displacement(const Vec3& xi, const Vec3& xj) const {
+  /// Minimum-image displacement x_i - x_j. Forced inline: the pair loops call
+  /// it for every listed pair, and GCC otherwise calls it (5 % of a glacier
+  /// run's samples, docs/performance.md).
+  [[gnu::always_inline]] Vec3 displacement(const Vec3& xi, const Vec3& xj) const {
     const Vec3 d = xi - xj;
     if (!any_periodic_) return d;
     return Vec3(nearest_image(d.x(), 0), nearest_image(d.y(), 1), nearest_image(d.z(), 2));
@@ -90,7 +92,7 @@ class CellGrid {
   /// exactly that (the pair loops call this for every listed pair: no
   /// division and no rounding there); anything farther (the one branch, taken
   /// only for positions far outside the box) is rounded.
-  real nearest_image(real d, int k) const {
+  [[gnu::always_inline]] real nearest_image(real d, int k) const {
     const real len = period_[k], half = half_period_[k];
     real e = d > half ? d - len : d;
     e = e < -half ? e + len : e;

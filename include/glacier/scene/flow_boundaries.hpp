@@ -199,11 +199,24 @@ class Inflow {
 };
 
 /// Ice particles past x_end (the end of the slope) or below z_floor leave the
-/// simulation.
+/// simulation. A removal renumbers the particles, so the solver reorders them
+/// and builds its neighbour list afresh at the next step; with_inflow
+/// (outflow.timing = inflow) removes them only at the steps that do so anyway,
+/// those where the inflow adds a layer, and at every kMaxWait-th step
+/// (due()), so that the list built after one step's provisional move serves
+/// the next step's start (docs/model.md §4.2).
 struct Outflow {
   real x_end = 0;
   real z_floor = 0;
+  bool with_inflow = false;
   long removed = 0;  ///< particles removed so far
+  static constexpr long kMaxWait = 50;
+
+  /// Whether the removal is made before step `step`, where the inflow has
+  /// just inserted `inserted` particles.
+  bool due(long step, Index inserted) const {
+    return !with_inflow || inserted > 0 || step % kMaxWait == 0;
+  }
 
   Index apply(Particles& p) {
     const Index r = remove_particles_if(p, [&](Index i) {

@@ -51,6 +51,7 @@ struct SlopeSetup {
   bool inflow = false;
   bool outflow = false;
   real outflow_depth = 0;  ///< ice below z = -depth is removed too
+  bool outflow_with_inflow = false;  ///< outflow.timing = inflow (Outflow::with_inflow)
 
   real ice_thickness() const { return ice_layers * spacing; }
   real bed_length() const { return length * spacing; }
