@@ -494,7 +494,19 @@ TEST_CASE("a pillar as wide as the domain holds the ice back", "[extremes][slope
                                {"pillar.size=26", "pillar.shape=square", "pillar.x=25",
                                 std::string("pillar.enabled=") + (pillar ? "true" : "false")}));
     const Outcome o = run(sc, 1000);
-    CHECK(o.sum.worst_density_error <= sc.solver.correction_params.tolerance);
+    // The correction meets its tolerance at every step. Group formation then
+    // moves each cluster's members with their mean velocity: neighbours linked
+    // in one cluster differ by less than epsilon in each velocity component,
+    // so two linked members move relative to each other by less than
+    // sqrt(3) epsilon dt (8.7e-3 spacings here). Were every neighbour to move
+    // so, a density would change by sum_j m_j |grad W_ij| d / rho0, 2.55 d on
+    // the lattice at h = s: the error where the step leaves the particles is
+    // held below the tolerance plus that (2.3e-2; 5.8e-3 measured).
+    CHECK(o.sum.unconverged_steps == 0);
+    const real tol = sc.solver.correction_params.tolerance;
+    CHECK(*std::max_element(o.max_error.begin(), o.max_error.end()) <= tol);
+    const real eps_dt = sc.solver.cluster_epsilon * sc.solver.dt;
+    CHECK(o.sum.worst_density_error <= tol + 2.55 * std::sqrt(real(3)) * eps_dt);
     real front = -1e30;
     for (Index i = 0; i < sc.particles.size(); ++i)
       if (sc.particles.kind[i] == Kind::Fluid) front = std::max(front, sc.particles.x[i].x());
