@@ -204,7 +204,7 @@ class Inflow {
 /// (outflow.timing = inflow) removes them only at the steps that do so anyway,
 /// those where the inflow adds a layer, and at every kMaxWait-th step
 /// (due()), so that the list built after one step's provisional move serves
-/// the next step's start (docs/model.md §4.2).
+/// the next step's start (docs/model.md §4.4).
 struct Outflow {
   real x_end = 0;
   real z_floor = 0;
