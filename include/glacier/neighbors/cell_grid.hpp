@@ -77,8 +77,8 @@ class CellGrid {
   }
 
   /// Minimum-image displacement x_i - x_j. Forced inline: the pair loops call
-  /// it for every listed pair, and GCC otherwise calls it (5 % of a glacier
-  /// run's samples, docs/performance.md).
+  /// it for every listed pair, and GCC otherwise made it a call (5 % of a
+  /// glacier run's samples; docs/history/2026-12-25-glacier-speed.md).
   [[gnu::always_inline]] Vec3 displacement(const Vec3& xi, const Vec3& xj) const {
     const Vec3 d = xi - xj;
     if (!any_periodic_) return d;
