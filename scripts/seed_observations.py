@@ -69,10 +69,16 @@ def observe(folder, w: ob.Window, prefix="snapshot", track_from=None):
                  f"clusters < 50 at t = {mid.time:g}", fmt(b), b >= 0.5,
                  {"time": mid.time, "broken": b}))
     lee = [ob.lee_ratio(s, g) for s in (mid, end)]
+    # What the shadow's ice is at the end view: how fluid, how fast against upstream.
+    li = ob.lee_ice(end, g)
     rows.append(("4 the lee fills", "lee over upstream ice per bed area ≥ 0.8 at "
-                 f"t = {mid.time:g} and {end.time:g}", " / ".join(fmt(v) for v in lee),
+                 f"t = {mid.time:g} and {end.time:g}",
+                 " / ".join(fmt(v) for v in lee) + f" (its ice at t = {end.time:g}: "
+                 f"{fmt(li['fluid'])} fluid, {fmt(li['speed'])} U against "
+                 f"{fmt(li['speed_ahead'])} upstream)",
                  all(v >= 0.8 for v in lee),
-                 {"times": [mid.time, end.time], "lee": lee}))
+                 {"times": [mid.time, end.time], "lee": lee, "lee_fluid": li["fluid"],
+                  "lee_speed": li["speed"], "upstream_speed": li["speed_ahead"]}))
     rm = ob.re_merging(end, g)
     start = mid if track_from is None else nearest(snaps, track_from)
     rf = ob.re_formed(start, end, g)

@@ -519,7 +519,7 @@ TEST_CASE("the shipped config derives Re = 1585 from its scales", "[slope][confi
   CHECK(sc.solver.cluster_epsilon == Approx(0.06));
   CHECK(sc.solver.rigid_correction);
   CHECK(sc.solver.cluster_yield);
-  CHECK(sc.solver.cluster_member_shift == 10);
+  CHECK(sc.solver.cluster_member_shift == 20);
   CHECK(sc.solver.cluster_shift_pressed_only);
   CHECK(sc.solver.cluster_shift_chebyshev == Approx(0.9));
 }

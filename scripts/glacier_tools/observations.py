@@ -77,10 +77,10 @@ def break_up(snap, g: SlopeGeometry, within: float = 3.0, small: int = 50) -> fl
     return float((_cluster_sizes(snap)[near] < small).mean())
 
 
-def lee_ratio(snap, g: SlopeGeometry, behind=(1.0, 13.0), ahead=(8.0, 20.0)) -> float:
-    """Ice per bed area in the pillar's shadow (its width plus a spacing each
-    side, from behind[0] to behind[1] spacings past it) over the same band
-    ahead[0]-ahead[1] spacings upstream of it (observation 4)."""
+def _lee_bands(snap, g: SlopeGeometry, behind, ahead):
+    """The ice in the pillar's shadow (its width plus a spacing each side, from
+    behind[0] to behind[1] spacings past it) and in the same band ahead[0]-ahead[1]
+    spacings upstream of it, as masks."""
     ice = snap.fluid
     pos = snap["position"]
     half = g.pillar_radius + g.spacing
@@ -90,9 +90,29 @@ def lee_ratio(snap, g: SlopeGeometry, behind=(1.0, 13.0), ahead=(8.0, 20.0)) -> 
     s = g.spacing
     lee = ice & across & (pos[:, 0] >= lo + behind[0] * s) & (pos[:, 0] < lo + behind[1] * s)
     front = ice & across & (pos[:, 0] >= up - ahead[1] * s) & (pos[:, 0] < up - ahead[0] * s)
+    return lee, front
+
+
+def lee_ratio(snap, g: SlopeGeometry, behind=(1.0, 13.0), ahead=(8.0, 20.0)) -> float:
+    """Ice per bed area in the pillar's shadow over the same band upstream of
+    it (observation 4; the bands: _lee_bands)."""
+    lee, front = _lee_bands(snap, g, behind, ahead)
+    s = g.spacing
     n_front = front.sum() / ((ahead[1] - ahead[0]) * s)
     n_lee = lee.sum() / ((behind[1] - behind[0]) * s)
     return float(n_lee / n_front) if n_front > 0 else float("nan")
+
+
+def lee_ice(snap, g: SlopeGeometry, behind=(1.0, 13.0), ahead=(8.0, 20.0)) -> dict:
+    """What the shadow's ice is: its fluid fraction and its mean down-slope
+    speed, and the upstream band's speed (nan where a band is empty)."""
+    lee, front = _lee_bands(snap, g, behind, ahead)
+    u = snap["velocity"][:, 0]
+    fluid = snap["cluster_id"] < 0
+    nan = float("nan")
+    return {"fluid": float(fluid[lee].mean()) if lee.any() else nan,
+            "speed": float(u[lee].mean()) if lee.any() else nan,
+            "speed_ahead": float(u[front].mean()) if front.any() else nan}
 
 
 def re_merging(snap, g: SlopeGeometry, band=(20.0, 40.0)) -> dict:

@@ -2,11 +2,9 @@
 # The seed scene in the glacier regime, reduced: the shipped config
 # (configs/obstacle_slope.ini) on a bed 70 long (the full width, 26) with the
 # pillar at x = 24, to t = 240. scripts/seed_observations.py measures the six observations from its
-# snapshots, and each is asserted against its threshold; where the full run
-# falls short of the paper (the lee, observation 4) the test holds the full
-# run's value as a floor, so that the physics cannot get worse unseen. The
-# thresholds and the full run's numbers: docs/seed_scene.md, "The reduced scene
-# in CI".
+# snapshots, and each is asserted against its threshold, so that the physics
+# cannot get worse unseen. The thresholds and the full run's numbers:
+# docs/seed_scene.md, "The reduced scene in CI".
 #   run_seed_glacier_check.sh GLACIER_SPH SOURCE_DIR
 # Exits 77 (CTest: skipped) when there is no .venv with the script requirements.
 set -euo pipefail
@@ -46,11 +44,11 @@ need(r["froude_max"] < 0.5, f"2 Froude {r['froude_max']:.3f} < 0.5")
 need(r["highest_h"] <= 2.0, f"2 highest ice {r['highest_h']:.2f} H <= 2 H")
 r = o[3]
 need(r["broken"] >= 0.5, f"3 break-up {r['broken']:.3f} >= 0.5")
-# The lee: the paper's fill is 0.8; the full and the reduced run reach 0.67-0.74.
-# 0.6 keeps them, and fails a pillar that leaves a cavity (0.27 in the regime
-# without friction).
+# The lee: the paper's fill, 0.8 (the reduced runs reach 0.85-0.88; a pillar
+# that leaves a cavity, 0.27 in the regime without friction, and the rigid
+# iterations capped at 10, 0.70-0.71, fail it).
 r = o[4]
-need(min(r["lee"]) >= 0.6, f"4 lee {r['lee'][0]:.3f} / {r['lee'][1]:.3f} >= 0.6 (the paper: 0.8)")
+need(min(r["lee"]) >= 0.8, f"4 lee {r['lee'][0]:.3f} / {r['lee'][1]:.3f} >= 0.8")
 r = o[5]
 need(r["largest_share"] >= 0.6 and r["fluid"] <= 0.2,
      f"5 largest cluster {r['largest_share']:.3f} >= 0.6, fluid {r['fluid']:.3f} <= 0.2")
@@ -71,7 +69,9 @@ need(vmax < 5.0, f"peak speed {vmax:.2f} U < 5 U")
 sys.exit(1 if fails else 0)
 PY
 # scripts/seed_robustness.py on a batch folder of two runs (the same one twice):
-# its table has the six observations, and --require fails it on the lee.
+# its table has the six observations, each holding in both, and --require
+# passes; with the first view at t = 20, before the ice has filled the
+# pillar's lee, the lee holds in neither and --require fails it.
 batch="$work/batch"
 mkdir -p "$batch"
 ln -s "$out" "$batch/000_a"
@@ -80,12 +80,17 @@ cat > "$batch/batch.json" <<'JSON'
 {"runs": [{"name": "000_a", "vary": {"clusters.epsilon": "0.06"}},
           {"name": "001_b", "vary": {"clusters.epsilon": "0.07"}}]}
 JSON
-if "$py" "$src/scripts/seed_robustness.py" "$batch" --need 2 --require > "$work/rob.md"; then
-  cat "$work/rob.md"; echo "seed_robustness.py --require passed a failing lee"; exit 1
-fi
+"$py" "$src/scripts/seed_robustness.py" "$batch" --need 2 --require > "$work/rob.md" ||
+  { cat "$work/rob.md"; echo "seed_robustness.py --require failed the runs the test passed"; exit 1; }
 cat "$work/rob.md"
-test "$(grep -c '^| [1-6] .* | 2 of 2 |$' "$work/rob.md")" -eq 5
-grep -q '^| 4 the lee fills .* | 0 of 2 |$' "$work/rob.md"
+test "$(grep -c '^| [1-6] .* | 2 of 2 |$' "$work/rob.md")" -eq 6
 grep -q '| base | clusters.epsilon = 0.07 |' "$work/rob.md"
-grep -q '^short of 2 of 2: 4 the lee fills$' "$work/rob.md"
+grep -q '^each observation holds in at least 2 of 2 runs$' "$work/rob.md"
+if "$py" "$src/scripts/seed_robustness.py" "$batch" --need 2 --times 20,240 --require \
+    > "$work/rob_early.md"; then
+  cat "$work/rob_early.md"; echo "seed_robustness.py --require passed an empty lee"; exit 1
+fi
+cat "$work/rob_early.md"
+grep -q '^| 4 the lee fills .* | 0 of 2 |$' "$work/rob_early.md"
+grep -q '^short of 2 of 2: .*4 the lee fills' "$work/rob_early.md"
 echo "seed glacier observations: ok"
